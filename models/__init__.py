@@ -1,0 +1,1 @@
+"""CNN definitions, ONNX export, the onnxruntime classifier and shipped model files."""

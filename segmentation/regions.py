@@ -1,0 +1,160 @@
+"""Object regions found in a frame: a column data model, n regions first.
+
+Region ``i`` (0-based) is the set of pixels where ``labels == i + 1``; 0 is background.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+from scipy import ndimage
+
+from segmentation.errors import ValidationError, describe
+
+__all__ = ["Regions", "crop_square", "square_from_box"]
+
+IntArray = NDArray[np.int32]
+
+
+def square_from_box(
+    boxes: NDArray[np.integer[Any]], *, margin: int = 0
+) -> NDArray[np.int32]:
+    """Squares (x, y, side) from boxes (x, y, w, h): the larger side, centred, grown by ``margin``.
+
+    ``margin`` pixels are added on every side (the original added 75 px at 1920x1080).
+    The square may extend past the image border; :func:`crop_square` pads it.
+    """
+    b = np.asarray(boxes, dtype=np.int64).reshape(-1, 4)
+    side = np.maximum(b[:, 2], b[:, 3])
+    x = b[:, 0] + (b[:, 2] - side) // 2 - margin
+    y = b[:, 1] + (b[:, 3] - side) // 2 - margin
+    return np.stack([x, y, side + 2 * margin], axis=1).astype(np.int32)
+
+
+def crop_square(image: NDArray[np.uint8], square: NDArray[np.integer[Any]] | tuple[int, int, int],
+                *, size: int | None = None, pad_value: int = 0) -> NDArray[np.uint8]:
+    """Cut ``square`` (x, y, side) out of ``image``, padding past the borders with ``pad_value``.
+
+    With ``size``, the crop is resized to ``size`` x ``size`` (area interpolation when shrinking).
+    """
+    x, y, side = (int(v) for v in square)
+    if side <= 0:
+        raise ValidationError("square.side", side, "a positive side in pixels")
+    h, w = image.shape[:2]
+    x0, y0, x1, y1 = max(x, 0), max(y, 0), min(x + side, w), min(y + side, h)
+    if x0 >= x1 or y0 >= y1:
+        raise ValidationError("square", (x, y, side), f"a square overlapping the {w}x{h} image")
+    crop = image[y0:y1, x0:x1]
+    if (x0, y0, x1, y1) != (x, y, x + side, y + side):
+        crop = cv2.copyMakeBorder(crop, y0 - y, y + side - y1, x0 - x, x + side - x1,
+                                  cv2.BORDER_CONSTANT, value=(pad_value,) * 3)
+    if size is not None and size != side:
+        interp = cv2.INTER_AREA if size < side else cv2.INTER_LINEAR
+        crop = cv2.resize(crop, (size, size), interpolation=interp)
+    return np.ascontiguousarray(crop)
+
+
+def _ro(a: NDArray[Any]) -> NDArray[Any]:
+    v = a.view()
+    v.flags.writeable = False
+    return v
+
+
+@dataclass(frozen=True, slots=True)
+class Regions:
+    """n object regions of one (H, W) image.
+
+    labels: (H, W) int32, 0 = background, i + 1 = region i.
+    boxes: (n, 4) int32 bounding boxes x, y, w, h.
+    squares: (n, 3) int32 crop squares x, y, side (larger side + margin; may pass the border).
+    areas: (n,) int64 pixel counts.
+    valid_depth: (n,) float32 fraction of the region's pixels with a depth reading.
+    preset: the segmentation preset that produced them.
+    """
+
+    labels: IntArray
+    boxes: IntArray
+    squares: IntArray
+    areas: NDArray[np.int64]
+    valid_depth: NDArray[np.float32]
+    preset: str = ""
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.labels, np.ndarray) or self.labels.ndim != 2 \
+                or self.labels.dtype != np.int32:
+            raise ValidationError("labels", describe(self.labels), "an (H, W) int32 label image")
+        n = len(self.boxes)
+        for name, arr, shape, dtype in (
+            ("boxes", self.boxes, (n, 4), np.int32),
+            ("squares", self.squares, (n, 3), np.int32),
+            ("areas", self.areas, (n,), np.int64),
+            ("valid_depth", self.valid_depth, (n,), np.float32),
+        ):
+            if not isinstance(arr, np.ndarray) or arr.shape != shape or arr.dtype != dtype:
+                raise ValidationError(name, describe(arr), f"shape {shape} and dtype {np.dtype(dtype)}")
+            object.__setattr__(self, name, _ro(arr))
+        object.__setattr__(self, "labels", _ro(self.labels))
+
+    def __len__(self) -> int:
+        return len(self.boxes)
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return (int(self.labels.shape[0]), int(self.labels.shape[1]))
+
+    def mask(self, i: int) -> NDArray[np.bool_]:
+        """Boolean (H, W) mask of region ``i``."""
+        if not 0 <= i < len(self):
+            raise IndexError(f"region {i} of {len(self)}")
+        return np.asarray(self.labels == i + 1)
+
+    @classmethod
+    def empty(cls, shape: tuple[int, int], preset: str = "") -> Regions:
+        return cls(np.zeros(shape, np.int32), np.zeros((0, 4), np.int32), np.zeros((0, 3), np.int32),
+                   np.zeros(0, np.int64), np.zeros(0, np.float32), preset)
+
+    @classmethod
+    def from_labels(cls, labels: NDArray[np.integer[Any]], *, valid: NDArray[np.bool_] | None,
+                    margin: int, preset: str) -> Regions:
+        """Build from a label image whose labels are 1..n (0 background), computing the columns."""
+        lab = np.ascontiguousarray(labels, dtype=np.int32)
+        n = int(lab.max(initial=0))
+        if n == 0:
+            return cls.empty(lab.shape, preset)
+        flat = lab.ravel()
+        areas = np.bincount(flat, minlength=n + 1)[1:].astype(np.int64)
+        if valid is None:
+            vd = np.zeros(n, np.float32)
+        else:
+            vcount = np.bincount(flat, weights=valid.ravel().astype(np.float64), minlength=n + 1)[1:]
+            vd = (vcount / np.maximum(areas, 1)).astype(np.float32)
+        boxes = _label_boxes(lab, n)
+        return cls(lab, boxes, square_from_box(boxes, margin=margin), areas, vd, preset)
+
+    def select(self, keep: NDArray[np.bool_]) -> Regions:
+        """A new Regions with only the regions where ``keep`` is True, relabelled 1..m."""
+        keep = np.asarray(keep, dtype=bool)
+        if keep.shape != (len(self),):
+            raise ValidationError("keep", describe(keep), f"a boolean array of shape ({len(self)},)")
+        lut = np.zeros(len(self) + 1, np.int32)
+        lut[1:][keep] = np.arange(1, int(keep.sum()) + 1, dtype=np.int32)
+        return Regions(lut[self.labels], self.boxes[keep].copy(), self.squares[keep].copy(),
+                       self.areas[keep].copy(), self.valid_depth[keep].copy(), self.preset)
+
+    def crops(self, image: NDArray[np.uint8], *, size: int | None = None) -> list[NDArray[np.uint8]]:
+        """The crop square of every region cut from ``image`` (padded at borders)."""
+        return [crop_square(image, sq, size=size) for sq in self.squares]
+
+
+def _label_boxes(lab: IntArray, n: int) -> IntArray:
+    """Bounding boxes (x, y, w, h) of labels 1..n (absent labels get zeros)."""
+    out = np.zeros((n, 4), np.int32)
+    for i, sl in enumerate(ndimage.find_objects(lab, max_label=n)):
+        if sl is not None:
+            ys, xs = sl
+            out[i] = (xs.start, ys.start, xs.stop - xs.start, ys.stop - ys.start)
+    return out

@@ -1,0 +1,1 @@
+"""Zenoh I/O, the frame wire format, the pipeline, tracking, sinks and the CLI."""

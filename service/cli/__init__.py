@@ -1,0 +1,72 @@
+"""The ``rgbd-detect`` command: one entry point, one module per group of subcommands.
+
+Each module in ``_COMMAND_MODULES`` exposes ``register(subparsers)``, which adds its
+subcommands and sets ``handler`` (a function of the parsed namespace returning an exit
+code).  Modules import heavy dependencies (torch, zenoh) inside their handlers only, so
+``rgbd-detect --help`` stays fast and the runtime never imports torch.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Sequence
+from importlib import metadata
+
+from segmentation.errors import RgbdDetectError
+
+__all__ = ["build_parser", "main"]
+
+_COMMAND_MODULES = (
+    "service.cli.segment_cmd",
+    "service.cli.demo_cmd",
+    "service.cli.training_cmds",
+)
+
+
+def version() -> str:
+    try:
+        return metadata.version("rgbd-detect")
+    except metadata.PackageNotFoundError:
+        return "0+unknown"
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="rgbd-detect",
+        description="Object detection for RGB-D cameras: depth-aware watershed segmentation, "
+        "a small ONNX CNN, 3D measurement, tracking, Zenoh service and spreadsheet logs.",
+    )
+    parser.add_argument("--version", action="version", version=f"rgbd-detect {version()}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name in _COMMAND_MODULES:
+        try:
+            module = importlib.import_module(name)
+        except ModuleNotFoundError as err:
+            if err.name != name:
+                raise
+            continue  # a command group not built yet
+        module.register(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    handler = getattr(args, "handler", None)
+    if handler is None:
+        parser.print_help()
+        return 2
+    try:
+        code = handler(args)
+    except RgbdDetectError as err:
+        print(f"rgbd-detect {args.command}: error: {err}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        return 130
+    return int(code or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""Dataset building from photos, augmentation, training and evaluation reports (uses torch)."""
