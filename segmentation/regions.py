@@ -30,8 +30,8 @@ def square_from_box(
     """
     b = np.asarray(boxes, dtype=np.int64).reshape(-1, 4)
     side = np.maximum(b[:, 2], b[:, 3])
-    x = b[:, 0] + (b[:, 2] - side) // 2 - margin
-    y = b[:, 1] + (b[:, 3] - side) // 2 - margin
+    x = b[:, 0] - (side - b[:, 2]) // 2 - margin
+    y = b[:, 1] - (side - b[:, 3]) // 2 - margin
     return np.stack([x, y, side + 2 * margin], axis=1).astype(np.int32)
 
 

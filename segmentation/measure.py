@@ -1,0 +1,154 @@
+"""3D measurement of regions from the depth image and intrinsics, vectorised over pixels.
+
+For each region: a depth statistic over its valid depth pixels (median by default), the
+3D point by pinhole deprojection of the region's mean valid pixel at that depth, the
+distance from the camera (Euclidean norm of that point, the original's definition), the
+z-depth, and the count and fraction of valid pixels.  No per-pixel Python loop: pixels
+are grouped by label with one sort.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from enum import Enum
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from segmentation.errors import ValidationError, describe
+from segmentation.frame import Frame
+from segmentation.regions import Regions
+
+__all__ = ["DepthStatistic", "MeasureSettings", "Measurements", "measure"]
+
+
+class DepthStatistic(str, Enum):
+    """How a region's depth pixels become one depth."""
+
+    MEDIAN = "median"  # robust to edge pixels and holes; the default
+    TRIMMED_MEAN = "trimmed_mean"  # mean of the central quantiles; smoother over time than median
+    MINIMUM = "minimum"  # nearest surface (a low percentile, not the raw minimum, to survive noise)
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class MeasureSettings:
+    """Settings of the measurement stage."""
+
+    statistic: DepthStatistic = DepthStatistic.MEDIAN
+    """Depth statistic; median is robust, trimmed mean smoother, minimum the nearest surface."""
+    min_depth_m: float = 0.3
+    """Depths below this are ignored; raise it to drop sensor near-range garbage."""
+    max_depth_m: float = 8.0
+    """Depths beyond this are ignored; lower it to drop far, noisy readings."""
+    trim_fraction: float = 0.2
+    """Trimmed mean drops this fraction at each end; more is more robust, less uses more data."""
+    minimum_percentile: float = 2.0
+    """The ``minimum`` statistic is this percentile; 0 is the raw minimum, noise-prone."""
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "statistic", DepthStatistic(self.statistic))
+        if not (math.isfinite(self.min_depth_m) and self.min_depth_m >= 0):
+            raise ValidationError("min_depth_m", self.min_depth_m, "a finite number >= 0")
+        if not (math.isfinite(self.max_depth_m) and self.max_depth_m > self.min_depth_m):
+            raise ValidationError("max_depth_m", self.max_depth_m, f"a finite number > min_depth_m "
+                                  f"({self.min_depth_m})")
+        if not 0.0 <= self.trim_fraction < 0.5:
+            raise ValidationError("trim_fraction", self.trim_fraction, "0 <= f < 0.5")
+        if not 0.0 <= self.minimum_percentile < 50.0:
+            raise ValidationError("minimum_percentile", self.minimum_percentile, "0 <= p < 50")
+
+
+def _ro(a: NDArray[Any]) -> NDArray[Any]:
+    v = a.view()
+    v.flags.writeable = False
+    return v
+
+
+@dataclass(frozen=True, slots=True)
+class Measurements:
+    """Per-region 3D measurements, n first.  NaN where a region has no valid depth.
+
+    depth_m: (n,) the depth statistic (z, metres); xyz_m: (n, 3) camera-frame point
+    (x right, y down, z forward); distance_m: (n,) ||xyz||; valid_count: (n,) valid depth
+    pixels used; valid_fraction: (n,) valid_count / area.
+    """
+
+    depth_m: NDArray[np.float64]
+    xyz_m: NDArray[np.float64]
+    distance_m: NDArray[np.float64]
+    valid_count: NDArray[np.int64]
+    valid_fraction: NDArray[np.float64]
+
+    def __post_init__(self) -> None:
+        n = len(self.depth_m)
+        for name, arr, shape in (("depth_m", self.depth_m, (n,)), ("xyz_m", self.xyz_m, (n, 3)),
+                                 ("distance_m", self.distance_m, (n,)),
+                                 ("valid_count", self.valid_count, (n,)),
+                                 ("valid_fraction", self.valid_fraction, (n,))):
+            if not isinstance(arr, np.ndarray) or arr.shape != shape:
+                raise ValidationError(name, describe(arr), f"an array of shape {shape}")
+            object.__setattr__(self, name, _ro(arr))
+
+    def __len__(self) -> int:
+        return len(self.depth_m)
+
+
+def _group_statistic(
+    sorted_depth: NDArray[np.float32], starts: NDArray[np.int64], counts: NDArray[np.int64],
+    s: MeasureSettings,
+) -> NDArray[np.float64]:
+    """The statistic of each group of a depth array sorted by (label, depth)."""
+    n = len(counts)
+    out = np.full(n, np.nan)
+    has = counts > 0
+    if not has.any():
+        return out
+    st, ct = starts[has], counts[has]
+    d = sorted_depth.astype(np.float64)
+    if s.statistic is DepthStatistic.MEDIAN:
+        lo = st + (ct - 1) // 2
+        hi = st + ct // 2
+        out[has] = 0.5 * (d[lo] + d[hi])
+    elif s.statistic is DepthStatistic.MINIMUM:
+        pos = st + np.floor((ct - 1) * s.minimum_percentile / 100.0).astype(np.int64)
+        out[has] = d[pos]
+    else:
+        cut = np.floor(ct * s.trim_fraction).astype(np.int64)
+        keep = ct - 2 * cut
+        csum = np.concatenate([[0.0], np.cumsum(d)])
+        a, b = st + cut, st + cut + keep
+        out[has] = (csum[b] - csum[a]) / keep
+    return out
+
+
+def measure(frame: Frame, regions: Regions, *, settings: MeasureSettings | None = None) -> Measurements:
+    """Measure every region of ``regions`` in ``frame`` (see the module docstring)."""
+    s = settings or MeasureSettings()
+    if regions.shape != frame.shape:
+        raise ValidationError("regions", f"label image of shape {regions.shape}",
+                              f"the frame's shape {frame.shape}")
+    n = len(regions)
+    labels = regions.labels.ravel()
+    depth = frame.depth.ravel()
+    with np.errstate(invalid="ignore"):
+        ok = (labels > 0) & (depth >= s.min_depth_m) & (depth <= s.max_depth_m)
+    idx = np.flatnonzero(ok)
+    lab = labels[idx].astype(np.int64) - 1
+    dep = depth[idx]
+    counts = np.bincount(lab, minlength=n)[:n].astype(np.int64)
+    order = np.lexsort((dep, lab))
+    starts = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64) if n else counts
+    z = _group_statistic(dep[order], starts, counts, s)
+    width = frame.shape[1]
+    us = (idx % width).astype(np.float64)
+    vs = (idx // width).astype(np.float64)
+    safe = np.maximum(counts, 1)
+    u_mean = np.bincount(lab, weights=us, minlength=n)[:n] / safe
+    v_mean = np.bincount(lab, weights=vs, minlength=n)[:n] / safe
+    xyz = frame.intrinsics.deproject(u_mean, v_mean, z)
+    xyz[counts == 0] = np.nan
+    dist = np.linalg.norm(xyz, axis=1)
+    frac = counts / np.maximum(regions.areas, 1)
+    return Measurements(z, xyz.reshape(n, 3), dist, counts, frac.astype(np.float64))

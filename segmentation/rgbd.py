@@ -1,0 +1,329 @@
+"""The ``rgbd`` preset: marker-based watershed helped by depth.
+
+1. Valid depth inside the configured range; the dominant support plane (reused from the
+   previous frame while it fits).
+2. Foreground = valid points above the plane by more than the noise-scaled tolerance (and
+   below a maximum object height).  With no plane in view, foreground = valid points in
+   range, split by depth discontinuities, minus the large background surfaces.
+3. Depth discontinuities cut the foreground, so touching objects at different depths part.
+4. Object markers = cores of distance-transform peaks per foreground component (so two
+   touching objects at one depth part at their neck), plus color markers where depth is
+   missing and the color differs from the support surface (black or shiny objects).
+5. Sure background = plane inliers and out-of-range points away from the foreground;
+   everything else is unknown and ``cv2.watershed`` decides it on the color image.
+6. Regions filtered by area (scaled with image size) and valid-depth fraction.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from segmentation.errors import ValidationError
+from segmentation.frame import Frame, Intrinsics
+from segmentation.plane import Plane, PlaneSettings, find_plane, height_map, plane_tolerance
+from segmentation.regions import Regions
+from segmentation.seed import ORIGINAL_MARGIN_FRACTION
+
+__all__ = ["RgbdResult", "RgbdSettings", "segment_rgbd"]
+
+_K3 = np.ones((3, 3), np.uint8)
+_COLOR_SAMPLES = 4000  # support pixels sampled for its color model
+_MAD_TO_SIGMA = 1.4826  # median absolute deviation to standard deviation (normal data)
+_RING = 4  # pixels of the ring examined around a color-cue blob
+_COLOR_FLOOR = 2.0  # Lab units added to the spread so a flat-colored table is not oversensitive
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class RgbdSettings:
+    """Settings of the ``rgbd`` preset (defaults suit Kinect-class sensors at 0.4-5 m)."""
+
+    min_depth_m: float = 0.4
+    """Nearer readings are ignored; sensors return garbage below their near range."""
+    max_depth_m: float = 5.0
+    """Farther readings are ignored; noise grows with the square of depth."""
+    min_height_m: float = 0.006
+    """Foreground starts this high above the plane (plus noise); lower finds flat objects and
+    more noise."""
+    max_height_m: float = 0.6
+    """Points higher above the plane are background (walls, people); raise for tall objects."""
+    edge_jump_m: float = 0.025
+    """A depth step larger than this (plus noise) between neighbours separates surfaces."""
+    core_fraction: float = 0.45
+    """Markers are the parts of a foreground blob deeper than this fraction of its peak
+    distance-to-edge; higher splits touching objects more eagerly and over-splits elongated ones."""
+    color_distance: float = 4.0
+    """Missing-depth pixels this many robust deviations from the support color are object
+    cues; lower catches faint objects and more shadows."""
+    cue_ring_support: float = 0.5
+    """A color-cue blob must be ringed by support or foreground this much (it lies on the table);
+    lower accepts blobs at the edge of the view, and far background."""
+    min_area_fraction: float = 3e-4
+    """Regions smaller than this fraction of the image are dropped (noise vs small objects)."""
+    max_area_fraction: float = 0.25
+    """Regions larger than this fraction are background surfaces, not objects."""
+    min_valid_fraction: float = 0.1
+    """Regions with less valid depth than this cannot be measured and are dropped."""
+    margin_fraction: float = ORIGINAL_MARGIN_FRACTION
+    """Crop-square margin as a fraction of image width (the original's 75 px at 1920)."""
+    work_width: int = 640
+    depth_step: int = 2
+    """Depth analysis (plane, foreground, markers) uses every n-th pixel; the watershed refines
+    boundaries at full working resolution. 1 is exact and slower."""
+    max_base_height_m: float = 0.08
+    """Objects must reach down to this height above the plane somewhere (they stand on it);
+    raise it to keep stacked or overhanging objects, lower it to reject more background."""
+    base_fraction: float = 0.02
+    """Fraction of a region's measured pixels that must lie below ``max_base_height_m``."""
+    unknown_band_px: int = 3
+    """Width (depth-analysis pixels) of the band around the depth foreground that the color
+    watershed decides; wider recovers more of an object's low edge, and leaks more on texture."""
+    above_fraction: float = 0.3
+    """Fraction of a region's measured pixels that must stand above the plane; higher rejects
+    more table-coloured spill, lower keeps objects whose depth is mostly missing."""
+    """Frames wider than this are segmented downscaled to it; smaller is faster, coarser."""
+    support_min_up: float = 0.25
+    """A plane whose normal points up the image (-y) at least this much is a support (table,
+    floor) that objects stand on; a steeper one is a backdrop (wall) that they stand before.
+    Assumes the camera is not rolled more than about 75 degrees."""
+    plane: PlaneSettings = field(default_factory=PlaneSettings)
+    """The support-plane search."""
+
+    def __post_init__(self) -> None:
+        if not 0 <= self.min_depth_m < self.max_depth_m:
+            raise ValidationError("min_depth_m/max_depth_m", (self.min_depth_m, self.max_depth_m),
+                                  "0 <= min_depth_m < max_depth_m")
+        if not 0 < self.min_height_m < self.max_height_m:
+            raise ValidationError("min_height_m/max_height_m", (self.min_height_m, self.max_height_m),
+                                  "0 < min_height_m < max_height_m")
+        if not 0 < self.core_fraction < 1:
+            raise ValidationError("core_fraction", self.core_fraction, "0 < f < 1")
+        if not 0 <= self.min_area_fraction < self.max_area_fraction <= 1:
+            raise ValidationError("min_area_fraction/max_area_fraction",
+                                  (self.min_area_fraction, self.max_area_fraction),
+                                  "0 <= min < max <= 1")
+        if not 0 <= self.min_valid_fraction <= 1:
+            raise ValidationError("min_valid_fraction", self.min_valid_fraction, "0 <= f <= 1")
+        if self.edge_jump_m <= 0 or self.color_distance <= 0:
+            raise ValidationError("edge_jump_m/color_distance", (self.edge_jump_m, self.color_distance),
+                                  "both > 0")
+        if self.depth_step not in (1, 2, 3, 4):
+            raise ValidationError("depth_step", self.depth_step, "1, 2, 3 or 4")
+        if self.work_width < 64:
+            raise ValidationError("work_width", self.work_width, "an integer >= 64")
+
+
+@dataclass(frozen=True, slots=True)
+class RgbdResult:
+    """The regions and the support plane used (None when no plane was in view)."""
+
+    regions: Regions
+    plane: Plane | None
+
+
+def _depth_edges(z: NDArray[np.float32], valid: NDArray[np.bool_], s: RgbdSettings) -> NDArray[np.bool_]:
+    """Pixels next to a depth step larger than the noise-scaled jump (valid neighbours only)."""
+    lo = np.where(valid, z, np.float32(np.inf)).astype(np.float32)
+    hi = np.where(valid, z, np.float32(0)).astype(np.float32)
+    zmin = cv2.erode(lo, _K3)
+    zmax = cv2.dilate(hi, _K3)
+    jump = np.float32(s.edge_jump_m) + np.float32(s.plane.noise_k) * zmax * zmax
+    with np.errstate(invalid="ignore"):
+        return np.asarray(valid & np.isfinite(zmin) & ((zmax - zmin) > jump))
+
+
+def _color_outliers(lab: NDArray[np.uint8], support: NDArray[np.bool_], candidates: NDArray[np.bool_],
+                    s: RgbdSettings) -> NDArray[np.bool_]:
+    """Candidate pixels whose Lab color is far (robustly) from the support surface's color."""
+    if support.sum() < 50 or not candidates.any():
+        return np.zeros(candidates.shape, bool)
+    step = max(1, int(np.count_nonzero(support)) // _COLOR_SAMPLES)
+    sample = lab[support][::step].astype(np.float32)
+    med = np.median(sample, axis=0)
+    mad = np.median(np.abs(sample - med), axis=0) * np.float32(_MAD_TO_SIGMA) + np.float32(_COLOR_FLOOR)
+    ys, xs = np.nonzero(candidates)
+    dist = (np.abs(lab[ys, xs].astype(np.float32) - med) / mad).max(axis=1)
+    out = np.zeros(candidates.shape, bool)
+    far = dist > s.color_distance
+    out[ys[far], xs[far]] = True
+    return out
+
+
+def _markers_from_foreground(fg: NDArray[np.uint8], s: RgbdSettings, min_area: int) -> tuple[NDArray[np.int32], int]:
+    """Object markers 1..k: per-component distance-transform cores."""
+    n, comp = cv2.connectedComponents(fg, connectivity=4)
+    if n <= 1:
+        return np.zeros(fg.shape, np.int32), 0
+    dist = cv2.distanceTransform(fg, cv2.DIST_L2, 5)
+    on = fg > 0
+    comp_on = comp[on]
+    peak = np.zeros(n, np.float32)
+    np.maximum.at(peak, comp_on, dist[on])
+    area = np.bincount(comp_on, minlength=n)
+    peak[area < min_area] = np.inf  # too small to seed an object
+    peak[0] = np.inf
+    core = (dist >= np.float32(s.core_fraction) * peak[comp]) & (dist >= 1.0)
+    k, markers = cv2.connectedComponents(core.astype(np.uint8), connectivity=8)
+    return markers.astype(np.int32), k - 1
+
+
+def _fallback_foreground(valid: NDArray[np.bool_], edges: NDArray[np.bool_],
+                         s: RgbdSettings) -> NDArray[np.bool_]:
+    """No plane: components of valid depth separated by depth steps, minus big surfaces."""
+    body = (valid & ~edges).astype(np.uint8)
+    n, comp, stats, _ = cv2.connectedComponentsWithStats(body, connectivity=4)
+    h, w = valid.shape
+    area = stats[:, cv2.CC_STAT_AREA].astype(np.float64)
+    keep = area <= s.max_area_fraction * h * w
+    keep[0] = False
+    return np.asarray(keep[comp] & (body > 0))
+
+
+def _working(frame: Frame, s: RgbdSettings) -> tuple[NDArray[np.uint8], NDArray[np.float32], Intrinsics]:
+    """Color, depth and intrinsics at the watershed resolution (at most ``work_width`` wide)."""
+    bgr = np.ascontiguousarray(frame.bgr())
+    depth = np.asarray(frame.depth)
+    h, w = frame.shape
+    if w <= s.work_width:
+        return bgr, depth, frame.intrinsics
+    ww = s.work_width
+    wh = max(1, round(h * ww / w))
+    small_bgr = cv2.resize(bgr, (ww, wh), interpolation=cv2.INTER_AREA)
+    small_depth = cv2.resize(depth, (ww, wh), interpolation=cv2.INTER_NEAREST)
+    return small_bgr, small_depth, frame.intrinsics.scaled(ww, wh)
+
+
+def _subsample(z: NDArray[np.float32], intr: Intrinsics, step: int) -> tuple[NDArray[np.float32], Intrinsics]:
+    """Every ``step``-th pixel of ``z`` and the matching intrinsics (pixel centres kept exact)."""
+    if step == 1:
+        return z, intr
+    zs = np.ascontiguousarray(z[::step, ::step])
+    h, w = zs.shape
+    return zs, Intrinsics(intr.fx / step, intr.fy / step, intr.cx / step, intr.cy / step, w, h)
+
+
+def _up(mask: NDArray[np.uint8], shape: tuple[int, int]) -> NDArray[np.uint8]:
+    if mask.shape == shape:
+        return mask
+    return np.asarray(cv2.resize(mask, (shape[1], shape[0]), interpolation=cv2.INTER_NEAREST))
+
+
+def _label_lut(n: int, keep: NDArray[np.bool_]) -> NDArray[np.int32]:
+    lut = np.zeros(n, np.int32)
+    lut[keep] = np.arange(1, int(keep.sum()) + 1, dtype=np.int32)
+    return lut
+
+
+def _color_markers(lab: NDArray[np.uint8], support: NDArray[np.bool_], holes: NDArray[np.bool_],
+                   fg: NDArray[np.uint8], s: RgbdSettings, min_area: int,
+                   ) -> tuple[NDArray[np.int32], int, NDArray[np.bool_]]:
+    """Markers where depth is missing and the color is not the support's (black, shiny objects)."""
+    cue = _color_outliers(lab, support, holes, s)
+    if not cue.any():
+        return np.zeros(cue.shape, np.int32), 0, cue
+    cue_u8 = cv2.morphologyEx(cue.astype(np.uint8), cv2.MORPH_OPEN, _K3)
+    cue_u8[cv2.dilate(fg, _K3, iterations=2) > 0] = 0  # beside depth foreground: not a new object
+    nc, cmarks, stats, _ = cv2.connectedComponentsWithStats(cv2.erode(cue_u8, _K3), connectivity=8)
+    big = stats[:, cv2.CC_STAT_AREA] >= max(1, min_area // 2)
+    big[0] = False
+    on_support = support | (fg > 0)
+    h, w = cue.shape
+    for i in np.flatnonzero(big):  # one pass per candidate blob, not per pixel
+        x, y, bw, bh = (int(v) for v in stats[i, :4])
+        x0, y0 = max(x - _RING, 0), max(y - _RING, 0)
+        x1, y1 = min(x + bw + _RING, w), min(y + bh + _RING, h)
+        blob = (cmarks[y0:y1, x0:x1] == i).astype(np.uint8)
+        ring = (cv2.dilate(blob, _K3, iterations=_RING) > 0) & (blob == 0) & ~cue[y0:y1, x0:x1]
+        if ring.sum() == 0 or on_support[y0:y1, x0:x1][ring].mean() < s.cue_ring_support:
+            big[i] = False
+    return _label_lut(nc, big)[cmarks], int(big.sum()), cue
+
+
+def segment_rgbd(frame: Frame, *, settings: RgbdSettings | None = None,
+                 prior: Plane | None = None) -> RgbdResult:
+    """Segment ``frame`` with the ``rgbd`` preset; ``prior`` is the previous frame's plane.
+
+    Depth analysis (plane, foreground, markers) runs on every ``depth_step``-th pixel;
+    the watershed runs on the color image at up to ``work_width``.
+    """
+    s = settings or RgbdSettings()
+    bgr, z_work, intr_work = _working(frame, s)
+    z, intr = _subsample(z_work, intr_work, s.depth_step)
+    h, w = z.shape
+    with np.errstate(invalid="ignore"):
+        valid = (z >= s.min_depth_m) & (z <= s.max_depth_m)
+    plane = find_plane(z, intr, valid, settings=s.plane, prior=prior)
+    edges = _depth_edges(z, valid, s)
+    min_area = max(1, round(s.min_area_fraction * h * w))
+    height: NDArray[np.float32] | None = None
+    if plane is not None:
+        height = height_map(z, intr, plane)
+        tol = plane_tolerance(z, s.plane)
+        is_support = -plane.normal[1] >= s.support_min_up
+        top = np.float32(s.max_height_m if is_support else np.inf)
+        with np.errstate(invalid="ignore"):
+            support = valid & (np.abs(height) < tol)
+            above = valid & (height > np.float32(s.min_height_m) + tol) & (height < top)
+            background = support | (valid & ((height < -tol) | (height >= top)))
+        if not is_support:
+            height = None  # a backdrop (wall): objects need not stand on it
+    else:
+        above = _fallback_foreground(valid, edges, s)
+        support = valid & ~above
+        background = support.copy()
+    fg = cv2.morphologyEx((above & ~edges).astype(np.uint8), cv2.MORPH_OPEN, _K3)
+    markers, k = _markers_from_foreground(fg, s, min_area)
+    small_bgr = bgr if s.depth_step == 1 else cv2.resize(bgr, (w, h), interpolation=cv2.INTER_AREA)
+    holes = ~valid
+    cmarks, kc, cue = _color_markers(cv2.cvtColor(small_bgr, cv2.COLOR_BGR2Lab), support, holes,
+                                     fg, s, min_area)
+    if kc:
+        markers = np.where(cmarks > 0, cmarks + k, markers)
+        k += kc
+    if k == 0:
+        return RgbdResult(Regions.empty(frame.shape, "rgbd"), plane)
+    near_fg = cv2.dilate((fg | (markers > 0)).astype(np.uint8), _K3,
+                         iterations=s.unknown_band_px) > 0
+    out_of_range = np.isfinite(z) & ~valid
+    sure_bg = (background | out_of_range | (holes & ~cue)) & ~near_fg & ~cue
+    seeds = np.where(markers > 0, markers + 1, sure_bg.astype(np.int32)).astype(np.int32)
+    if seeds.shape != bgr.shape[:2]:
+        seeds = np.asarray(cv2.resize(seeds, (bgr.shape[1], bgr.shape[0]),
+                                      interpolation=cv2.INTER_NEAREST), np.int32)
+    ws = cv2.watershed(bgr, seeds)
+    labels = np.where(ws > 1, ws - 1, 0).astype(np.int32)
+    keep_lut = _supported(labels, k, height, s)
+    labels = keep_lut[labels]
+    if labels.shape != frame.shape:
+        labels = cv2.resize(labels, (frame.shape[1], frame.shape[0]), interpolation=cv2.INTER_NEAREST)
+    full_h, full_w = frame.shape
+    regions = Regions.from_labels(labels, valid=frame.valid_depth(),
+                                  margin=round(s.margin_fraction * full_w), preset="rgbd")
+    total = float(full_h * full_w)
+    keep = ((regions.areas >= s.min_area_fraction * total)
+            & (regions.areas <= s.max_area_fraction * total)
+            & (regions.valid_depth >= s.min_valid_fraction))
+    return RgbdResult(regions.select(keep), plane)
+
+
+def _supported(labels: NDArray[np.int32], k: int, height: NDArray[np.float32] | None,
+               s: RgbdSettings) -> NDArray[np.int32]:
+    """Relabel LUT keeping regions that stand on the support plane (all of them without a plane)."""
+    if height is None:
+        return np.arange(k + 1, dtype=np.int32)
+    lab_small = labels[:: s.depth_step, :: s.depth_step][: height.shape[0], : height.shape[1]]
+    hh = height[: lab_small.shape[0], : lab_small.shape[1]]
+    with np.errstate(invalid="ignore"):
+        measured = np.isfinite(hh) & (lab_small > 0)
+        low = measured & (hh < s.max_base_height_m)
+        high = measured & (hh > s.min_height_m)
+    n_meas = np.bincount(lab_small[measured], minlength=k + 1)
+    n_low = np.bincount(lab_small[low], minlength=k + 1)
+    n_high = np.bincount(lab_small[high], minlength=k + 1)
+    keep = (n_meas == 0) | ((n_low >= np.maximum(1, s.base_fraction * n_meas))
+                            & (n_high >= s.above_fraction * n_meas))
+    keep[0] = False
+    return _label_lut(k + 1, keep)

@@ -1,0 +1,90 @@
+"""One entry point for both presets, and a stateful segmenter for video.
+
+``segment(frame)`` is stateless.  ``Segmenter`` keeps the support plane of the previous
+frame of each source so a video pays for the plane search only when the view changes.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from enum import Enum
+
+from segmentation.errors import ValidationError
+from segmentation.frame import Frame
+from segmentation.plane import Plane
+from segmentation.regions import Regions
+from segmentation.rgbd import RgbdSettings, segment_rgbd
+from segmentation.seed import SeedSettings, seed_watershed
+
+__all__ = ["Preset", "SegmentSettings", "Segmenter", "segment"]
+
+
+class Preset(str, Enum):
+    """Segmentation presets."""
+
+    RGBD = "rgbd"  # depth-aware watershed (the default)
+    SEED = "seed"  # the original color-only pipeline, for reproducing old runs
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class SegmentSettings:
+    """Which preset to run and the settings of each."""
+
+    preset: Preset = Preset.RGBD
+    """``rgbd`` works on cluttered tables; ``seed`` reproduces the original pipeline."""
+    rgbd: RgbdSettings = field(default_factory=RgbdSettings)
+    seed: SeedSettings = field(default_factory=SeedSettings)
+
+    def __post_init__(self) -> None:
+        try:
+            object.__setattr__(self, "preset", Preset(self.preset))
+        except ValueError as err:
+            raise ValidationError("preset", repr(self.preset),
+                                  "one of " + ", ".join(p.value for p in Preset)) from err
+
+
+def segment(frame: Frame, *, preset: Preset | str | None = None,
+            settings: SegmentSettings | None = None, prior: Plane | None = None) -> Regions:
+    """Segment ``frame`` into object regions with ``preset`` (default: the settings' preset)."""
+    s = settings or SegmentSettings()
+    try:
+        p = Preset(preset) if preset is not None else s.preset
+    except ValueError as err:
+        raise ValidationError("preset", repr(preset),
+                              "one of " + ", ".join(x.value for x in Preset)) from err
+    if p is Preset.SEED:
+        return seed_watershed(frame.bgr(), settings=s.seed, valid_depth=frame.valid_depth())
+    return segment_rgbd(frame, settings=s.rgbd, prior=prior).regions
+
+
+class Segmenter:
+    """Segments frames of many sources, reusing each source's support plane between frames."""
+
+    def __init__(self, settings: SegmentSettings | None = None) -> None:
+        self.settings = settings or SegmentSettings()
+        self._planes: dict[str, Plane | None] = {}
+        self.plane_searches = 0
+        self.plane_reuses = 0
+
+    def plane(self, source: str) -> Plane | None:
+        """The last support plane seen for ``source``."""
+        return self._planes.get(source)
+
+    def reset(self, source: str | None = None) -> None:
+        """Forget the plane of ``source`` (or of every source)."""
+        if source is None:
+            self._planes.clear()
+        else:
+            self._planes.pop(source, None)
+
+    def __call__(self, frame: Frame) -> Regions:
+        s = self.settings
+        if s.preset is Preset.SEED:
+            return segment(frame, settings=s)
+        result = segment_rgbd(frame, settings=s.rgbd, prior=self._planes.get(frame.source))
+        if result.plane is not None and result.plane.reused:
+            self.plane_reuses += 1
+        else:
+            self.plane_searches += 1
+        self._planes[frame.source] = result.plane
+        return result.regions

@@ -1,0 +1,54 @@
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from segmentation.errors import ValidationError
+from segmentation.regions import Regions, crop_square, square_from_box
+
+
+def test_square_from_box_larger_side_and_margin() -> None:
+    sq = square_from_box(np.array([[10, 20, 30, 10], [0, 0, 5, 9]]), margin=4)
+    assert sq.tolist() == [[6, 6, 38], [-6, -4, 17]]
+
+
+def test_crop_square_pads_outside_the_image() -> None:
+    img = np.full((20, 30, 3), 200, np.uint8)
+    crop = crop_square(img, (-5, -5, 10))
+    assert crop.shape == (10, 10, 3)
+    assert crop[0, 0].tolist() == [0, 0, 0] and crop[9, 9].tolist() == [200, 200, 200]
+    assert crop_square(img, (0, 0, 20), size=8).shape == (8, 8, 3)
+    with pytest.raises(ValidationError, match="overlapping the 30x20 image"):
+        crop_square(img, (100, 100, 5))
+
+
+def test_from_labels_columns() -> None:
+    lab = np.zeros((10, 12), np.int32)
+    lab[1:4, 2:6] = 1
+    lab[5:10, 8:10] = 2
+    valid = np.ones((10, 12), bool)
+    valid[1, 2:6] = False
+    r = Regions.from_labels(lab, valid=valid, margin=1, preset="t")
+    assert len(r) == 2
+    assert r.boxes.tolist() == [[2, 1, 4, 3], [8, 5, 2, 5]]
+    assert r.areas.tolist() == [12, 10]
+    np.testing.assert_allclose(r.valid_depth, [8 / 12, 1.0])
+    assert r.squares.tolist() == [[1, 0, 6], [6, 4, 7]]
+    assert r.mask(1).sum() == 10
+    sel = r.select(np.array([False, True]))
+    assert len(sel) == 1 and int(sel.labels.max()) == 1 and sel.areas.tolist() == [10]
+    with pytest.raises(ValidationError, match="keep"):
+        r.select(np.array([True]))
+
+
+def test_regions_validation_and_read_only() -> None:
+    r = Regions.empty((4, 4))
+    assert len(r) == 0
+    with pytest.raises(ValidationError, match=r"boxes: got array of shape \(1, 3\)"):
+        Regions(np.zeros((4, 4), np.int32), np.zeros((1, 3), np.int32), np.zeros((1, 3), np.int32),
+                np.zeros(1, np.int64), np.zeros(1, np.float32))
+    with pytest.raises(ValidationError, match="labels"):
+        Regions(np.zeros((4, 4), np.int64), *[np.zeros((0, k), np.int32) for k in (4, 3)],
+                np.zeros(0, np.int64), np.zeros(0, np.float32))
+    with pytest.raises(ValueError, match="read-only"):
+        r.labels[0, 0] = 1
