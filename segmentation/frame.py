@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from enum import Enum
+from enum import StrEnum
 from typing import Any
 
 import numpy as np
@@ -30,14 +30,14 @@ ColorImage = NDArray[np.uint8]
 DepthImage = NDArray[np.float32]
 
 
-class ChannelOrder(str, Enum):
+class ChannelOrder(StrEnum):
     """Channel order of a color image."""
 
     BGR = "bgr"
     RGB = "rgb"
 
 
-class DepthUnit(str, Enum):
+class DepthUnit(StrEnum):
     """How raw depth values map to metres."""
 
     M = "m"  # float metres
@@ -198,7 +198,9 @@ def depth_to_metres(raw: NDArray[Any], unit: DepthUnit | str | float) -> DepthIm
     arr = np.asarray(raw)
     if arr.ndim != 2:
         raise ValidationError("depth", describe(arr), "a 2-D (H, W) image")
-    if isinstance(unit, (int, float)) and not isinstance(unit, bool):
+    if isinstance(unit, bool) or not isinstance(unit, (int, float, str)):
+        raise ValidationError("depth_unit", repr(unit), "a DepthUnit name or metres per raw unit")
+    if isinstance(unit, (int, float)):
         scale = _finite_positive("depth_scale", unit)
     else:
         try:

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from enum import Enum
+from enum import StrEnum
 from typing import Any
 
 import numpy as np
@@ -24,7 +24,7 @@ from segmentation.regions import Regions
 __all__ = ["DepthStatistic", "MeasureSettings", "Measurements", "measure"]
 
 
-class DepthStatistic(str, Enum):
+class DepthStatistic(StrEnum):
     """How a region's depth pixels become one depth."""
 
     MEDIAN = "median"  # robust to edge pixels and holes; the default

@@ -66,7 +66,8 @@ class Plane:
 
     def signed_distance(self, points: NDArray[np.floating[Any]]) -> NDArray[np.float64]:
         """Height of camera-frame points (n, 3) above the plane (positive on the camera side)."""
-        return np.asarray(points, np.float64) @ np.asarray(self.normal) + self.offset
+        return np.asarray(np.asarray(points, np.float64) @ np.asarray(self.normal) + self.offset,
+                          np.float64)
 
 
 def plane_tolerance(z: NDArray[np.floating[Any]], s: PlaneSettings) -> NDArray[np.float32]:
@@ -81,7 +82,8 @@ def _grid_points(depth: NDArray[np.float32], intr: Intrinsics, step: int,
     z = depth[off::step, off::step]
     ok = valid[off::step, off::step]
     vs, us = np.nonzero(ok)
-    return intr.deproject(us * step + off, vs * step + off, z[vs, us])
+    return intr.deproject((us * step + off).astype(np.float64), (vs * step + off).astype(np.float64),
+                          z[vs, us])
 
 
 def _fit_lsq(points: NDArray[np.float64]) -> tuple[NDArray[np.float64], float]:

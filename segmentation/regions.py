@@ -50,11 +50,11 @@ def crop_square(image: NDArray[np.uint8], square: NDArray[np.integer[Any]] | tup
         raise ValidationError("square", (x, y, side), f"a square overlapping the {w}x{h} image")
     crop = image[y0:y1, x0:x1]
     if (x0, y0, x1, y1) != (x, y, x + side, y + side):
-        crop = cv2.copyMakeBorder(crop, y0 - y, y + side - y1, x0 - x, x + side - x1,
-                                  cv2.BORDER_CONSTANT, value=(pad_value,) * 3)
+        crop = np.asarray(cv2.copyMakeBorder(crop, y0 - y, y + side - y1, x0 - x, x + side - x1,
+                                             cv2.BORDER_CONSTANT, value=(pad_value,) * 3), np.uint8)
     if size is not None and size != side:
         interp = cv2.INTER_AREA if size < side else cv2.INTER_LINEAR
-        crop = cv2.resize(crop, (size, size), interpolation=interp)
+        crop = np.asarray(cv2.resize(crop, (size, size), interpolation=interp), np.uint8)
     return np.ascontiguousarray(crop)
 
 

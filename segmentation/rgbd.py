@@ -152,14 +152,16 @@ def _color_outliers(lab: NDArray[np.uint8], support: NDArray[np.bool_], candidat
     return out
 
 
-def _markers_from_foreground(fg: NDArray[np.uint8], s: RgbdSettings, min_area: int) -> tuple[NDArray[np.int32], int]:
+def _markers_from_foreground(
+    fg: NDArray[np.uint8], s: RgbdSettings, min_area: int
+) -> tuple[NDArray[np.int32], int]:
     """Object markers 1..k: per-component distance-transform cores."""
     n, comp = cv2.connectedComponents(fg, connectivity=4)
     if n <= 1:
         return np.zeros(fg.shape, np.int32), 0
-    dist = cv2.distanceTransform(fg, cv2.DIST_L2, 5)
+    dist = np.asarray(cv2.distanceTransform(fg, cv2.DIST_L2, 5), np.float32)
     on = fg > 0
-    comp_on = comp[on]
+    comp_on = np.asarray(comp, np.intp)[on]
     peak = np.zeros(n, np.float32)
     np.maximum.at(peak, comp_on, dist[on])
     area = np.bincount(comp_on, minlength=n)
@@ -174,7 +176,7 @@ def _fallback_foreground(valid: NDArray[np.bool_], edges: NDArray[np.bool_],
                          s: RgbdSettings) -> NDArray[np.bool_]:
     """No plane: components of valid depth separated by depth steps, minus big surfaces."""
     body = (valid & ~edges).astype(np.uint8)
-    n, comp, stats, _ = cv2.connectedComponentsWithStats(body, connectivity=4)
+    _, comp, stats, _ = cv2.connectedComponentsWithStats(body, connectivity=4)
     h, w = valid.shape
     area = stats[:, cv2.CC_STAT_AREA].astype(np.float64)
     keep = area <= s.max_area_fraction * h * w
@@ -191,8 +193,8 @@ def _working(frame: Frame, s: RgbdSettings) -> tuple[NDArray[np.uint8], NDArray[
         return bgr, depth, frame.intrinsics
     ww = s.work_width
     wh = max(1, round(h * ww / w))
-    small_bgr = cv2.resize(bgr, (ww, wh), interpolation=cv2.INTER_AREA)
-    small_depth = cv2.resize(depth, (ww, wh), interpolation=cv2.INTER_NEAREST)
+    small_bgr = np.asarray(cv2.resize(bgr, (ww, wh), interpolation=cv2.INTER_AREA), np.uint8)
+    small_depth = np.asarray(cv2.resize(depth, (ww, wh), interpolation=cv2.INTER_NEAREST), np.float32)
     return small_bgr, small_depth, frame.intrinsics.scaled(ww, wh)
 
 
@@ -274,12 +276,13 @@ def segment_rgbd(frame: Frame, *, settings: RgbdSettings | None = None,
         above = _fallback_foreground(valid, edges, s)
         support = valid & ~above
         background = support.copy()
-    fg = cv2.morphologyEx((above & ~edges).astype(np.uint8), cv2.MORPH_OPEN, _K3)
+    fg = np.asarray(cv2.morphologyEx((above & ~edges).astype(np.uint8), cv2.MORPH_OPEN, _K3), np.uint8)
     markers, k = _markers_from_foreground(fg, s, min_area)
-    small_bgr = bgr if s.depth_step == 1 else cv2.resize(bgr, (w, h), interpolation=cv2.INTER_AREA)
+    small_bgr = bgr if s.depth_step == 1 else np.asarray(
+        cv2.resize(bgr, (w, h), interpolation=cv2.INTER_AREA), np.uint8)
     holes = ~valid
-    cmarks, kc, cue = _color_markers(cv2.cvtColor(small_bgr, cv2.COLOR_BGR2Lab), support, holes,
-                                     fg, s, min_area)
+    lab = np.asarray(cv2.cvtColor(small_bgr, cv2.COLOR_BGR2Lab), np.uint8)
+    cmarks, kc, cue = _color_markers(lab, support, holes, fg, s, min_area)
     if kc:
         markers = np.where(cmarks > 0, cmarks + k, markers)
         k += kc
@@ -293,12 +296,13 @@ def segment_rgbd(frame: Frame, *, settings: RgbdSettings | None = None,
     if seeds.shape != bgr.shape[:2]:
         seeds = np.asarray(cv2.resize(seeds, (bgr.shape[1], bgr.shape[0]),
                                       interpolation=cv2.INTER_NEAREST), np.int32)
-    ws = cv2.watershed(bgr, seeds)
+    ws = np.asarray(cv2.watershed(bgr, seeds), np.int32)
     labels = np.where(ws > 1, ws - 1, 0).astype(np.int32)
     keep_lut = _supported(labels, k, height, s)
     labels = keep_lut[labels]
     if labels.shape != frame.shape:
-        labels = cv2.resize(labels, (frame.shape[1], frame.shape[0]), interpolation=cv2.INTER_NEAREST)
+        labels = np.asarray(cv2.resize(labels, (frame.shape[1], frame.shape[0]),
+                                       interpolation=cv2.INTER_NEAREST), np.int32)
     full_h, full_w = frame.shape
     regions = Regions.from_labels(labels, valid=frame.valid_depth(),
                                   margin=round(s.margin_fraction * full_w), preset="rgbd")

@@ -7,7 +7,7 @@ frame of each source so a video pays for the plane search only when the view cha
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from enum import Enum
+from enum import StrEnum
 
 from segmentation.errors import ValidationError
 from segmentation.frame import Frame
@@ -19,7 +19,7 @@ from segmentation.seed import SeedSettings, seed_watershed
 __all__ = ["Preset", "SegmentSettings", "Segmenter", "segment"]
 
 
-class Preset(str, Enum):
+class Preset(StrEnum):
     """Segmentation presets."""
 
     RGBD = "rgbd"  # depth-aware watershed (the default)

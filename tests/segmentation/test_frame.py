@@ -43,7 +43,8 @@ def test_errors_share_one_root() -> None:
 @pytest.mark.parametrize(
     ("kw", "pattern"),
     [
-        ({"color": np.zeros((480, 640), np.uint8)}, r"color: got array of shape \(480, 640\).*\(H, W, 3\) uint8"),
+        ({"color": np.zeros((480, 640), np.uint8)},
+         r"color: got array of shape \(480, 640\).*\(H, W, 3\) uint8"),
         ({"color": np.zeros((480, 640, 3), np.float32)}, r"color: .*dtype float32"),
         ({"depth": np.ones((480, 641), np.float32)}, r"depth: got shape \(480, 641\).*\(480, 640\)"),
         ({"depth": np.ones((480, 640), np.uint16)}, r"depth: .*uint16.*float32 metres"),

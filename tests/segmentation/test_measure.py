@@ -73,7 +73,8 @@ def test_statistics_differ_as_documented() -> None:
     frame = Frame(np.zeros((4, 10, 3), np.uint8), depth, intr)
     regions = Regions.from_labels(labels, valid=frame.valid_depth(), margin=0, preset="t")
     def z(stat: str, **kw: float) -> float:
-        return float(measure(frame, regions, settings=MeasureSettings(statistic=DepthStatistic(stat), **kw)).depth_m[0])
+        settings = MeasureSettings(statistic=DepthStatistic(stat), **kw)
+        return float(measure(frame, regions, settings=settings).depth_m[0])
     assert z("median") == 1.0
     assert z("trimmed_mean", trim_fraction=0.2) == pytest.approx(np.mean([1, 1, 1, 1, 1, 2]))
     assert z("minimum", minimum_percentile=0.0) == 1.0
@@ -93,7 +94,7 @@ def test_distance_is_euclidean_not_z() -> None:
 
 
 def test_measure_validation() -> None:
-    frame, regions = _scene()
+    frame, _ = _scene()
     with pytest.raises(ValidationError, match="max_depth_m: got 0.2"):
         MeasureSettings(min_depth_m=0.3, max_depth_m=0.2)
     with pytest.raises(ValidationError, match="trim_fraction"):

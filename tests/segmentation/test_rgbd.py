@@ -11,7 +11,7 @@ from segmentation.frame import Frame, Intrinsics
 from segmentation.measure import measure
 from segmentation.plane import PlaneSettings
 from segmentation.rgbd import RgbdSettings, segment_rgbd
-from segmentation.segment import SegmentSettings, Segmenter, segment
+from segmentation.segment import Segmenter, SegmentSettings, segment
 from tests.conftest import box_iou
 from tests.segmentation.desk_labels import DESK_OBJECTS
 

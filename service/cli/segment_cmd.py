@@ -1,0 +1,125 @@
+"""``rgbd-detect segment``: segmentation and measurement of one color + depth pair."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import cv2
+
+from segmentation.annotate import annotate
+from segmentation.errors import ConfigError
+from segmentation.frame import Frame, Intrinsics
+from segmentation.loaders import load_frame, read_color, read_intrinsics
+from segmentation.measure import Measurements, MeasureSettings, measure
+from segmentation.regions import Regions
+from segmentation.segment import Preset, SegmentSettings, segment
+from segmentation.settings import atomic_write_bytes, from_mapping, load_toml, save_toml, to_mapping
+
+__all__ = ["regions_json", "register"]
+
+
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    p = sub.add_parser(
+        "segment", help="segment one color + depth pair and measure each object",
+        description="Run segmentation and 3D measurement on one registered color + depth pair. "
+        "Prints a table, or one JSON object with --json.",
+    )
+    p.add_argument("--color", required=True, type=Path, help="color image (PNG/JPEG/PPM)")
+    p.add_argument("--depth", required=True, type=Path,
+                   help="depth image registered to color (16-bit PNG/PGM, or .npy metres)")
+    p.add_argument("--intrinsics", required=True,
+                   help="FX,FY,CX,CY in pixels, or a JSON / camera_info YAML file")
+    p.add_argument("--depth-unit", default="mm",
+                   choices=["mm", "m", "tum", "nyu", "sun"],
+                   help="raw depth encoding: mm (uint16 millimetres), m (float metres), "
+                   "tum (value/5000), nyu (raw Kinect disparity), sun (SUN3D bit-rotated mm); "
+                   "default mm")
+    p.add_argument("--preset", choices=[x.value for x in Preset], default=None,
+                   help="rgbd (depth-aware, default) or seed (the original color-only pipeline)")
+    p.add_argument("--config", type=Path, default=None,
+                   help="TOML file with [segment] and [measure] tables (see docs/configuration.md)")
+    p.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
+    p.add_argument("--annotate", type=Path, default=None, metavar="OUT.png",
+                   help="write the color image with boxes and distances; the effective config is "
+                   "saved beside it as OUT.config.toml")
+    p.set_defaults(handler=run)
+
+
+def load_settings(config: Path | None, preset: str | None) -> tuple[SegmentSettings, MeasureSettings]:
+    """Settings from an optional TOML file ([segment], [measure]) with the CLI preset on top."""
+    data: dict[str, Any] = load_toml(config) if config else {}
+    unknown = sorted(set(data) - {"segment", "measure"})
+    if unknown:
+        raise ConfigError(f"{config}: unknown table [{unknown[0]}]; accepted: [segment], [measure]")
+    seg_data = dict(data.get("segment", {}))
+    if preset is not None:
+        seg_data["preset"] = preset
+    seg = from_mapping(SegmentSettings, seg_data, prefix="segment.")
+    mea = from_mapping(MeasureSettings, dict(data.get("measure", {})), prefix="measure.")
+    return seg, mea
+
+
+def _round(v: float, nd: int = 4) -> float | None:
+    return None if math.isnan(v) else round(float(v), nd)
+
+
+def regions_json(regions: Regions, m: Measurements) -> dict[str, Any]:
+    """The documented JSON form: {"regions": [{box, square, area_px, valid_depth, distance_m,
+    z_m, xyz_m}, ...]}."""
+    out = []
+    for i in range(len(regions)):
+        xyz = m.xyz_m[i]
+        out.append({
+            "box": [int(v) for v in regions.boxes[i]],
+            "square": [int(v) for v in regions.squares[i]],
+            "area_px": int(regions.areas[i]),
+            "valid_depth": round(float(regions.valid_depth[i]), 4),
+            "distance_m": _round(m.distance_m[i]),
+            "z_m": _round(m.depth_m[i]),
+            "xyz_m": None if math.isnan(xyz[0]) else [round(float(v), 4) for v in xyz],
+        })
+    return {"regions": out}
+
+
+def _intrinsics(text: str, color: Path) -> Intrinsics:
+    h, w = read_color(color).shape[:2]
+    if Path(text).suffix.lower() in {".json", ".yaml", ".yml"}:
+        return read_intrinsics(text, width=w, height=h)
+    return Intrinsics.parse(text, width=w, height=h)
+
+
+def distance_text(d: float) -> str:
+    return "no depth" if math.isnan(d) else f"{d:.2f} m"
+
+
+def run(args: argparse.Namespace) -> int:
+    seg_s, mea_s = load_settings(args.config, args.preset)
+    frame: Frame = load_frame(args.color, args.depth, unit=args.depth_unit,
+                              intrinsics=_intrinsics(args.intrinsics, args.color))
+    regions = segment(frame, settings=seg_s)
+    m = measure(frame, regions, settings=mea_s)
+    result = regions_json(regions, m)
+    if args.annotate is not None:
+        texts = [f"#{i} {distance_text(d)}" for i, d in enumerate(m.distance_m)]
+        img = annotate(frame.bgr(), regions.boxes, texts=texts, labels=regions.labels)
+        ok, buf = cv2.imencode(args.annotate.suffix or ".png", img)
+        if not ok:
+            raise ConfigError(f"--annotate {args.annotate}: cannot encode that image type")
+        atomic_write_bytes(args.annotate, buf.tobytes())
+        save_toml(args.annotate.with_suffix(".config.toml"),
+                  {"segment": to_mapping(seg_s), "measure": to_mapping(mea_s)})
+    if args.json:
+        print(json.dumps(result))
+    else:
+        print(f"{len(regions)} regions ({seg_s.preset.value} preset)")
+        print(f"{'#':>3} {'box x,y,w,h':>20} {'area':>7} {'valid':>6} {'dist m':>7} {'z m':>6}")
+        for i, r in enumerate(result["regions"]):
+            box = ",".join(str(v) for v in r["box"])
+            dist = "-" if r["distance_m"] is None else f"{r['distance_m']:.3f}"
+            z = "-" if r["z_m"] is None else f"{r['z_m']:.3f}"
+            print(f"{i:>3} {box:>20} {r['area_px']:>7} {r['valid_depth']:>6.2f} {dist:>7} {z:>6}")
+    return 0
