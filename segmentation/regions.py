@@ -130,7 +130,7 @@ class Regions:
         if valid is None:
             vd = np.zeros(n, np.float32)
         else:
-            vcount = np.bincount(flat, weights=valid.ravel().astype(np.float64), minlength=n + 1)[1:]
+            vcount = np.bincount(lab[np.asarray(valid, bool)], minlength=n + 1)[1:]
             vd = (vcount / np.maximum(areas, 1)).astype(np.float32)
         boxes = _label_boxes(lab, n)
         return cls(lab, boxes, square_from_box(boxes, margin=margin), areas, vd, preset)

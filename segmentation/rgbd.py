@@ -290,8 +290,7 @@ def segment_rgbd(frame: Frame, *, settings: RgbdSettings | None = None,
         return RgbdResult(Regions.empty(frame.shape, "rgbd"), plane)
     near_fg = cv2.dilate((fg | (markers > 0)).astype(np.uint8), _K3,
                          iterations=s.unknown_band_px) > 0
-    out_of_range = np.isfinite(z) & ~valid
-    sure_bg = (background | out_of_range | (holes & ~cue)) & ~near_fg & ~cue
+    sure_bg = ~near_fg  # only a band around the depth foreground and accepted color blobs is unknown
     seeds = np.where(markers > 0, markers + 1, sure_bg.astype(np.int32)).astype(np.int32)
     if seeds.shape != bgr.shape[:2]:
         seeds = np.asarray(cv2.resize(seeds, (bgr.shape[1], bgr.shape[0]),
