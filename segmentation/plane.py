@@ -16,7 +16,13 @@ from numpy.typing import NDArray
 from segmentation.errors import ValidationError
 from segmentation.frame import Intrinsics
 
-__all__ = ["Plane", "PlaneSettings", "find_plane", "height_map", "plane_tolerance"]
+__all__ = ["Plane", "PlaneSettings", "find_backdrop", "find_plane", "height_map", "plane_tolerance"]
+
+_DEGENERATE = 1e-9  # cross products smaller than this come from (nearly) collinear samples
+_REFINE_ROUNDS = 2  # least-squares refinements of the RANSAC winner
+_EXTENT_PERCENTILE = 5.0  # a backdrop's extent is measured between these percentiles
+_BACKDROP_DENSER = 3  # the backdrop search samples this much denser (walls may be thin strips)
+_MAX_BEHIND = 0.05  # a backdrop has at most this fraction of the points above the table behind it
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -124,32 +130,74 @@ def find_plane(
             n, d = _fit_lsq(pts[inl])
             frac = float(_score(pts, tol, n, d).mean())
             return Plane((float(n[0]), float(n[1]), float(n[2])), d, frac, reused=True)
+    return _ransac(pts, tol, s, min_count=s.min_inlier_fraction * m)
+
+
+def _ransac(pts: NDArray[np.float64], tol: NDArray[np.float32], s: PlaneSettings, *,
+            min_count: float, upright: NDArray[np.float64] | None = None) -> Plane | None:
+    """Best plane of ``pts`` by RANSAC (hypotheses scored at once), refined by least squares.
+
+    With ``upright`` (a unit normal of the support), hypotheses are planes containing that
+    direction (walls): two points each, so thin strips of wall still give good normals, and
+    points behind a hypothesis count against it (a wall has the room in front of it).
+    """
+    m = len(pts)
     rng = np.random.default_rng(s.seed)
     idx = rng.integers(0, m, size=(s.iterations, 3))
     p0, p1, p2 = pts[idx[:, 0]], pts[idx[:, 1]], pts[idx[:, 2]]
-    normals = np.cross(p1 - p0, p2 - p0)
+    normals = np.cross(p1 - p0, p2 - p0) if upright is None else np.cross(p1 - p0, upright[None, :])
     norms = np.linalg.norm(normals, axis=1)
-    good = norms > 1e-9
+    good = norms > _DEGENERATE
     if not good.any():
         return None
     normals = normals[good] / norms[good, None]
     offsets = -np.einsum("ij,ij->i", normals, p0[good])
     sub = rng.permutation(m)[: s.score_points] if m > s.score_points else np.arange(m)
-    residual = np.abs(pts[sub] @ normals.T + offsets[None, :])  # (m', k)
-    counts = (residual < tol[sub, None]).sum(axis=0)
+    signed = pts[sub] @ normals.T + offsets[None, :]  # (m', k)
+    counts = (np.abs(signed) < tol[sub, None]).sum(axis=0)
+    if upright is not None:  # a backdrop: penalise hypotheses with points behind them
+        counts = counts - (signed < -tol[sub, None]).sum(axis=0)
     best = int(np.argmax(counts))
-    if counts[best] < s.min_inlier_fraction * len(sub):
+    if counts[best] < min_count * len(sub) / m:
         return None
     n, d = _orient(normals[best], float(offsets[best]))
-    for _ in range(2):  # refine: least squares on inliers, re-score
+    for _ in range(_REFINE_ROUNDS):  # least squares on inliers, re-score
         inl = _score(pts, tol, n, d)
         if inl.sum() < 3:
             return None
         n, d = _fit_lsq(pts[inl])
-    frac = float(_score(pts, tol, n, d).mean())
-    if frac < s.min_inlier_fraction:
+    inl = _score(pts, tol, n, d)
+    if inl.sum() < min_count:
         return None
-    return Plane((float(n[0]), float(n[1]), float(n[2])), d, frac)
+    return Plane((float(n[0]), float(n[1]), float(n[2])), d, float(inl.mean()))
+
+
+def find_backdrop(
+    depth: NDArray[np.float32], intr: Intrinsics, mask: NDArray[np.bool_], support: Plane, *,
+    settings: PlaneSettings | None = None, min_points: int, min_extent_m: float, max_cos: float,
+) -> Plane | None:
+    """A wall-like plane among ``mask`` pixels: nearly perpendicular to ``support``, with at
+    least ``min_points`` sampled inliers spanning ``min_extent_m`` along the support."""
+    s = settings or PlaneSettings()
+    pts = _grid_points(depth, intr, max(1, s.sample_step // _BACKDROP_DENSER), mask)
+    if len(pts) < max(3, min_points):
+        return None
+    tol = plane_tolerance(pts[:, 2], s)
+    ns = np.asarray(support.normal)
+    plane = _ransac(pts, tol, s, min_count=float(min_points), upright=ns)
+    if plane is None:
+        return None
+    n = np.asarray(plane.normal)
+    if abs(float(n @ ns)) > max_cos:
+        return None
+    behind = pts @ n + plane.offset < -tol  # a wall has (almost) nothing behind it
+    if behind.mean() > _MAX_BEHIND:
+        return None
+    along = np.cross(ns, n)
+    along /= max(float(np.linalg.norm(along)), _DEGENERATE)
+    proj = pts[_score(pts, tol, n, plane.offset)] @ along
+    lo, hi = np.percentile(proj, [_EXTENT_PERCENTILE, 100 - _EXTENT_PERCENTILE])
+    return plane if float(hi - lo) >= min_extent_m else None
 
 
 def height_map(depth: NDArray[np.float32], intr: Intrinsics, plane: Plane) -> NDArray[np.float32]:

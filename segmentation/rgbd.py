@@ -21,16 +21,26 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 from numpy.typing import NDArray
+from scipy import ndimage
 
 from segmentation.errors import ValidationError
 from segmentation.frame import Frame, Intrinsics
-from segmentation.plane import Plane, PlaneSettings, find_plane, height_map, plane_tolerance
+from segmentation.plane import (
+    Plane,
+    PlaneSettings,
+    find_backdrop,
+    find_plane,
+    height_map,
+    plane_tolerance,
+)
 from segmentation.regions import Regions
 from segmentation.seed import ORIGINAL_MARGIN_FRACTION
 
 __all__ = ["RgbdResult", "RgbdSettings", "segment_rgbd"]
 
 _K3 = np.ones((3, 3), np.uint8)
+_K5 = np.ones((5, 5), np.uint8)
+_BRIDGE = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5))  # hole gaps bridged inside objects
 _COLOR_SAMPLES = 4000  # support pixels sampled for its color model
 _MAD_TO_SIGMA = 1.4826  # median absolute deviation to standard deviation (normal data)
 _RING = 4  # pixels of the ring examined around a color-cue blob
@@ -55,6 +65,17 @@ class RgbdSettings:
     core_fraction: float = 0.45
     """Markers are the parts of a foreground blob deeper than this fraction of its peak
     distance-to-edge; higher splits touching objects more eagerly and over-splits elongated ones."""
+    crease_m: float = 0.004
+    """A pixel this much (plus noise) farther than its neighbourhood mean is a concave crease
+    between touching objects; lower splits more (and noisy surfaces), 0 disables."""
+    crease_window_px: int = 7
+    """Neighbourhood of the crease test (depth-analysis pixels)."""
+    core_window_px: int = 27
+    """Neighbourhood (depth-analysis pixels) of the local distance peak; larger merges small
+    objects into big neighbours, smaller over-splits big ones."""
+    strong_core_fraction: float = 0.5
+    """A core's peak must reach this fraction of the largest distance around it; lower splits
+    more (dents of irregular blobs become objects), higher merges touching objects."""
     color_distance: float = 4.0
     """Missing-depth pixels this many robust deviations from the support color are object
     cues; lower catches faint objects and more shadows."""
@@ -81,6 +102,9 @@ class RgbdSettings:
     unknown_band_px: int = 3
     """Width (depth-analysis pixels) of the band around the depth foreground that the color
     watershed decides; wider recovers more of an object's low edge, and leaks more on texture."""
+    cue_band_px: int = 6
+    """How far (depth-analysis pixels) beyond the band missing-depth, non-support-colored pixels
+    stay undecided for the color watershed; wider recovers dark object sides, costs time."""
     above_fraction: float = 0.3
     """Fraction of a region's measured pixels that must stand above the plane; higher rejects
     more table-coloured spill, lower keeps objects whose depth is mostly missing."""
@@ -89,6 +113,13 @@ class RgbdSettings:
     """A plane whose normal points up the image (-y) at least this much is a support (table,
     floor) that objects stand on; a steeper one is a backdrop (wall) that they stand before.
     Assumes the camera is not rolled more than about 75 degrees."""
+    backdrop_min_points: int = 40
+    """A wall behind the table needs this many sampled points above the table; fewer finds
+    small walls and risks removing a large box face."""
+    backdrop_min_extent_m: float = 0.6
+    """...and must span this wide (m); objects are smaller than this."""
+    backdrop_max_cos: float = 0.35
+    """...and stand within about 70 degrees of perpendicular to the table."""
     plane: PlaneSettings = field(default_factory=PlaneSettings)
     """The support-plane search."""
 
@@ -125,14 +156,40 @@ class RgbdResult:
 
 
 def _depth_edges(z: NDArray[np.float32], valid: NDArray[np.bool_], s: RgbdSettings) -> NDArray[np.bool_]:
-    """Pixels next to a depth step larger than the noise-scaled jump (valid neighbours only)."""
+    """Pixels at a depth step larger than the noise-scaled jump.
+
+    Valid pixels compare with their 3x3 neighbours; pixels without depth compare the valid
+    depths across a 5x5 window, so a 1-2 px band of holes along an occluding edge still
+    separates the surfaces on either side (and is never bridged).
+    """
     lo = np.where(valid, z, np.float32(np.inf)).astype(np.float32)
     hi = np.where(valid, z, np.float32(0)).astype(np.float32)
-    zmin = cv2.erode(lo, _K3)
-    zmax = cv2.dilate(hi, _K3)
-    jump = np.float32(s.edge_jump_m) + np.float32(s.plane.noise_k) * zmax * zmax
-    with np.errstate(invalid="ignore"):
-        return np.asarray(valid & np.isfinite(zmin) & ((zmax - zmin) > jump))
+    out = np.zeros(z.shape, bool)
+    for kernel, where in ((_K3, valid), (_K5, ~valid)):
+        zmin = np.asarray(cv2.erode(lo, kernel), np.float32)
+        zmax = np.asarray(cv2.dilate(hi, kernel), np.float32)
+        jump = np.float32(s.edge_jump_m) + np.float32(s.plane.noise_k) * zmax * zmax
+        with np.errstate(invalid="ignore"):
+            out |= where & np.isfinite(zmin) & ((zmax - zmin) > jump)
+    return out
+
+
+def _creases(z: NDArray[np.float32], valid: NDArray[np.bool_], s: RgbdSettings) -> NDArray[np.bool_]:
+    """Concave creases: valid pixels farther than the mean of their valid neighbourhood.
+
+    Objects are mostly convex; where two touch without a depth step the surface folds
+    inwards, so creases cut markers apart (not the regions: the watershed still decides).
+    """
+    if s.crease_m <= 0:
+        return np.zeros(z.shape, bool)
+    w = valid.astype(np.float32)
+    zz = np.where(valid, z, np.float32(0)).astype(np.float32)
+    k = (s.crease_window_px, s.crease_window_px)
+    num = np.asarray(cv2.boxFilter(zz, -1, k, normalize=False), np.float32)
+    den = np.asarray(cv2.boxFilter(w, -1, k, normalize=False), np.float32)
+    mean = num / np.maximum(den, np.float32(1))
+    thr = np.float32(s.crease_m) + np.float32(s.plane.noise_k / 3.0) * zz * zz
+    return np.asarray(valid & (den >= k[0] * k[1] // 2) & (zz - mean > thr))
 
 
 def _color_outliers(lab: NDArray[np.uint8], support: NDArray[np.bool_], candidates: NDArray[np.bool_],
@@ -155,21 +212,36 @@ def _color_outliers(lab: NDArray[np.uint8], support: NDArray[np.bool_], candidat
 def _markers_from_foreground(
     fg: NDArray[np.uint8], s: RgbdSettings, min_area: int
 ) -> tuple[NDArray[np.int32], int]:
-    """Object markers 1..k: per-component distance-transform cores."""
-    n, comp = cv2.connectedComponents(fg, connectivity=4)
+    """Object markers 1..k: cores of local distance-transform peaks.
+
+    A pixel is core when its distance to the blob edge reaches ``core_fraction`` of the
+    largest distance within ``core_window_px`` (a local peak, so a small object touching a
+    big one still gets its own core); cores whose peak is weak against their surroundings
+    (dents of an irregular blob) are dropped and flooded from their neighbours.
+    """
+    n, comp, stats, _ = cv2.connectedComponentsWithStats(fg, connectivity=4)
     if n <= 1:
         return np.zeros(fg.shape, np.int32), 0
+    small = stats[:, cv2.CC_STAT_AREA] < min_area
+    small[0] = True
     dist = np.asarray(cv2.distanceTransform(fg, cv2.DIST_L2, 5), np.float32)
-    on = fg > 0
-    comp_on = np.asarray(comp, np.intp)[on]
-    peak = np.zeros(n, np.float32)
-    np.maximum.at(peak, comp_on, dist[on])
-    area = np.bincount(comp_on, minlength=n)
-    peak[area < min_area] = np.inf  # too small to seed an object
-    peak[0] = np.inf
-    core = (dist >= np.float32(s.core_fraction) * peak[comp]) & (dist >= 1.0)
+    window = np.ones((s.core_window_px, s.core_window_px), np.uint8)
+    local = np.asarray(cv2.dilate(dist, window), np.float32)
+    core = (dist >= np.float32(s.core_fraction) * local) & (dist >= 1.0) & ~small[comp]
     k, markers = cv2.connectedComponents(core.astype(np.uint8), connectivity=8)
-    return markers.astype(np.int32), k - 1
+    if k <= 1:
+        return np.zeros(fg.shape, np.int32), 0
+    cm = np.asarray(markers, np.intp)
+    con = cm > 0
+    core_peak = np.zeros(k, np.float32)
+    np.maximum.at(core_peak, cm[con], dist[con])
+    around = np.full(k, np.inf, np.float32)  # the smallest local peak seen from the core
+    np.minimum.at(around, cm[con], local[con])
+    strong = core_peak >= np.float32(s.strong_core_fraction) * around
+    strong[0] = False
+    lut = np.zeros(k, np.int32)
+    lut[strong] = np.arange(1, int(strong.sum()) + 1, dtype=np.int32)
+    return lut[cm], int(strong.sum())
 
 
 def _fallback_foreground(valid: NDArray[np.bool_], edges: NDArray[np.bool_],
@@ -235,6 +307,9 @@ def _color_markers(lab: NDArray[np.uint8], support: NDArray[np.bool_], holes: ND
     h, w = cue.shape
     for i in np.flatnonzero(big):  # one pass per candidate blob, not per pixel
         x, y, bw, bh = (int(v) for v in stats[i, :4])
+        if x == 0 or y == 0 or x + bw == w or y + bh == h:
+            big[i] = False  # at the border: most likely the world beyond the sensor's range
+            continue
         x0, y0 = max(x - _RING, 0), max(y - _RING, 0)
         x1, y1 = min(x + bw + _RING, w), min(y + bh + _RING, h)
         blob = (cmarks[y0:y1, x0:x1] == i).astype(np.uint8)
@@ -272,12 +347,25 @@ def segment_rgbd(frame: Frame, *, settings: RgbdSettings | None = None,
             background = support | (valid & ((height < -tol) | (height >= top)))
         if not is_support:
             height = None  # a backdrop (wall): objects need not stand on it
+        else:  # a wall behind the table: its inliers are background too
+            wall = find_backdrop(z, intr, above, plane, settings=s.plane,
+                                 min_points=s.backdrop_min_points, min_extent_m=s.backdrop_min_extent_m,
+                                 max_cos=s.backdrop_max_cos)
+            if wall is not None:
+                with np.errstate(invalid="ignore"):
+                    on_wall = valid & (np.abs(height_map(z, intr, wall)) < tol)
+                above &= ~on_wall
+                background |= on_wall
     else:
         above = _fallback_foreground(valid, edges, s)
         support = valid & ~above
         background = support.copy()
-    fg = np.asarray(cv2.morphologyEx((above & ~edges).astype(np.uint8), cv2.MORPH_OPEN, _K3), np.uint8)
-    markers, k = _markers_from_foreground(fg, s, min_area)
+    bridged = (cv2.morphologyEx(above.astype(np.uint8), cv2.MORPH_CLOSE, _BRIDGE) > 0) & ~valid
+    body = (above | bridged) & ~edges
+    enclosed = ndimage.binary_fill_holes(body) & ~body & ~valid  # depth holes inside an object
+    fg = np.asarray(cv2.morphologyEx((body | enclosed).astype(np.uint8), cv2.MORPH_OPEN, _K3), np.uint8)
+    creases = _creases(z, valid, s)
+    markers, k = _markers_from_foreground(np.where(creases, np.uint8(0), fg).astype(np.uint8), s, min_area)
     small_bgr = bgr if s.depth_step == 1 else np.asarray(
         cv2.resize(bgr, (w, h), interpolation=cv2.INTER_AREA), np.uint8)
     holes = ~valid
@@ -290,7 +378,10 @@ def segment_rgbd(frame: Frame, *, settings: RgbdSettings | None = None,
         return RgbdResult(Regions.empty(frame.shape, "rgbd"), plane)
     near_fg = cv2.dilate((fg | (markers > 0)).astype(np.uint8), _K3,
                          iterations=s.unknown_band_px) > 0
-    sure_bg = ~near_fg  # only a band around the depth foreground and accepted color blobs is unknown
+    # unknown (for the color watershed): a band around the depth foreground and color blobs, and
+    # missing-depth pixels of a non-support color a little farther out (dark sides of objects)
+    wide = cv2.dilate(near_fg.astype(np.uint8), _K3, iterations=s.cue_band_px) > 0
+    sure_bg = ~(near_fg | (cue & wide))
     seeds = np.where(markers > 0, markers + 1, sure_bg.astype(np.int32)).astype(np.int32)
     if seeds.shape != bgr.shape[:2]:
         seeds = np.asarray(cv2.resize(seeds, (bgr.shape[1], bgr.shape[0]),
