@@ -31,7 +31,7 @@ def mask_iou_matrix(pred: NDArray[np.int32], truth: NDArray[np.int32], n_pred: i
     area_t = joint.sum(axis=0)[1:]
     inter = joint[1:, 1:].astype(np.float64)
     union = area_p[:, None] + area_t[None, :] - inter
-    return np.divide(inter, union, out=np.zeros_like(inter), where=union > 0)
+    return np.asarray(np.divide(inter, union, out=np.zeros_like(inter), where=union > 0), np.float64)
 
 
 @dataclass(frozen=True, slots=True)

@@ -4,7 +4,7 @@ For each region: a depth statistic over its valid depth pixels (median by defaul
 3D point by pinhole deprojection of the region's mean valid pixel at that depth, the
 distance from the camera (Euclidean norm of that point, the original's definition), the
 z-depth, and the count and fraction of valid pixels.  No per-pixel Python loop: pixels
-are grouped by label with one sort.
+of each region are taken from its bounding box at once with numpy.
 """
 
 from __future__ import annotations
@@ -14,6 +14,7 @@ from dataclasses import dataclass
 from enum import StrEnum
 from typing import Any
 
+import cv2
 import numpy as np
 from numpy.typing import NDArray
 
@@ -95,60 +96,44 @@ class Measurements:
         return len(self.depth_m)
 
 
-def _group_statistic(
-    sorted_depth: NDArray[np.float32], starts: NDArray[np.int64], counts: NDArray[np.int64],
-    s: MeasureSettings,
-) -> NDArray[np.float64]:
-    """The statistic of each group of a depth array sorted by (label, depth)."""
-    n = len(counts)
-    out = np.full(n, np.nan)
-    has = counts > 0
-    if not has.any():
-        return out
-    st, ct = starts[has], counts[has]
-    d = sorted_depth.astype(np.float64)
+def _statistic(d: NDArray[np.float32], s: MeasureSettings) -> float:
+    """The configured statistic of one region's valid depths (non-empty)."""
     if s.statistic is DepthStatistic.MEDIAN:
-        lo = st + (ct - 1) // 2
-        hi = st + ct // 2
-        out[has] = 0.5 * (d[lo] + d[hi])
-    elif s.statistic is DepthStatistic.MINIMUM:
-        pos = st + np.floor((ct - 1) * s.minimum_percentile / 100.0).astype(np.int64)
-        out[has] = d[pos]
-    else:
-        cut = np.floor(ct * s.trim_fraction).astype(np.int64)
-        keep = ct - 2 * cut
-        csum = np.concatenate([[0.0], np.cumsum(d)])
-        a, b = st + cut, st + cut + keep
-        out[has] = (csum[b] - csum[a]) / keep
-    return out
+        return float(np.median(d))
+    if s.statistic is DepthStatistic.MINIMUM:
+        srt = np.sort(d)
+        return float(srt[int(np.floor((len(srt) - 1) * s.minimum_percentile / 100.0))])
+    srt = np.sort(d).astype(np.float64)
+    cut = int(np.floor(len(srt) * s.trim_fraction))
+    return float(srt[cut:len(srt) - cut].mean())
 
 
 def measure(frame: Frame, regions: Regions, *, settings: MeasureSettings | None = None) -> Measurements:
-    """Measure every region of ``regions`` in ``frame`` (see the module docstring)."""
+    """Measure every region of ``regions`` in ``frame`` (see the module docstring).
+
+    Each region is measured inside its bounding box only, so the cost follows the objects'
+    size, not the image's.
+    """
     s = settings or MeasureSettings()
     if regions.shape != frame.shape:
         raise ValidationError("regions", f"label image of shape {regions.shape}",
                               f"the frame's shape {frame.shape}")
     n = len(regions)
-    labels = regions.labels.ravel()
-    depth = frame.depth.ravel()
-    with np.errstate(invalid="ignore"):
-        ok = (labels > 0) & (depth >= s.min_depth_m) & (depth <= s.max_depth_m)
-    idx = np.flatnonzero(ok)
-    lab = labels[idx].astype(np.int64) - 1
-    dep = depth[idx]
-    counts = np.bincount(lab, minlength=n)[:n].astype(np.int64)
-    order = np.lexsort((dep, lab))
-    starts = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64) if n else counts
-    z = _group_statistic(dep[order], starts, counts, s)
-    width = frame.shape[1]
-    us = (idx % width).astype(np.float64)
-    vs = (idx // width).astype(np.float64)
-    safe = np.maximum(counts, 1)
-    u_mean = np.bincount(lab, weights=us, minlength=n)[:n] / safe
-    v_mean = np.bincount(lab, weights=vs, minlength=n)[:n] / safe
-    xyz = frame.intrinsics.deproject(u_mean, v_mean, z)
-    xyz[counts == 0] = np.nan
+    z = np.full(n, np.nan)
+    uv = np.full((n, 2), np.nan)
+    counts = np.zeros(n, np.int64)
+    lo, hi = np.float32(s.min_depth_m), np.float32(s.max_depth_m)
+    for i, (x, y, w, h) in enumerate(regions.boxes.tolist()):  # per region, never per pixel
+        d = frame.depth[y:y + h, x:x + w]
+        ok = cv2.inRange(d, float(lo), float(hi))  # 255 inside [lo, hi]; NaN is outside
+        ok = cv2.bitwise_and(ok, cv2.compare(regions.labels[y:y + h, x:x + w], i + 1, cv2.CMP_EQ))
+        mom = cv2.moments(ok, binaryImage=True)  # pixel count and centroid in one C pass
+        if mom["m00"] == 0:
+            continue
+        counts[i] = round(mom["m00"])
+        z[i] = _statistic(d[ok > 0], s)
+        uv[i] = (mom["m10"] / mom["m00"] + x, mom["m01"] / mom["m00"] + y)
+    xyz = frame.intrinsics.deproject(uv[:, 0], uv[:, 1], z).reshape(n, 3)
     dist = np.linalg.norm(xyz, axis=1)
     frac = counts / np.maximum(regions.areas, 1)
-    return Measurements(z, xyz.reshape(n, 3), dist, counts, frac.astype(np.float64))
+    return Measurements(z, xyz, dist, counts, frac.astype(np.float64))

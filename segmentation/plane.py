@@ -31,7 +31,7 @@ class PlaneSettings:
 
     sample_step: int = 6
     """Grid stride (pixels at working resolution) of the points RANSAC sees; smaller is slower."""
-    iterations: int = 96
+    iterations: int = 64
     """RANSAC hypotheses; more finds small planes more reliably and costs linearly."""
     tolerance_m: float = 0.008
     """Inlier distance at zero range; plus the sensor-noise term below."""
@@ -42,7 +42,7 @@ class PlaneSettings:
     reuse_fraction: float = 0.85
     """Reuse the previous plane while it keeps this fraction of its inlier share; lower reuses
     longer (cheaper) but follows a moving camera later."""
-    score_points: int = 1500
+    score_points: int = 1000
     """Points each RANSAC hypothesis is scored on (the winner is refined on all)."""
     seed: int = 0
     """RANSAC seed: the same frame gives the same plane."""

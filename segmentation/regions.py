@@ -125,14 +125,18 @@ class Regions:
         n = int(lab.max(initial=0))
         if n == 0:
             return cls.empty(lab.shape, preset)
-        flat = lab.ravel()
-        areas = np.bincount(flat, minlength=n + 1)[1:].astype(np.int64)
-        if valid is None:
-            vd = np.zeros(n, np.float32)
-        else:
-            vcount = np.bincount(lab[np.asarray(valid, bool)], minlength=n + 1)[1:]
-            vd = (vcount / np.maximum(areas, 1)).astype(np.float32)
         boxes = _label_boxes(lab, n)
+        areas = np.zeros(n, np.int64)
+        vcount = np.zeros(n, np.int64)
+        ok = None if valid is None else np.asarray(valid, bool).view(np.uint8)
+        for i, (x, y, w, h) in enumerate(boxes.tolist()):  # per region, inside its box only
+            if w == 0:
+                continue
+            eq = cv2.compare(lab[y:y + h, x:x + w], i + 1, cv2.CMP_EQ)
+            areas[i] = cv2.countNonZero(eq)
+            if ok is not None:
+                vcount[i] = cv2.countNonZero(cv2.bitwise_and(eq, ok[y:y + h, x:x + w]))
+        vd = (vcount / np.maximum(areas, 1)).astype(np.float32)
         return cls(lab, boxes, square_from_box(boxes, margin=margin), areas, vd, preset)
 
     def select(self, keep: NDArray[np.bool_]) -> Regions:

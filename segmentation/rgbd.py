@@ -21,7 +21,6 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 from numpy.typing import NDArray
-from scipy import ndimage
 
 from segmentation.errors import ValidationError
 from segmentation.frame import Frame, Intrinsics
@@ -41,7 +40,7 @@ __all__ = ["RgbdResult", "RgbdSettings", "segment_rgbd"]
 _K3 = np.ones((3, 3), np.uint8)
 _K5 = np.ones((5, 5), np.uint8)
 _BRIDGE = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5))  # hole gaps bridged inside objects
-_COLOR_SAMPLES = 4000  # support pixels sampled for its color model
+_COLOR_SAMPLES = 2000  # support pixels sampled for its color model
 _MAD_TO_SIGMA = 1.4826  # median absolute deviation to standard deviation (normal data)
 _RING = 4  # pixels of the ring examined around a color-cue blob
 _COLOR_FLOOR = 2.0  # Lab units added to the spread so a flat-colored table is not oversensitive
@@ -172,6 +171,16 @@ def _depth_edges(z: NDArray[np.float32], valid: NDArray[np.bool_], s: RgbdSettin
         with np.errstate(invalid="ignore"):
             out |= where & np.isfinite(zmin) & ((zmax - zmin) > jump)
     return out
+
+
+def _enclosed(mask: NDArray[np.bool_]) -> NDArray[np.bool_]:
+    """Pixels outside ``mask`` that the border cannot reach (holes of ``mask``): a flood fill."""
+    h, w = mask.shape
+    canvas = np.zeros((h + 2, w + 2), np.uint8)
+    canvas[1:-1, 1:-1] = mask
+    flood = np.zeros((h + 4, w + 4), np.uint8)
+    cv2.floodFill(canvas, flood, (0, 0), 2)
+    return np.asarray(canvas[1:-1, 1:-1] == 0)
 
 
 def _creases(z: NDArray[np.float32], valid: NDArray[np.bool_], s: RgbdSettings) -> NDArray[np.bool_]:
@@ -362,7 +371,7 @@ def segment_rgbd(frame: Frame, *, settings: RgbdSettings | None = None,
         background = support.copy()
     bridged = (cv2.morphologyEx(above.astype(np.uint8), cv2.MORPH_CLOSE, _BRIDGE) > 0) & ~valid
     body = (above | bridged) & ~edges
-    enclosed = ndimage.binary_fill_holes(body) & ~body & ~valid  # depth holes inside an object
+    enclosed = _enclosed(body) & ~valid  # depth holes inside an object
     fg = np.asarray(cv2.morphologyEx((body | enclosed).astype(np.uint8), cv2.MORPH_OPEN, _K3), np.uint8)
     creases = _creases(z, valid, s)
     markers, k = _markers_from_foreground(np.where(creases, np.uint8(0), fg).astype(np.uint8), s, min_area)
