@@ -126,7 +126,7 @@ def measure(frame: Frame, regions: Regions, *, settings: MeasureSettings | None 
     for i, (x, y, w, h) in enumerate(regions.boxes.tolist()):  # per region, never per pixel
         d = frame.depth[y:y + h, x:x + w]
         ok = cv2.inRange(d, float(lo), float(hi))  # 255 inside [lo, hi]; NaN is outside
-        ok = cv2.bitwise_and(ok, cv2.compare(regions.labels[y:y + h, x:x + w], i + 1, cv2.CMP_EQ))
+        ok = cv2.bitwise_and(ok, (regions.labels[y:y + h, x:x + w] == i + 1).view(np.uint8))
         mom = cv2.moments(ok, binaryImage=True)  # pixel count and centroid in one C pass
         if mom["m00"] == 0:
             continue

@@ -132,7 +132,7 @@ class Regions:
         for i, (x, y, w, h) in enumerate(boxes.tolist()):  # per region, inside its box only
             if w == 0:
                 continue
-            eq = cv2.compare(lab[y:y + h, x:x + w], i + 1, cv2.CMP_EQ)
+            eq = (lab[y:y + h, x:x + w] == i + 1).view(np.uint8)
             areas[i] = cv2.countNonZero(eq)
             if ok is not None:
                 vcount[i] = cv2.countNonZero(cv2.bitwise_and(eq, ok[y:y + h, x:x + w]))

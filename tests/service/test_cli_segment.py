@@ -1,0 +1,75 @@
+"""The ``rgbd-detect segment`` command end to end on the real TUM desk frame."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import cv2
+import pytest
+
+from service.cli import main
+from tests.conftest import DESK_DIR
+
+ROOT = Path(__file__).resolve().parents[2]
+ARGS = ["segment", "--color", str(DESK_DIR / "1.png"), "--depth", str(DESK_DIR / "1_depth.png"),
+        "--intrinsics", "520.9,521.0,325.1,249.7", "--depth-unit", "tum"]
+
+
+def test_json_output_has_the_documented_names(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main([*ARGS, "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert len(data["regions"]) >= 5
+    r = data["regions"][0]
+    assert set(r) == {"box", "square", "area_px", "valid_depth", "distance_m", "z_m", "xyz_m"}
+    assert len(r["box"]) == 4 and len(r["square"]) == 3 and len(r["xyz_m"]) == 3
+    assert 0.4 < r["z_m"] <= r["distance_m"] < 6.0
+
+
+def test_annotate_writes_picture_and_effective_config(tmp_path: Path,
+                                                      capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "ann.png"
+    cfg = tmp_path / "in.toml"
+    cfg.write_text("[segment]\npreset = 'seed'\n[measure]\nstatistic = 'trimmed_mean'\n")
+    assert main([*ARGS, "--annotate", str(out), "--config", str(cfg)]) == 0
+    assert "(seed preset)" in capsys.readouterr().out
+    img = cv2.imread(str(out))
+    assert img is not None and img.shape == (480, 640, 3)
+    saved = (tmp_path / "ann.config.toml").read_text()
+    assert 'preset = "seed"' in saved and 'statistic = "trimmed_mean"' in saved
+
+
+def test_example_config_loads(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main([*ARGS, "--config", str(ROOT / "docs" / "segmentation.example.toml")]) == 0
+    assert "(rgbd preset)" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(
+    ("extra", "message"),
+    [
+        (["--intrinsics", "1,2,3"], "intrinsics: got '1,2,3'"),
+        (["--depth-unit", "mm", "--color", "/nonexistent.png"], "nonexistent.png"),
+    ],
+)
+def test_bad_input_is_a_clear_error(extra: list[str], message: str,
+                                    capsys: pytest.CaptureFixture[str]) -> None:
+    assert main([*ARGS, *extra]) == 1
+    assert message in capsys.readouterr().err
+
+
+def test_bad_config_names_the_setting(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    cfg = tmp_path / "bad.toml"
+    cfg.write_text("[segment.rgbd]\nmin_depth_mm = 3\n")
+    assert main([*ARGS, "--config", str(cfg)]) == 1
+    assert "segment.rgbd.min_depth_mm: unknown setting" in capsys.readouterr().err
+
+
+def test_console_script_version_and_help() -> None:
+    out = subprocess.run([sys.executable, "-m", "service", "--version"], capture_output=True,
+                         text=True, check=True, cwd=ROOT)
+    assert out.stdout.startswith("rgbd-detect ")
+    helptext = subprocess.run([sys.executable, "-m", "service", "segment", "--help"],
+                              capture_output=True, text=True, check=True, cwd=ROOT).stdout
+    assert "--depth-unit" in helptext and "--annotate" in helptext
