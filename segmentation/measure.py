@@ -99,7 +99,9 @@ class Measurements:
 def _statistic(d: NDArray[np.float32], s: MeasureSettings) -> float:
     """The configured statistic of one region's valid depths (non-empty)."""
     if s.statistic is DepthStatistic.MEDIAN:
-        return float(np.median(d))
+        m = len(d)
+        part = np.partition(d, ((m - 1) // 2, m // 2))
+        return 0.5 * (float(part[(m - 1) // 2]) + float(part[m // 2]))
     if s.statistic is DepthStatistic.MINIMUM:
         srt = np.sort(d)
         return float(srt[int(np.floor((len(srt) - 1) * s.minimum_percentile / 100.0))])
@@ -126,12 +128,12 @@ def measure(frame: Frame, regions: Regions, *, settings: MeasureSettings | None 
     for i, (x, y, w, h) in enumerate(regions.boxes.tolist()):  # per region, never per pixel
         d = frame.depth[y:y + h, x:x + w]
         ok = cv2.inRange(d, float(lo), float(hi))  # 255 inside [lo, hi]; NaN is outside
-        ok = cv2.bitwise_and(ok, (regions.labels[y:y + h, x:x + w] == i + 1).view(np.uint8))
-        mom = cv2.moments(ok, binaryImage=True)  # pixel count and centroid in one C pass
+        sel = (regions.labels[y:y + h, x:x + w] == i + 1) & (ok > 0)
+        mom = cv2.moments(sel.view(np.uint8), binaryImage=True)  # count and centroid, one C pass
         if mom["m00"] == 0:
             continue
         counts[i] = round(mom["m00"])
-        z[i] = _statistic(d[ok > 0], s)
+        z[i] = _statistic(d[sel], s)
         uv[i] = (mom["m10"] / mom["m00"] + x, mom["m01"] / mom["m00"] + y)
     xyz = frame.intrinsics.deproject(uv[:, 0], uv[:, 1], z).reshape(n, 3)
     dist = np.linalg.norm(xyz, axis=1)
