@@ -24,6 +24,9 @@ from segmentation.regions import Regions
 
 __all__ = ["DepthStatistic", "MeasureSettings", "Measurements", "measure"]
 
+_SPREAD_PERCENTILE = 5.0  # the depth extent is measured between these percentiles (noise-robust)
+_MIN_SPREAD_PIXELS = 5  # fewer valid pixels give no depth extent
+
 
 class DepthStatistic(StrEnum):
     """How a region's depth pixels become one depth."""
@@ -73,7 +76,9 @@ class Measurements:
 
     depth_m: (n,) the depth statistic (z, metres); xyz_m: (n, 3) camera-frame point
     (x right, y down, z forward); distance_m: (n,) ||xyz||; valid_count: (n,) valid depth
-    pixels used; valid_fraction: (n,) valid_count / area.
+    pixels used; valid_fraction: (n,) valid_count / area; extent_m: (n, 3) approximate
+    metric size — box width and height at the region's depth, and the 5-95 percentile spread
+    of its depths.
     """
 
     depth_m: NDArray[np.float64]
@@ -81,13 +86,16 @@ class Measurements:
     distance_m: NDArray[np.float64]
     valid_count: NDArray[np.int64]
     valid_fraction: NDArray[np.float64]
+    extent_m: NDArray[np.float64] | None = None
 
     def __post_init__(self) -> None:
         n = len(self.depth_m)
         for name, arr, shape in (("depth_m", self.depth_m, (n,)), ("xyz_m", self.xyz_m, (n, 3)),
                                  ("distance_m", self.distance_m, (n,)),
                                  ("valid_count", self.valid_count, (n,)),
-                                 ("valid_fraction", self.valid_fraction, (n,))):
+                                 ("valid_fraction", self.valid_fraction, (n,)),
+                                 ("extent_m", self.extent_m if self.extent_m is not None
+                                  else np.full((n, 3), np.nan), (n, 3))):
             if not isinstance(arr, np.ndarray) or arr.shape != shape:
                 raise ValidationError(name, describe(arr), f"an array of shape {shape}")
             object.__setattr__(self, name, _ro(arr))
@@ -124,6 +132,7 @@ def measure(frame: Frame, regions: Regions, *, settings: MeasureSettings | None 
     z = np.full(n, np.nan)
     uv = np.full((n, 2), np.nan)
     counts = np.zeros(n, np.int64)
+    spread = np.full(n, np.nan)
     lo, hi = np.float32(s.min_depth_m), np.float32(s.max_depth_m)
     for i, (x, y, w, h) in enumerate(regions.boxes.tolist()):  # per region, never per pixel
         d = frame.depth[y:y + h, x:x + w]
@@ -133,9 +142,16 @@ def measure(frame: Frame, regions: Regions, *, settings: MeasureSettings | None 
         if mom["m00"] == 0:
             continue
         counts[i] = round(mom["m00"])
-        z[i] = _statistic(d[sel], s)
+        vals = d[sel]
+        z[i] = _statistic(vals, s)
+        if len(vals) >= _MIN_SPREAD_PIXELS:
+            p_lo, p_hi = np.percentile(vals, (_SPREAD_PERCENTILE, 100.0 - _SPREAD_PERCENTILE))
+            spread[i] = float(p_hi - p_lo)
         uv[i] = (mom["m10"] / mom["m00"] + x, mom["m01"] / mom["m00"] + y)
     xyz = frame.intrinsics.deproject(uv[:, 0], uv[:, 1], z).reshape(n, 3)
     dist = np.linalg.norm(xyz, axis=1)
     frac = counts / np.maximum(regions.areas, 1)
-    return Measurements(z, xyz, dist, counts, frac.astype(np.float64))
+    k = frame.intrinsics
+    wh = regions.boxes[:, 2:4].astype(np.float64)
+    extent = np.stack([wh[:, 0] * z / k.fx, wh[:, 1] * z / k.fy, spread], axis=1).reshape(n, 3)
+    return Measurements(z, xyz, dist, counts, frac.astype(np.float64), extent)

@@ -21,6 +21,7 @@ __all__ = ["build_parser", "main"]
 _COMMAND_MODULES = (
     "service.cli.segment_cmd",
     "service.cli.demo_cmd",
+    "service.cli.service_cmds",
     "service.cli.training_cmds",
 )
 

@@ -1,9 +1,11 @@
-"""``rgbd-detect demo``: the whole offline pipeline on an embedded, generated tabletop sequence.
+"""``rgbd-detect demo``: the whole service on an embedded, generated tabletop sequence.
 
-No camera, no server, no network: a seeded synthetic RGB-D sequence (real fruit outlines,
-boxes and cans on a table, some moving) is segmented, measured and, when the shipped model
-is present, classified.  Annotated frames, a depth picture, a summary JSON and the
-effective config land under ``--out`` (default ``runs/demo-<time>``).
+No camera, no other server, no network: in one process the detection service starts on a
+loopback Zenoh endpoint (multicast off) with the shipped model, a client session replays
+a seeded synthetic RGB-D sequence (fruit outlines, boxes and cans on a table, some moving)
+at 15 fps and collects the detections.  A summary table is printed; annotated frames, a
+depth picture, a summary JSON and the effective config land under ``--out`` (default
+``runs/demo-<time>``).
 """
 
 from __future__ import annotations
@@ -11,6 +13,8 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import socket
+import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -18,15 +22,16 @@ from typing import Any
 
 import cv2
 import numpy as np
+from numpy.typing import NDArray
 from tqdm import tqdm
 
 from segmentation.annotate import annotate, colorize_depth
 from segmentation.errors import ConfigError
 from segmentation.evaluate import SegmentationScore, score_frame
-from segmentation.measure import MeasureSettings, measure
-from segmentation.segment import Segmenter, SegmentSettings
+from segmentation.frame import Frame
 from segmentation.settings import atomic_write_bytes, atomic_write_text, save_toml, to_mapping
-from segmentation.synthetic import SceneConfig, generate_sequence
+from segmentation.synthetic import GroundTruth, SceneConfig, generate_sequence
+from service.detections import Detections
 
 __all__ = ["register"]
 
@@ -62,11 +67,10 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.set_defaults(handler=run)
 
 
-def _classifier() -> Any | None:
-    """The shipped classifier, or None when no model is shipped yet."""
-    from models.classifier import DEFAULT_MODEL, Classifier
-
-    return Classifier.default() if DEFAULT_MODEL.exists() else None
+def _free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
+        sock.bind(("127.0.0.1", 0))
+        return int(sock.getsockname()[1])
 
 
 def _fmt(v: float, unit: str = "m") -> str:
@@ -74,6 +78,10 @@ def _fmt(v: float, unit: str = "m") -> str:
 
 
 def run(args: argparse.Namespace) -> int:
+    from service.client import open_session, publish_frame, subscribe_detections, wait_for
+    from service.config import ServiceSettings, ZenohSettings
+    from service.node import DetectionService
+
     demo = DemoSettings(seed=args.seed, frames=args.frames, width=args.width)
     if demo.frames < 1:
         raise ConfigError(f"--frames: got {demo.frames}; accepted: an integer >= 1")
@@ -81,59 +89,114 @@ def run(args: argparse.Namespace) -> int:
     (out / "frames").mkdir(parents=True, exist_ok=True)
     scene = SceneConfig(width=demo.width, height=demo.width * 3 // 4, n_frames=demo.frames,
                         n_objects=(4, 6), moving_fraction=0.4)
-    seg_s, mea_s = SegmentSettings(), MeasureSettings()
+    endpoint = f"tcp/127.0.0.1:{_free_port()}"
+    svc_settings = ServiceSettings(
+        prefix="rgbd", instance="demo",
+        zenoh=ZenohSettings(mode="peer", listen=(endpoint,), multicast=False))
     save_toml(out / "config.toml", {"demo": to_mapping(demo), "scene": to_mapping(scene),
-                                    "segment": to_mapping(seg_s), "measure": to_mapping(mea_s)})
-    segmenter = Segmenter(seg_s)
-    clf = _classifier()
+                                    "service": to_mapping(svc_settings)})
+    received: dict[int, Detections] = {}
+    lock = threading.Lock()
+
+    def on_det(det: Detections, _extras: dict[str, Any]) -> None:
+        with lock:
+            received[det.sequence] = det
+
+    frames: dict[int, tuple[Frame, GroundTruth]] = {}
+    t0 = time.perf_counter()
+    with DetectionService(svc_settings) as svc, \
+            open_session(ZenohSettings(mode="peer", connect=(endpoint,), multicast=False)) as client:
+        sub = subscribe_detections(client, on_det, prefix=svc.prefix, source="demo")
+        try:
+            if not wait_for(lambda: _connected(client), timeout=5.0):
+                raise ConfigError(f"demo: the client could not reach the service at {endpoint}")
+            for frame, truth in tqdm(generate_sequence(scene, seed=demo.seed), total=demo.frames,
+                                     desc="demo (publish)", unit="frame"):
+                f = Frame(frame.color, frame.depth, frame.intrinsics, frame.channel_order,
+                          frame.timestamp_ns, frame.sequence, "demo", frame.pose)
+                frames[f.sequence] = (f, truth)
+                publish_frame(client, f, prefix=svc.prefix)
+                _pace(t0, len(frames), _FPS)
+            wait_for(lambda: svc.idle() and len(received) + svc.stats.totals()["dropped"]
+                     >= demo.frames, timeout=30.0)
+            time.sleep(0.2)  # the last detections message in flight
+        finally:
+            sub.undeclare()  # type: ignore[no-untyped-call]
+        totals = svc.stats.totals()
+    elapsed = time.perf_counter() - t0
+    return _report(out, demo, frames, received, totals, elapsed)
+
+
+_FPS = 15.0  # the generated sequence's frame rate
+
+
+def _pace(t0: float, sent: int, fps: float) -> None:
+    delay = t0 + sent / fps - time.perf_counter()
+    if delay > 0:
+        time.sleep(delay)
+
+
+def _connected(session: Any) -> bool:
+    return any(True for _ in session.info.peers_zid())
+
+
+def _report(out: Path, demo: DemoSettings, frames: dict[int, tuple[Frame, GroundTruth]],
+            received: dict[int, Detections], totals: dict[str, int], elapsed: float) -> int:
     score = SegmentationScore()
     rows: list[dict[str, Any]] = []
-    t0 = time.perf_counter()
-    for frame, truth in tqdm(generate_sequence(scene, seed=demo.seed), total=demo.frames,
-                             desc="demo", unit="frame"):
-        regions = segmenter(frame)
-        m = measure(frame, regions, settings=mea_s)
-        fs = score_frame(regions.labels, len(regions), truth.labels, len(truth.ids),
-                         pred_distance=m.distance_m, truth_distance=truth.surface_distance)
+    for seq in sorted(received):
+        frame, truth = frames[seq]
+        det = received[seq]
+        pred = _labels_from_boxes(frame, det)
+        fs = score_frame(pred, len(det), truth.labels, len(truth.ids), iou_threshold=0.5)
         score.add(fs)
-        names = ["object"] * len(regions)
-        if clf is not None and len(regions):
-            c = clf.classify(regions.crops(frame.bgr()))
-            names = [f"{lab} {conf:.0%}" for lab, conf in zip(c.labels, c.confidences, strict=True)]
-        texts = [f"{n} {_fmt(d)}" for n, d in zip(names, m.distance_m, strict=True)]
-        img = annotate(frame.bgr(), regions.boxes, texts=texts, labels=regions.labels)
+        texts = [f"{c} {_fmt(d)}" for c, d in zip(det.class_names, det.distances, strict=True)]
+        img = annotate(frame.bgr(), det.boxes, texts=texts, color_ids=det.track_ids.tolist())
         ok, buf = cv2.imencode(".png", img)
         if ok:
-            atomic_write_bytes(out / "frames" / f"{frame.sequence:06d}.png", buf.tobytes())
+            atomic_write_bytes(out / "frames" / f"{seq:06d}.png", buf.tobytes())
         truth_of = dict(zip(fs.matched_pred.tolist(), fs.matched_truth.tolist(), strict=True))
         rows = []
-        for i in range(len(regions)):
+        for i in range(len(det)):
             j = truth_of.get(i)
             rows.append({
-                "region": i, "class": names[i], "distance_m": float(m.distance_m[i]),
+                "id": int(det.track_ids[i]), "class": det.class_names[i],
+                "score": float(det.scores[i]), "distance_m": float(det.distances[i]),
+                "state": det.states[i],
                 "truth_class": truth.classes[j] if j is not None else "(none)",
                 "truth_distance_m": float(truth.surface_distance[j]) if j is not None else math.nan,
-                "moving": bool(truth.moving[j]) if j is not None else False,
+                "truth_moving": bool(truth.moving[j]) if j is not None else False,
             })
-        last = (frame, m)
-    elapsed = time.perf_counter() - t0
-    frame, m = last
-    ok, buf = cv2.imencode(".png", colorize_depth(frame.depth))
-    if ok:
-        atomic_write_bytes(out / "depth_last.png", buf.tobytes())
-    summary = {"frames": demo.frames, "seconds": elapsed, **score.summary(),
-               "classifier": "shipped model" if clf is not None else "none (no model shipped)",
-               "last_frame": rows}
-    atomic_write_text(out / "summary.json", json.dumps(summary, indent=2, allow_nan=True) + "\n")
-    print(f"\nlast frame ({frame.shape[1]}x{frame.shape[0]}): {len(rows)} objects")
-    print(f"{'#':>2}  {'class':<22} {'distance':>10}  {'truth class':<14} {'truth dist':>10}  moving")
-    for r in rows:
-        print(f"{r['region']:>2}  {r['class']:<22} {_fmt(r['distance_m']):>10}  {r['truth_class']:<14} "
-              f"{_fmt(r['truth_distance_m']):>10}  {'yes' if r['moving'] else 'no'}")
+    if received:
+        last = frames[max(received)][0]
+        ok, buf = cv2.imencode(".png", colorize_depth(last.depth))
+        if ok:
+            atomic_write_bytes(out / "depth_last.png", buf.tobytes())
     s = score.summary()
-    print(f"\n{demo.frames} frames in {elapsed:.1f} s ({demo.frames / elapsed:.1f} frames/s); "
-          f"recall {s['recall']:.1%} at mask IoU >= 0.5, false positives {s['false_positive_rate']:.1%}, "
-          f"distance error median {s['distance_error_median_m'] * 1000:.1f} mm, "
-          f"p95 {s['distance_error_p95_m'] * 1000:.1f} mm")
+    summary = {"frames_published": len(frames), "frames_answered": len(received), **totals,
+               "seconds": elapsed, "box_recall": s["recall"],
+               "false_positive_rate": s["false_positive_rate"], "last_frame": rows}
+    atomic_write_text(out / "summary.json", json.dumps(summary, indent=2) + "\n")
+    print(f"\nlast answered frame: {len(rows)} objects")
+    print(f"{'id':>3}  {'class':<13} {'score':>5} {'distance':>10} {'state':<8} "
+          f"{'truth class':<13} {'truth dist':>10}  moving")
+    for r in rows:
+        print(f"{r['id']:>3}  {r['class']:<13} {r['score']:>5.2f} {_fmt(r['distance_m']):>10} "
+              f"{r['state']:<8} {r['truth_class']:<13} {_fmt(r['truth_distance_m']):>10}  "
+              f"{'yes' if r['truth_moving'] else 'no'}")
+    print(f"\n{len(frames)} frames published over Zenoh (loopback, multicast off), "
+          f"{len(received)} answered, {totals['dropped']} dropped, {totals['rejected']} rejected, "
+          f"in {elapsed:.1f} s; objects found (box IoU >= 0.5) {s['recall']:.1%}, "
+          f"false positives {s['false_positive_rate']:.1%}")
     print(f"wrote {out}/frames/*.png, depth_last.png, summary.json, config.toml")
-    return 0 if np.isfinite(s["recall"]) else 1
+    return 0 if received else 1
+
+
+def _labels_from_boxes(frame: Frame, det: Detections) -> NDArray[np.int32]:
+    """A label image of the detections' boxes (for scoring against the truth masks)."""
+    lab = np.zeros(frame.shape, np.int32)
+    order = np.argsort(-(det.boxes[:, 2].astype(np.int64) * det.boxes[:, 3]))  # small boxes on top
+    for i in order.tolist():
+        x, y, w, h = (int(v) for v in det.boxes[i])
+        lab[y:y + h, x:x + w] = i + 1
+    return lab

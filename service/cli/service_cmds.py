@@ -1,0 +1,220 @@
+"""``serve``, ``replay``, ``watch`` and ``status``: the networked commands."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import signal
+import threading
+import time
+from pathlib import Path
+from types import FrameType
+from typing import Any
+
+__all__ = ["add_zenoh_flags", "register", "zenoh_overrides"]
+
+
+def add_zenoh_flags(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("zenoh session")
+    g.add_argument("--zenoh-config", metavar="FILE.json5", default=None,
+                   help="zenoh JSON5 config, passed through (TLS, auth, ACL, ...)")
+    g.add_argument("--mode", choices=["peer", "client", "router"], default=None)
+    g.add_argument("--connect", action="append", default=None, metavar="ENDPOINT",
+                   help="endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable)")
+    g.add_argument("--listen", action="append", default=None, metavar="ENDPOINT",
+                   help="endpoint to listen on, e.g. tcp/127.0.0.1:7447 (repeatable)")
+    g.add_argument("--no-multicast", action="store_true", help="disable multicast scouting")
+    p.add_argument("--prefix", default=None, help="key expression prefix (default rgbd)")
+
+
+def zenoh_overrides(args: argparse.Namespace) -> dict[str, Any]:
+    z: dict[str, Any] = {}
+    if args.zenoh_config:
+        z["config_file"] = args.zenoh_config
+    if args.mode:
+        z["mode"] = args.mode
+    if args.connect:
+        z["connect"] = list(args.connect)
+    if args.listen:
+        z["listen"] = list(args.listen)
+    if args.no_multicast:
+        z["multicast"] = False
+    return z
+
+
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    p = sub.add_parser("serve", help="run the detection service on the Zenoh network",
+                       description="Subscribe to <prefix>/**/frame, publish detections; "
+                       "SIGINT/SIGTERM finish the frame in flight, flush sinks and exit 0.")
+    p.add_argument("--config", type=Path, default=None, help="service TOML file")
+    p.add_argument("--model", default=None, help="classifier ONNX file (default: shipped model)")
+    p.add_argument("--preset", choices=["rgbd", "seed"], default=None, help="segmentation preset")
+    p.add_argument("--predict-percent", type=float, default=None,
+                   help="confidence below which the class is 'unknown' (default 0.4)")
+    p.add_argument("--workers", type=int, default=None, help="worker threads (default 2)")
+    p.add_argument("--annotated", action="store_true", help="also publish annotated JPEGs")
+    p.add_argument("--save-config", type=Path, default=None, metavar="FILE.toml",
+                   help="write the effective config here")
+    add_zenoh_flags(p)
+    p.set_defaults(handler=run_serve)
+
+    p = sub.add_parser("replay", help="publish a recording's frames on the Zenoh network",
+                       description="Publish a recording (our folder format, a TUM RGB-D folder, "
+                       "or synthetic[:SEED[:FRAMES]]) at its own rate or --fps.")
+    p.add_argument("source_path", metavar="SOURCE", help="recording folder or synthetic[:SEED[:N]]")
+    p.add_argument("--fps", type=float, default=None, help="rate (default: the recording's)")
+    p.add_argument("--loop", action="store_true", help="start again at the end")
+    p.add_argument("--as-source", default=None, help="source id to publish as")
+    p.add_argument("--color-encoding", choices=["bgr8", "rgb8", "jpeg", "png"], default="bgr8")
+    p.add_argument("--depth-encoding", choices=["16UC1", "32FC1", "png16"], default="16UC1")
+    add_zenoh_flags(p)
+    p.set_defaults(handler=run_replay)
+
+    p = sub.add_parser("watch", help="live terminal table of detections per source")
+    p.add_argument("--seconds", type=float, default=0.0, help="stop after this long (0 = never)")
+    add_zenoh_flags(p)
+    p.set_defaults(handler=run_watch)
+
+    p = sub.add_parser("status", help="query the status of every live service instance")
+    p.add_argument("--timeout", type=float, default=3.0)
+    p.add_argument("--json", action="store_true", help="print the raw status JSON")
+    add_zenoh_flags(p)
+    p.set_defaults(handler=run_status)
+
+
+def _service_settings(args: argparse.Namespace) -> Any:
+    from service.config import load_service_settings
+
+    o: dict[str, Any] = {"zenoh": zenoh_overrides(args)}
+    pipe: dict[str, Any] = {}
+    if args.prefix:
+        o["prefix"] = args.prefix
+    if args.workers is not None:
+        o["workers"] = args.workers
+    if args.annotated:
+        o["publish_annotated"] = True
+    if args.model:
+        pipe.setdefault("classifier", {})["model"] = args.model
+    if args.predict_percent is not None:
+        pipe.setdefault("classifier", {})["predict_percent"] = args.predict_percent
+    if args.preset:
+        pipe["segment"] = {"preset": args.preset}
+    if pipe:
+        o["pipeline"] = pipe
+    return load_service_settings(args.config, o)
+
+
+def run_serve(args: argparse.Namespace) -> int:
+    from segmentation.settings import save_toml, to_mapping
+    from service.node import DetectionService
+
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(message)s")
+    settings = _service_settings(args)
+    effective = to_mapping(settings)
+    logging.getLogger("rgbd_detect.service").info("effective config: %s", json.dumps(effective))
+    if args.save_config:
+        save_toml(args.save_config, effective)
+    done = threading.Event()
+
+    def on_signal(signum: int, _frame: FrameType | None) -> None:
+        done.set()
+
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+    with DetectionService(settings) as svc:
+        print(f"serving {svc.prefix}/**/frame as {settings.instance}", flush=True)
+        done.wait()
+        print("stopping: finishing frames in flight", flush=True)
+    print(json.dumps(svc.stats.totals()), flush=True)
+    return 0
+
+
+def _zenoh(args: argparse.Namespace) -> Any:
+    from segmentation.settings import from_mapping
+    from service.config import ZenohSettings
+
+    return from_mapping(ZenohSettings, zenoh_overrides(args), prefix="zenoh.")
+
+
+def run_replay(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from service.client import open_session, publish_frame
+    from service.recordings import open_recording
+
+    rec = open_recording(args.source_path)
+    fps = args.fps or rec.fps
+    prefix = args.prefix or "rgbd"
+    sent = 0
+    with open_session(_zenoh(args)) as session:
+        time.sleep(0.2)  # let the session discover its peers before the first frame
+        while True:
+            t0 = time.monotonic()
+            for i, frame in enumerate(tqdm(rec.frames(source=args.as_source), total=len(rec),
+                                           desc=f"replay {rec.name}", unit="frame")):
+                publish_frame(session, frame, prefix=prefix, color_encoding=args.color_encoding,
+                              depth_encoding=args.depth_encoding)
+                sent += 1
+                delay = t0 + (i + 1) / fps - time.monotonic()
+                if delay > 0:
+                    time.sleep(delay)
+            if not args.loop:
+                break
+    print(f"published {sent} frames at {fps:.1f} fps on {prefix}/<source>/frame")
+    return 0
+
+
+def run_watch(args: argparse.Namespace) -> int:
+    from service.client import open_session, subscribe_detections
+
+    latest: dict[str, Any] = {}
+    lock = threading.Lock()
+
+    def on_det(det: Any, extras: dict[str, Any]) -> None:
+        with lock:
+            latest[det.source] = (det, extras)
+
+    prefix = args.prefix or "rgbd"
+    end = time.monotonic() + args.seconds if args.seconds else float("inf")
+    with open_session(_zenoh(args)) as session:
+        sub = subscribe_detections(session, on_det, prefix=prefix)
+        try:
+            while time.monotonic() < end:
+                time.sleep(0.5)
+                with lock:
+                    snap = dict(latest)
+                lines = [f"{'source':<20} {'seq':>6} {'id':>4} {'class':<14} {'score':>5} "
+                         f"{'dist m':>7} {'state':<8}"]
+                for src, (det, _) in sorted(snap.items()):
+                    for i in range(len(det)):
+                        lines.append(f"{src:<20} {det.sequence:>6} {int(det.track_ids[i]):>4} "
+                                     f"{det.class_names[i]:<14} {float(det.scores[i]):>5.2f} "
+                                     f"{float(det.distances[i]):>7.3f} {det.states[i]:<8}")
+                print("\x1b[2J\x1b[H" + "\n".join(lines), flush=True)
+        except KeyboardInterrupt:
+            pass
+        finally:
+            sub.undeclare()  # type: ignore[no-untyped-call]
+    return 0
+
+
+def run_status(args: argparse.Namespace) -> int:
+    from service.client import list_services, open_session, status
+
+    prefix = args.prefix or "rgbd"
+    with open_session(_zenoh(args)) as session:
+        time.sleep(0.2)
+        alive = list_services(session, prefix=prefix, timeout=args.timeout)
+        info = status(session, prefix=prefix, timeout=args.timeout)
+    if args.json:
+        print(json.dumps(info, indent=2))
+        return 0 if info else 1
+    print(f"{len(alive)} live instance(s) under {prefix}: {', '.join(alive) or '-'}")
+    for s in info:
+        print(f"\n{s['instance']}  up {s['uptime_s']:.0f} s  model {s['model'].get('architecture', '-')}")
+        for src, st in s["sources"].items():
+            print(f"  {src:<24} in {st['frames_in']:>6} out {st['frames_out']:>6} "
+                  f"dropped {st['dropped']:>5} rejected {st['rejected']:>4} "
+                  f"p50 {st['latency_ms_p50'] or 0:.1f} ms p99 {st['latency_ms_p99'] or 0:.1f} ms")
+    return 0 if info else 1

@@ -1,0 +1,106 @@
+"""Client side of the protocol: publish frames, receive detections, query the service.
+
+Used by the CLI tools (``replay``, ``watch``, ``status``, ``demo``) and the tests::
+
+    with open_session(ZenohSettings(connect=("tcp/127.0.0.1:7447",), multicast=False)) as s:
+        publish_frame(s, frame)
+        dets = detect(s, frame)              # request/reply
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Callable
+from typing import Any
+
+import zenoh
+
+from segmentation.errors import RgbdDetectError
+from segmentation.frame import Frame
+from service.config import ZenohSettings, zenoh_config
+from service.detections import Detections
+from service.messages import detections_from_json, error_from_json
+from service.wire import encode_frame
+
+__all__ = ["ServiceError", "detect", "list_services", "open_session", "publish_frame", "status",
+           "subscribe_detections", "subscribe_errors"]
+
+
+class ServiceError(RgbdDetectError):
+    """The service answered a request with an error, or did not answer."""
+
+
+def open_session(settings: ZenohSettings | None = None) -> zenoh.Session:
+    """A zenoh session (use it as a context manager so it is always closed)."""
+    return zenoh.open(zenoh_config(settings or ZenohSettings()))
+
+
+def publish_frame(session: zenoh.Session, frame: Frame, *, prefix: str = "rgbd",
+                  **encoding: Any) -> int:
+    """Publish ``frame`` on ``<prefix>/<frame.source>/frame``; returns the bytes sent."""
+    payload = encode_frame(frame, **encoding)
+    session.put(f"{prefix}/{frame.source}/frame", payload)
+    return len(payload)
+
+
+def subscribe_detections(session: zenoh.Session,
+                         callback: Callable[[Detections, dict[str, Any]], None], *,
+                         prefix: str = "rgbd", source: str = "**") -> zenoh.Subscriber[None]:
+    """Call ``callback(detections, extras)`` for each detections message of ``source``
+    (``**`` = every source).  Keep the returned subscriber; undeclare it when done."""
+    def on_sample(sample: zenoh.Sample) -> None:
+        det, extras = detections_from_json(sample.payload.to_bytes())
+        callback(det, extras)
+
+    return session.declare_subscriber(f"{prefix}/{source}/detections", on_sample)
+
+
+def subscribe_errors(session: zenoh.Session, callback: Callable[[dict[str, Any]], None], *,
+                     prefix: str = "rgbd", source: str = "**") -> zenoh.Subscriber[None]:
+    """Call ``callback(error)`` for each rejected frame of ``source``."""
+    return session.declare_subscriber(
+        f"{prefix}/{source}/errors", lambda s: callback(error_from_json(s.payload.to_bytes())))
+
+
+def detect(session: zenoh.Session, frame: Frame, *, prefix: str = "rgbd",
+           timeout: float = 10.0, **encoding: Any) -> tuple[Detections, dict[str, Any]]:
+    """Request/reply: send ``frame`` to ``<prefix>/detect`` and return the detections."""
+    replies = session.get(f"{prefix}/detect?source={frame.source}", payload=encode_frame(frame, **encoding),
+                          timeout=timeout)
+    for reply in replies:
+        if reply.ok is not None:
+            det, extras = detections_from_json(reply.ok.payload.to_bytes())
+            return det, extras
+        if reply.err is not None:
+            err = error_from_json(reply.err.payload.to_bytes())
+            raise ServiceError(f"detect: {err.get('error', err)}")
+    raise ServiceError(f"detect: no service answered on {prefix}/detect within {timeout} s")
+
+
+def status(session: zenoh.Session, *, prefix: str = "rgbd", timeout: float = 3.0) -> list[dict[str, Any]]:
+    """The status of every live service instance under ``prefix``."""
+    out = []
+    for reply in session.get(f"{prefix}/@service/*/status", timeout=timeout):
+        if reply.ok is not None:
+            out.append(json.loads(reply.ok.payload.to_bytes()))
+    return sorted(out, key=lambda s: str(s.get("instance")))
+
+
+def list_services(session: zenoh.Session, *, prefix: str = "rgbd", timeout: float = 3.0) -> list[str]:
+    """Ids of the live service instances (from their liveliness tokens)."""
+    ids = []
+    for reply in session.liveliness().get(f"{prefix}/@service/*", timeout=timeout):
+        if reply.ok is not None:
+            ids.append(str(reply.ok.key_expr).rsplit("/", 1)[-1])
+    return sorted(ids)
+
+
+def wait_for(predicate: Callable[[], bool], *, timeout: float, interval: float = 0.01) -> bool:
+    """Poll ``predicate`` until true or ``timeout`` seconds pass."""
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if predicate():
+            return True
+        time.sleep(interval)
+    return predicate()

@@ -1,0 +1,128 @@
+"""Service settings: one frozen tree, loaded from a TOML file with CLI overrides on top.
+
+``[zenoh]`` describes the session (a JSON5 file passed straight through, plus the usual
+flags); ``[service]`` the runtime; ``[pipeline]`` the stages.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import socket
+import uuid
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+import zenoh
+
+from segmentation.errors import ConfigError
+from segmentation.settings import from_mapping, load_toml
+from service.pipeline import PipelineSettings
+
+__all__ = ["ServiceSettings", "ZenohSettings", "load_service_settings", "zenoh_config"]
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class ZenohSettings:
+    """How the Zenoh session is opened."""
+
+    config_file: str = ""
+    """A zenoh JSON5 config file, passed through untouched (TLS, auth, ACL, ...); the flags
+    below are applied on top of it."""
+    mode: Literal["peer", "client", "router", ""] = ""
+    """peer, client or router; empty keeps the file's (or zenoh's default, peer)."""
+    connect: tuple[str, ...] = ()
+    """Endpoints to connect to, e.g. tcp/127.0.0.1:7447."""
+    listen: tuple[str, ...] = ()
+    """Endpoints to listen on, e.g. tcp/127.0.0.1:7447."""
+    multicast: bool = True
+    """Multicast scouting; off for loopback tests and networks that forbid it."""
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class ServiceSettings:
+    """The service runtime."""
+
+    prefix: str = "rgbd"
+    """First chunk(s) of every key expression."""
+    instance: str = ""
+    """Service id in status and liveliness keys; empty = host name + a random suffix."""
+    workers: int = 2
+    """Worker threads; 2 uses both cores of the reference machine (one per source at a time)."""
+    publish_annotated: bool = False
+    """Also publish a JPEG of each frame with boxes and labels (costs ~2 ms a frame)."""
+    annotated_quality: int = 80
+    """JPEG quality of the annotated frames."""
+    latency_window: int = 1000
+    """Frames kept per source for the latency percentiles in status."""
+    zenoh: ZenohSettings = field(default_factory=ZenohSettings)
+    pipeline: PipelineSettings = field(default_factory=PipelineSettings)
+
+    def __post_init__(self) -> None:
+        if not self.prefix or self.prefix.startswith("/") or self.prefix.endswith("/") \
+                or any(c in self.prefix for c in "*$?#"):
+            raise ConfigError(f"service.prefix: got {self.prefix!r}; accepted: key chunks like "
+                              "'rgbd' or 'lab/rgbd' without wildcards or outer slashes")
+        if self.workers < 1:
+            raise ConfigError(f"service.workers: got {self.workers}; accepted: an integer >= 1")
+        if not 1 <= self.annotated_quality <= 100:
+            raise ConfigError(f"service.annotated_quality: got {self.annotated_quality}; "
+                              "accepted: 1 to 100")
+        if not self.instance:
+            host = socket.gethostname().split(".")[0] or "host"
+            object.__setattr__(self, "instance", f"{host}-{uuid.uuid4().hex[:6]}")
+
+
+def load_service_settings(path: str | os.PathLike[str] | None,
+                          overrides: dict[str, Any] | None = None) -> ServiceSettings:
+    """Settings from a TOML file (``[service]`` table holding ``zenoh`` and ``pipeline``
+    sub-tables, or those three at the top level), with ``overrides`` merged on top."""
+    data: dict[str, Any] = dict(load_toml(path)) if path else {}
+    if "service" in data:
+        svc = dict(data.pop("service"))
+        for k in ("zenoh", "pipeline"):
+            if k in data:
+                svc[k] = data.pop(k)
+        if data:
+            raise ConfigError(f"{path}: unknown table [{sorted(data)[0]}]; accepted: [service], "
+                              "[zenoh], [pipeline]")
+        data = svc
+    merged = _merge(data, overrides or {})
+    return from_mapping(ServiceSettings, merged, prefix="service.")
+
+
+def _merge(base: dict[str, Any], top: dict[str, Any]) -> dict[str, Any]:
+    out = dict(base)
+    for k, v in top.items():
+        if isinstance(v, dict) and isinstance(out.get(k), dict):
+            out[k] = _merge(out[k], v)
+        else:
+            out[k] = v
+    return out
+
+
+def zenoh_config(z: ZenohSettings) -> zenoh.Config:
+    """A zenoh.Config from the file (if any) with the flags applied on top."""
+    if z.config_file:
+        p = Path(z.config_file)
+        if not p.is_file():
+            raise ConfigError(f"zenoh.config_file: {p} not found")
+        try:
+            conf = zenoh.Config.from_file(str(p))
+        except zenoh.ZError as err:
+            raise ConfigError(f"zenoh.config_file {p}: {err}") from err
+    else:
+        conf = zenoh.Config()
+    try:
+        if z.mode:
+            conf.insert_json5("mode", json.dumps(z.mode))
+        if z.connect:
+            conf.insert_json5("connect/endpoints", json.dumps(list(z.connect)))
+        if z.listen:
+            conf.insert_json5("listen/endpoints", json.dumps(list(z.listen)))
+        if not z.multicast:
+            conf.insert_json5("scouting/multicast/enabled", "false")
+    except zenoh.ZError as err:
+        raise ConfigError(f"zenoh: {err}") from err
+    return conf

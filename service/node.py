@@ -1,0 +1,281 @@
+"""The Zenoh service: frames in on ``<prefix>/<source>/frame``, detections out.
+
+Zenoh callbacks only copy the payload into a one-slot buffer per source (newest wins: a
+frame not yet started when a newer one arrives is dropped and counted) and wake a worker.
+Worker threads decode, run the pipeline and publish; one source is never processed by two
+workers at once, so each source's frames stay in order and its tracker sees them in order.
+``<prefix>/detect`` queries are queued the same way and answered by a worker.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import cv2
+import zenoh
+
+from segmentation.annotate import annotate
+from segmentation.errors import RgbdDetectError
+from segmentation.frame import Frame
+from segmentation.settings import to_mapping
+from service.config import ServiceSettings, zenoh_config
+from service.detections import Detections
+from service.messages import detections_to_json, error_to_json
+from service.pipeline import Pipeline
+from service.stats import ServiceStats
+from service.wire import WireError, WireLimits, decode_frame
+
+__all__ = ["DetectionService", "Sink"]
+
+log = logging.getLogger("rgbd_detect.service")
+
+#: something that wants every frame's detections (spreadsheet, CSV, ...): called by workers
+Sink = Callable[[Frame, Detections], None]
+
+_FRAME_SUFFIX = "/frame"
+
+
+@dataclass(slots=True)
+class _Pending:
+    payload: bytes
+    received_ns: int
+
+
+class DetectionService:
+    """Run with ``with DetectionService(settings) as svc: svc.wait()`` (or ``start``/``stop``)."""
+
+    def __init__(self, settings: ServiceSettings | None = None, *, pipeline: Pipeline | None = None,
+                 session: zenoh.Session | None = None, sinks: list[Sink] | None = None,
+                 limits: WireLimits | None = None) -> None:
+        self.settings = settings or ServiceSettings()
+        self.pipeline = pipeline or Pipeline(self.settings.pipeline)
+        self.stats = ServiceStats(latency_window=self.settings.latency_window)
+        self.sinks = list(sinks or [])
+        self.limits = limits or WireLimits()
+        self._session = session
+        self._own_session = session is None
+        self._cond = threading.Condition()
+        self._pending: dict[str, _Pending] = {}
+        self._busy: set[str] = set()
+        self._queries: deque[tuple[zenoh.Query, bytes, str, int]] = deque()
+        self._last: dict[str, Detections] = {}
+        self._stop = False
+        self._workers: list[threading.Thread] = []
+        self._declared: list[Any] = []
+
+    # ---------------------------------------------------------------- lifecycle
+    @property
+    def prefix(self) -> str:
+        return self.settings.prefix
+
+    @property
+    def session(self) -> zenoh.Session:
+        if self._session is None:
+            raise RgbdDetectError("the service is not started")
+        return self._session
+
+    def start(self) -> DetectionService:
+        if self._session is None:
+            self._session = zenoh.open(zenoh_config(self.settings.zenoh))
+        s, p, inst = self._session, self.prefix, self.settings.instance
+        self._declared = [
+            s.declare_subscriber(f"{p}/**/frame", self._on_frame),
+            s.declare_queryable(f"{p}/detect", self._on_detect),
+            s.declare_queryable(f"{p}/@service/{inst}/status", self._on_status),
+            s.declare_queryable(f"{p}/**/objects", self._on_objects),
+            s.liveliness().declare_token(f"{p}/@service/{inst}"),
+        ]
+        for i in range(self.settings.workers):
+            t = threading.Thread(target=self._work, name=f"rgbd-worker-{i}", daemon=True)
+            t.start()
+            self._workers.append(t)
+        log.info("service %s on %s/** (%d workers)", inst, p, self.settings.workers)
+        return self
+
+    def stop(self) -> None:
+        """Finish the frames in flight, undeclare everything, close an owned session."""
+        with self._cond:
+            self._stop = True
+            self._cond.notify_all()
+        for t in self._workers:
+            t.join()
+        self._workers.clear()
+        for obj in reversed(self._declared):
+            obj.undeclare()
+        self._declared.clear()
+        with self._cond:
+            while self._queries:
+                q, _, _, _ = self._queries.popleft()
+                q.reply_err(b"service stopping")
+                q.drop()  # type: ignore[no-untyped-call]  # zenoh's stub is untyped
+        if self._own_session and self._session is not None:
+            self._session.close()  # type: ignore[no-untyped-call]
+            self._session = None
+
+    def __enter__(self) -> DetectionService:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    def idle(self) -> bool:
+        """No frame or query waiting or in progress."""
+        with self._cond:
+            return not self._pending and not self._busy and not self._queries
+
+    # ---------------------------------------------------------------- zenoh callbacks (cheap)
+    def _source_of(self, key: str, suffix: str) -> str:
+        return key[len(self.prefix) + 1: len(key) - len(suffix)]
+
+    def _on_frame(self, sample: zenoh.Sample) -> None:
+        source = self._source_of(str(sample.key_expr), _FRAME_SUFFIX)
+        payload = sample.payload.to_bytes()
+        now = time.time_ns()
+        self.stats.received(source)
+        with self._cond:
+            if source in self._pending:
+                self.stats.dropped(source)  # a newer frame replaces one not yet started
+            self._pending[source] = _Pending(payload, now)
+            self._cond.notify()
+
+    def _on_detect(self, query: zenoh.Query) -> None:
+        payload = query.payload.to_bytes() if query.payload is not None else b""
+        source = query.parameters.get("source") or "query"
+        with self._cond:
+            self._queries.append((query, payload, source, time.time_ns()))
+            self._cond.notify()
+
+    def _on_status(self, query: zenoh.Query) -> None:
+        query.reply(query.key_expr, _json(self.status()))
+
+    def _on_objects(self, query: zenoh.Query) -> None:
+        from service.messages import detections_to_json as to_json
+
+        key = str(query.key_expr)
+        with self._cond:
+            last = dict(self._last)
+        for source, det in last.items():
+            k = f"{self.prefix}/{source}/objects"
+            if zenoh.KeyExpr(k).intersects(zenoh.KeyExpr(key)):
+                query.reply(k, to_json(det, received_ns=0, published_ns=time.time_ns()))
+
+    # ---------------------------------------------------------------- status
+    def status(self) -> dict[str, Any]:
+        return {"instance": self.settings.instance, "prefix": self.prefix,
+                **self.stats.snapshot(), "model": self.pipeline.model_card,
+                "config": to_mapping(self.settings)}
+
+    # ---------------------------------------------------------------- workers
+    def _next_job(self) -> tuple[str, Any] | None:
+        """Under the lock: a queued query, or the oldest pending frame of a source not busy."""
+        if self._queries:
+            return ("query", self._queries.popleft())
+        ready = [(p.received_ns, src) for src, p in self._pending.items() if src not in self._busy]
+        if not ready:
+            return None
+        _, src = min(ready)
+        self._busy.add(src)
+        return ("frame", (src, self._pending.pop(src)))
+
+    def _work(self) -> None:
+        while True:
+            with self._cond:
+                job = self._next_job()
+                while job is None and not self._stop:
+                    self._cond.wait()
+                    job = self._next_job()
+                if job is None:
+                    return
+            kind, item = job
+            if kind == "query":
+                self._answer_query(*item)
+            else:
+                src, pending = item
+                try:
+                    self._process(src, pending)
+                finally:
+                    with self._cond:
+                        self._busy.discard(src)
+                        self._cond.notify_all()
+
+    def _run(self, payload: bytes, source: str) -> tuple[Frame, Detections]:
+        frame = decode_frame(payload, source=source, limits=self.limits)
+        return frame, self.pipeline(frame)
+
+    def _process(self, source: str, pending: _Pending) -> None:
+        try:
+            frame, det = self._run(pending.payload, source)
+        except RgbdDetectError as err:
+            self._reject(source, err, pending.payload)
+            return
+        except Exception as err:
+            log.exception("internal error on a frame of %s", source)
+            self._reject(source, err, pending.payload, kind="internal")
+            return
+        published = time.time_ns()
+        body = detections_to_json(det, received_ns=pending.received_ns, published_ns=published)
+        self.session.put(f"{self.prefix}/{source}/detections", body)
+        self.stats.answered(source, (published - pending.received_ns) / 1e6)
+        with self._cond:
+            self._last[source] = det
+        if self.settings.publish_annotated:
+            self._publish_annotated(frame, det)
+        for sink in self.sinks:
+            try:
+                sink(frame, det)
+            except Exception:
+                log.exception("sink %r failed", sink)
+
+    def _reject(self, source: str, err: Exception, payload: bytes, *, kind: str = "") -> None:
+        field_name = getattr(err, "field", None)
+        kind = kind or ("wire" if isinstance(err, WireError) else type(err).__name__)
+        sequence = None
+        try:
+            from service.wire import peek_header
+
+            sequence = int(peek_header(payload)["sequence"])
+        except (RgbdDetectError, KeyError, TypeError, ValueError):
+            sequence = None
+        message = str(err)
+        self.stats.rejected(source, message)
+        body = error_to_json(source=source, sequence=sequence, kind=kind, field=field_name,
+                             message=message, stamp_ns=time.time_ns())
+        self.session.put(f"{self.prefix}/{source}/errors", body)
+        log.warning("rejected a frame of %s: %s", source, message)
+
+    def _answer_query(self, query: zenoh.Query, payload: bytes, source: str, received: int) -> None:
+        try:
+            try:
+                _, det = self._run(payload, source)
+            except Exception as err:  # noqa: BLE001 - answered as an error reply, never raised
+                self.stats.query(ok=False)
+                self.stats.rejected(source, str(err))
+                query.reply_err(error_to_json(source=source, sequence=None,
+                                              kind=type(err).__name__,
+                                              field=getattr(err, "field", None), message=str(err),
+                                              stamp_ns=time.time_ns()))
+                return
+            self.stats.query(ok=True)
+            query.reply(f"{self.prefix}/detect",
+                        detections_to_json(det, received_ns=received, published_ns=time.time_ns()))
+        finally:
+            query.drop()  # type: ignore[no-untyped-call]
+
+    def _publish_annotated(self, frame: Frame, det: Detections) -> None:
+        texts = [f"{c} {d:.2f} m" for c, d in zip(det.class_names, det.distances, strict=True)]
+        img = annotate(frame.bgr(), det.boxes, texts=texts, color_ids=det.track_ids.tolist())
+        ok, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, self.settings.annotated_quality])
+        if ok:
+            self.session.put(f"{self.prefix}/{frame.source}/annotated", buf.tobytes())
+
+
+def _json(data: dict[str, Any]) -> bytes:
+    import json
+
+    return json.dumps(data, default=str, allow_nan=False).encode()

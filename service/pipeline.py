@@ -1,0 +1,134 @@
+"""The stages in order: segment, measure, classify, (track), as one callable per frame.
+
+``Pipeline.prepare`` does the pixel work (segmentation, measurement, crops) and
+``Pipeline.finish`` the model work (classification, tracking), so a runtime can overlap
+the two on different frames; ``Pipeline.__call__`` does both.  Stages never mutate their
+inputs; every stage's time is reported in ``Detections.timings_ms``.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from models.classifier import Classifier, ClassifierSettings
+from models.metadata import UNKNOWN
+from segmentation.frame import Frame
+from segmentation.measure import Measurements, MeasureSettings, measure
+from segmentation.regions import Regions
+from segmentation.segment import Segmenter, SegmentSettings
+from service.detections import Detections, MotionState
+
+__all__ = ["Pipeline", "PipelineSettings", "Prepared", "Tracker"]
+
+#: a tracker takes one source's detections and returns them with ids, states and speeds
+Tracker = Callable[[Detections], Detections]
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class PipelineSettings:
+    """Everything the per-frame pipeline needs."""
+
+    segment: SegmentSettings = field(default_factory=SegmentSettings)
+    measure: MeasureSettings = field(default_factory=MeasureSettings)
+    classifier: ClassifierSettings = field(default_factory=ClassifierSettings)
+    classify: bool = True
+    """Run the CNN on each crop; off gives class "unknown" and saves the model's time."""
+
+
+@dataclass(frozen=True, slots=True)
+class Prepared:
+    """The pixel half of a frame's work, handed to the model half."""
+
+    frame: Frame
+    regions: Regions
+    measurements: Measurements
+    crops: list[NDArray[np.uint8]]
+    timings_ms: dict[str, float]
+
+
+def _ms(t0: float) -> float:
+    return (time.perf_counter() - t0) * 1000.0
+
+
+class Pipeline:
+    """Frames in, :class:`Detections` out.  Thread-safe across sources (one lock per source)."""
+
+    def __init__(self, settings: PipelineSettings | None = None, *,
+                 classifier: Classifier | None = None,
+                 tracker_factory: Callable[[str], Tracker] | None = None) -> None:
+        self.settings = settings or PipelineSettings()
+        self.classifier = classifier
+        if self.classifier is None and self.settings.classify:
+            self.classifier = Classifier.from_settings(self.settings.classifier)
+        self._segmenter = Segmenter(self.settings.segment)
+        self._tracker_factory = tracker_factory
+        self._trackers: dict[str, Tracker] = {}
+        self._lock = threading.Lock()
+
+    @property
+    def model_card(self) -> dict[str, object]:
+        """What the loaded model says about itself (empty without a model)."""
+        if self.classifier is None:
+            return {}
+        m = self.classifier.metadata
+        return {"path": str(self.classifier.path), "architecture": m.arch,
+                "classes": list(m.class_names), "input_size": m.input_size,
+                "dataset_fingerprint": m.dataset_fingerprint, "metrics": dict(m.metrics),
+                "software_version": m.software_version}
+
+    def prepare(self, frame: Frame) -> Prepared:
+        """Segmentation, measurement and crops of ``frame``."""
+        t0 = time.perf_counter()
+        regions = self._segmenter(frame)
+        t_seg = _ms(t0)
+        t1 = time.perf_counter()
+        m = measure(frame, regions, settings=self.settings.measure)
+        t_meas = _ms(t1)
+        t2 = time.perf_counter()
+        crops = regions.crops(frame.bgr()) if self.classifier is not None else []
+        return Prepared(frame, regions, m, crops,
+                        {"segment": t_seg, "measure": t_meas, "crop": _ms(t2)})
+
+    def finish(self, prepared: Prepared) -> Detections:
+        """Classification (and tracking, when a tracker factory is set) of prepared work."""
+        f, regions, m = prepared.frame, prepared.regions, prepared.measurements
+        n = len(regions)
+        timings = dict(prepared.timings_ms)
+        t0 = time.perf_counter()
+        if self.classifier is not None and n:
+            c = self.classifier.classify(prepared.crops)
+            class_ids = c.indices.astype(np.int32)
+            names = tuple(str(x) for x in c.labels)
+            scores = c.confidences.astype(np.float32)
+        else:
+            class_ids = np.full(n, -1, np.int32)
+            names = (UNKNOWN,) * n
+            scores = np.zeros(n, np.float32)
+        timings["classify"] = _ms(t0)
+        extent = m.extent_m if m.extent_m is not None else np.full((n, 3), np.nan)
+        det = Detections(
+            f.source, f.sequence, f.timestamp_ns, np.array(regions.boxes, np.int32), class_ids, names,
+            scores, np.array(m.xyz_m, np.float64), np.array(extent, np.float64),
+            np.array(m.distance_m, np.float64), np.array(m.depth_m, np.float64),
+            np.array(regions.valid_depth, np.float32), np.arange(n, dtype=np.int64),
+            (MotionState.UNKNOWN.value,) * n, np.full(n, np.nan), np.full(n, np.nan),
+            timings_ms=timings)
+        if self._tracker_factory is not None:
+            t1 = time.perf_counter()
+            with self._lock:
+                tracker = self._trackers.get(f.source)
+                if tracker is None:
+                    tracker = self._trackers[f.source] = self._tracker_factory(f.source)
+            det = tracker(det)
+            timings["track"] = _ms(t1)
+        timings["total"] = sum(v for k, v in timings.items() if k != "total")
+        return det.replace(timings_ms=timings)
+
+    def __call__(self, frame: Frame) -> Detections:
+        return self.finish(self.prepare(frame))

@@ -1,0 +1,92 @@
+"""Per-source counters and latency percentiles for the status queryable (thread-safe)."""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+__all__ = ["ServiceStats", "SourceStats"]
+
+
+@dataclass(slots=True)
+class SourceStats:
+    """Counts of one source: frames received, answered, dropped stale, rejected as bad."""
+
+    frames_in: int = 0
+    frames_out: int = 0
+    dropped: int = 0
+    rejected: int = 0
+    last_error: str = ""
+    latencies_ms: deque[float] = field(default_factory=lambda: deque(maxlen=1000))
+
+    def summary(self) -> dict[str, Any]:
+        lat = np.asarray(self.latencies_ms, dtype=np.float64)
+        p50, p99 = (np.percentile(lat, [50, 99]).tolist() if len(lat) else [None, None])
+        return {"frames_in": self.frames_in, "frames_out": self.frames_out,
+                "dropped": self.dropped, "rejected": self.rejected,
+                "latency_ms_p50": p50, "latency_ms_p99": p99, "last_error": self.last_error}
+
+
+class ServiceStats:
+    """All sources' counters behind one lock."""
+
+    def __init__(self, *, latency_window: int = 1000) -> None:
+        self._lock = threading.Lock()
+        self._sources: dict[str, SourceStats] = {}
+        self._window = latency_window
+        self.started = time.time()
+        self.queries = 0
+        self.query_errors = 0
+
+    def _get(self, source: str) -> SourceStats:
+        st = self._sources.get(source)
+        if st is None:
+            st = self._sources[source] = SourceStats(latencies_ms=deque(maxlen=self._window))
+        return st
+
+    def received(self, source: str) -> None:
+        with self._lock:
+            self._get(source).frames_in += 1
+
+    def dropped(self, source: str) -> None:
+        with self._lock:
+            self._get(source).dropped += 1
+
+    def rejected(self, source: str, message: str) -> None:
+        with self._lock:
+            st = self._get(source)
+            st.rejected += 1
+            st.last_error = message
+
+    def answered(self, source: str, latency_ms: float) -> None:
+        with self._lock:
+            st = self._get(source)
+            st.frames_out += 1
+            st.latencies_ms.append(latency_ms)
+
+    def query(self, *, ok: bool) -> None:
+        with self._lock:
+            self.queries += 1
+            if not ok:
+                self.query_errors += 1
+
+    def snapshot(self) -> dict[str, Any]:
+        with self._lock:
+            return {"uptime_s": time.time() - self.started, "queries": self.queries,
+                    "query_errors": self.query_errors,
+                    "sources": {k: v.summary() for k, v in sorted(self._sources.items())}}
+
+    def totals(self) -> dict[str, int]:
+        with self._lock:
+            out = {"frames_in": 0, "frames_out": 0, "dropped": 0, "rejected": 0}
+            for st in self._sources.values():
+                out["frames_in"] += st.frames_in
+                out["frames_out"] += st.frames_out
+                out["dropped"] += st.dropped
+                out["rejected"] += st.rejected
+            return out
