@@ -17,17 +17,22 @@ def test_demo_writes_frames_summary_and_config(tmp_path: Path,
     out = tmp_path / "demo"
     assert main(["demo", "--out", str(out), "--frames", "4"]) == 0
     printed = capsys.readouterr().out
-    assert "recall" in printed and "distance error median" in printed
+    assert "published over Zenoh" in printed and "objects found" in printed
     frames = sorted((out / "frames").glob("*.png"))
-    assert [p.name for p in frames] == [f"{i:06d}.png" for i in range(4)]
+    assert 1 <= len(frames) <= 4
     assert cv2.imread(str(frames[0])).shape == (480, 640, 3)
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["frames"] == 4
-    assert summary["recall"] >= 0.9
-    assert summary["distance_error_median_m"] < 0.01
-    assert len(summary["last_frame"]) >= 4
+    assert summary["frames_published"] == 4
+    assert summary["frames_answered"] + summary["dropped"] == 4
+    assert summary["box_recall"] >= 0.9
+    last = summary["last_frame"]
+    assert len(last) >= 4
+    errors = [abs(r["distance_m"] - r["truth_distance_m"]) for r in last if r["truth_class"] != "(none)"]
+    assert errors and max(errors) < 0.03
     config = tomllib.loads((out / "config.toml").read_text())
-    assert config["demo"]["frames"] == 4 and config["segment"]["preset"] == "rgbd"
+    assert config["demo"]["frames"] == 4
+    assert config["service"]["pipeline"]["segment"]["preset"] == "rgbd"
+    assert config["service"]["zenoh"]["multicast"] is False
     assert (out / "depth_last.png").exists()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["demo"]
 

@@ -1,0 +1,152 @@
+"""Service throughput, latency, memory and transport overhead over Zenoh loopback, in one run.
+
+Starts ``rgbd-detect serve`` as a separate process on 127.0.0.1 (multicast off), publishes
+generated 640x480 frames with 4-8 objects at a target rate from this process and measures:
+sustained throughput (frames answered per second), latency from publish to detections
+received (p50, p99), the service's RSS (start, end), the same pipeline called in-process
+without Zenoh (transport overhead = median latency / median in-process time), then
+1280x720 and 1920x1080, and 4 sources at once::
+
+    python bench/service.py [--seconds 10] [--fps 30] [--frames-rss 10000]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).resolve().parent]
+
+from segmentation.frame import Frame
+from segmentation.synthetic import SceneConfig, generate_scene
+from service.client import open_session, publish_frame
+from service.config import ZenohSettings
+from service.messages import detections_from_json
+from service.pipeline import Pipeline
+from service.wire import encode_frame
+
+PREFIX = "bench"
+N_SCENES = 8  # distinct frames cycled through
+
+
+def rss_mb(pid: int) -> float:
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1]) / 1024.0
+    return float("nan")
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def scenes(w: int, h: int, sources: list[str]) -> dict[str, list[Frame]]:
+    cfg = SceneConfig(width=w, height=h, n_objects=(4, 8))
+    base = [generate_scene(cfg, seed=200 + i)[0] for i in range(N_SCENES)]
+    return {s: [Frame(f.color, f.depth, f.intrinsics, f.channel_order, 0, 0, s) for f in base]
+            for s in sources}
+
+
+def run_load(session: object, frames: dict[str, list[Frame]], fps: float, seconds: float) -> dict[str, float]:
+    """Publish every source at ``fps`` for ``seconds``; latency by (source, sequence)."""
+    sent: dict[tuple[str, int], int] = {}
+    lat: list[float] = []
+    lock = threading.Lock()
+
+    def on_sample(sample: object) -> None:
+        det, _ = detections_from_json(sample.payload.to_bytes())  # type: ignore[attr-defined]
+        now = time.perf_counter_ns()
+        with lock:
+            t = sent.get((det.source, det.sequence))
+            if t is not None:
+                lat.append((now - t) / 1e6)
+
+    sub = session.declare_subscriber(f"{PREFIX}/**/detections", on_sample)  # type: ignore[attr-defined]
+    n = int(seconds * fps)
+    payloads = {s: [encode_frame(f) for f in fs] for s, fs in frames.items()}
+    t0 = time.perf_counter()
+    for k in range(n):
+        for s, ps in payloads.items():
+            f = frames[s][k % len(ps)]
+            frame = Frame(f.color, f.depth, f.intrinsics, f.channel_order, k, k, s)
+            with lock:
+                sent[(s, k)] = time.perf_counter_ns()
+            publish_frame(session, frame, prefix=PREFIX)  # type: ignore[arg-type]
+        delay = t0 + (k + 1) / fps - time.perf_counter()
+        if delay > 0:
+            time.sleep(delay)
+    time.sleep(1.0)
+    sub.undeclare()
+    elapsed = time.perf_counter() - t0 - 1.0
+    answered = len(lat)
+    arr = np.asarray(lat) if lat else np.asarray([np.nan])
+    return {"sent": n * len(frames), "answered": answered, "fps": answered / elapsed,
+            "p50": float(np.percentile(arr, 50)), "p99": float(np.percentile(arr, 99))}
+
+
+def in_process_ms(frames: list[Frame]) -> float:
+    p = Pipeline()
+    p(frames[0])
+    times = []
+    for f in frames * 3:
+        t = time.perf_counter()
+        p(f)
+        times.append((time.perf_counter() - t) * 1000)
+    return float(np.median(times))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
+    ap.add_argument("--seconds", type=float, default=8.0, help="seconds of load per case")
+    ap.add_argument("--fps", type=float, default=30.0, help="publish rate per source")
+    ap.add_argument("--frames-rss", type=int, default=2000,
+                    help="frames for the RSS growth check (the goal is 10000)")
+    args = ap.parse_args()
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    proc = subprocess.Popen([sys.executable, "-m", "service", "serve", "--listen", endpoint,
+                             "--no-multicast", "--prefix", PREFIX], cwd=ROOT,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        with open_session(ZenohSettings(mode="peer", connect=(endpoint,), multicast=False)) as s:
+            time.sleep(3.0)  # model load
+            rss0 = rss_mb(proc.pid)
+            print(f"service RSS after start: {rss0:.0f} MB")
+            print(f"{'case':<26} {'sent':>6} {'answered':>8} {'frames/s':>8} {'p50 ms':>7} "
+                  f"{'p99 ms':>7} {'in-proc ms':>10} {'overhead':>8}")
+            for w, h in ((640, 480), (1280, 720), (1920, 1080)):
+                fr = scenes(w, h, ["cam0"])
+                r = run_load(s, fr, args.fps, args.seconds)
+                ip = in_process_ms(fr["cam0"])
+                print(f"{f'{w}x{h} 1 source @{args.fps:.0f}':<26} {r['sent']:>6} {r['answered']:>8} "
+                      f"{r['fps']:>8.1f} {r['p50']:>7.1f} {r['p99']:>7.1f} {ip:>10.1f} "
+                      f"{r['p50'] / ip:>7.2f}x", flush=True)
+            fr = scenes(640, 480, [f"cam{i}" for i in range(4)])
+            r = run_load(s, fr, args.fps / 4, args.seconds)
+            print(f"{f'640x480 4 sources @{args.fps / 4:.1f}':<26} {r['sent']:>6} {r['answered']:>8} "
+                  f"{r['fps']:>8.1f} {r['p50']:>7.1f} {r['p99']:>7.1f}", flush=True)
+            rss1 = rss_mb(proc.pid)
+            fr = scenes(640, 480, ["rss"])
+            r = run_load(s, fr, args.fps, args.frames_rss / args.fps)
+            rss2 = rss_mb(proc.pid)
+            print(f"RSS: start {rss0:.0f} MB, after the cases {rss1:.0f} MB, after "
+                  f"{r['sent']} more frames {rss2:.0f} MB (growth {rss2 - rss1:+.0f} MB)")
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        proc.wait(timeout=30)
+    print(json.dumps({"service_exit_code": proc.returncode}))
+
+
+if __name__ == "__main__":
+    main()

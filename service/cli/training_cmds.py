@@ -1,0 +1,165 @@
+"""``rgbd-detect dataset build``, ``train``, ``evaluate`` and ``export``.
+
+Handlers import the training code (and torch) when they run, so ``rgbd-detect --help``
+and the service never load torch.  Options come from an optional ``--config FILE.toml``
+(tables ``[build]``, ``[train]``, ``[train.augment]``) with command-line flags on top.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+from typing import Any
+
+__all__ = ["register"]
+
+
+def _build(args: argparse.Namespace) -> int:
+    from training.build import build_dataset
+    from training.config import BuildConfig, load_section
+
+    cfg = load_section(BuildConfig, args.config, "build", {
+        "size": args.size, "margin_fraction": args.margin_fraction,
+        "min_side_fraction": args.min_side_fraction, "thicken_dark_px": args.thicken_dark_px,
+        "augment": True if args.augment else None})
+    if len(args.dirs) < 2:
+        from segmentation.errors import ConfigError
+
+        raise ConfigError("give RAW_DIR [RAW_DIR ...] OUT_DIR (at least two folders)")
+    *raw, out = args.dirs
+    report = build_dataset(raw, out, config=cfg, reject_file=args.reject, seed=args.seed,
+                           progress=not args.quiet)
+    why = ", ".join(f"{k}: {v}" for k, v in sorted(report.reasons.items())) or "none"
+    print(f"dataset build: kept {report.kept} of {report.kept + report.rejected} photos "
+          f"({len(report.classes)} classes); rejected {report.rejected} ({why})")
+    print(f"  review {Path(out) / 'contact_sheet.png'}, list bad crops in "
+          f"{Path(out) / 'reject.txt'} and build again; details in {Path(out) / 'manifest.csv'}")
+    return 0
+
+
+def _train_config(args: argparse.Namespace) -> Any:
+    from training.config import TrainConfig, load_section
+
+    return load_section(TrainConfig, args.config, "train", {
+        "arch": args.arch, "epochs": args.epochs, "batch_size": args.batch_size,
+        "learning_rate": args.lr, "seed": args.seed, "patience": args.patience,
+        "threads": args.threads, "balance": args.balance, "time_budget_s": args.time_budget})
+
+
+def _train(args: argparse.Namespace) -> int:
+    from training.train import train
+
+    cfg = None if args.resume else _train_config(args)
+    t0 = time.perf_counter()
+    result = train(args.data_dir, args.out, cfg, resume=args.resume, split_file=args.split,
+                   progress=not args.quiet, epochs=args.epochs if args.resume else None)
+    m = result.metrics
+    print(f"train: {m['arch']} held-out accuracy {m['accuracy']:.4f} (n={m['n']}), "
+          f"training time {result.train_seconds:.1f} s, wall time {time.perf_counter() - t0:.1f} s; "
+          f"files in {result.run_dir}")
+    return 0
+
+
+def _evaluate(args: argparse.Namespace) -> int:
+    from training.evaluate import evaluate
+
+    m = evaluate(args.model, args.data_dir, args.out, split_file=args.split, subset=args.subset,
+                 predict_percent=args.predict_percent, worst=args.worst)
+    print(f"evaluate: accuracy {m['accuracy']:.4f}, macro F1 {m['macro_f1']:.4f} on {m['n']} crops; "
+          f"unknown at p<{m['predict_percent']}: {m['unknown_rate']:.1%}")
+    for name, row in m["per_class"].items():
+        print(f"  {name:20s} precision {row['precision']:.3f}  recall {row['recall']:.3f}  "
+              f"f1 {row['f1']:.3f}  support {row['support']}")
+    print(f"  report in {args.out}")
+    return 0
+
+
+def _export(args: argparse.Namespace) -> int:
+    from training.checkpoint import export_checkpoint
+
+    out = Path(args.out) if args.out else Path(args.checkpoint).with_name("model.onnx")
+    diff = export_checkpoint(args.checkpoint, out)
+    print(f"export: {out} ({out.stat().st_size:,} bytes), checker passed, "
+          f"parity max abs diff {diff:.2e}")
+    return 0
+
+
+def _add_dataset(sub: Any) -> None:
+    p = sub.add_parser("dataset", help="build a crop data folder from raw photos",
+                       description="Data folder tools.")
+    dsub = p.add_subparsers(dest="dataset_command", metavar="SUBCOMMAND", required=True)
+    b = dsub.add_parser(
+        "build", help="segment raw photos into square crops (the original procedure)",
+        description="Segment each photo (seed watershed), square the boxes, keep the square "
+        "closest to the centre, crop and resize. RAW_DIR holds one folder of photos per class; "
+        "several RAW_DIRs are merged (file names prefixed by the folder name). Writes crops, "
+        "manifest.csv, contact_sheet.png and reject.txt (listed crops are left out next time).")
+    b.add_argument("dirs", nargs="+", metavar="DIR", help="RAW_DIR [RAW_DIR ...] OUT_DIR")
+    b.add_argument("--config", type=Path, help="TOML file with a [build] table")
+    b.add_argument("--size", type=int, help="side of the saved crops in px (default 160)")
+    b.add_argument("--margin-fraction", type=float,
+                   help="margin per side as a fraction of the larger photo side (75/1920)")
+    b.add_argument("--min-side-fraction", type=float,
+                   help="drop squares below this fraction of the smaller photo side (0.1)")
+    b.add_argument("--thicken-dark-px", type=int,
+                   help="thicken dark strokes before segmenting, for line drawings (0)")
+    b.add_argument("--augment", action="store_true",
+                   help="also write the five augmented copies of each crop (x6)")
+    b.add_argument("--reject", type=Path, help="reject list (default OUT_DIR/reject.txt)")
+    b.add_argument("--seed", type=int, default=0, help="seed of the noise copies (0)")
+    b.add_argument("--quiet", action="store_true", help="no progress bar")
+    b.set_defaults(handler=_build)
+    p.set_defaults(handler=lambda _args: (p.print_help(), 2)[1])
+
+
+def register(subparsers: Any) -> None:
+    """Add the dataset, train, evaluate and export subcommands."""
+    _add_dataset(subparsers)
+    t = subparsers.add_parser(
+        "train", help="train a CNN from scratch and export it to ONNX",
+        description="Train on DATA_DIR (one folder of images per class) into RUN_DIR: "
+        "config.toml, split.json, history.csv, learning_curve.png, last.pt/best.pt, "
+        "model.onnx, metrics.json and the test-set report.")
+    t.add_argument("data_dir", type=Path, metavar="DATA_DIR")
+    t.add_argument("--out", type=Path, required=True, metavar="RUN_DIR", help="run folder")
+    t.add_argument("--arch", choices=["fast", "seed"], help="architecture (fast)")
+    t.add_argument("--config", type=Path, help="TOML file with [train] and [train.augment]")
+    t.add_argument("--epochs", type=int, help="maximum epochs (60)")
+    t.add_argument("--batch-size", type=int, help="batch size (32)")
+    t.add_argument("--lr", type=float, help="peak learning rate (fast 3e-3, seed 5e-4)")
+    t.add_argument("--seed", type=int, help="random seed (0)")
+    t.add_argument("--patience", type=int, help="early-stopping patience in epochs (12)")
+    t.add_argument("--threads", type=int, help="torch threads (1)")
+    t.add_argument("--balance", choices=["weights", "sampler", "none"],
+                   help="class imbalance handling (weights)")
+    t.add_argument("--time-budget", type=float, help="stop after this many seconds (150)")
+    t.add_argument("--split", type=Path, help="use this saved split.json instead of a new one")
+    t.add_argument("--resume", action="store_true",
+                   help="continue the run in RUN_DIR from last.pt with its saved config "
+                   "(--epochs may raise the maximum)")
+    t.add_argument("--quiet", action="store_true", help="no progress bars")
+    t.set_defaults(handler=_train)
+
+    e = subparsers.add_parser(
+        "evaluate", help="score an ONNX model on a data folder",
+        description="Accuracy, per-class precision/recall/F1, confusion matrix (PNG, JSON), "
+        "the most confident mistakes (worst.png) and predictions.csv, written to --out.")
+    e.add_argument("model", type=Path, metavar="MODEL")
+    e.add_argument("data_dir", type=Path, metavar="DATA_DIR")
+    e.add_argument("--out", type=Path, required=True, metavar="DIR", help="report folder")
+    e.add_argument("--split", type=Path, help="score only one side of this split.json")
+    e.add_argument("--subset", choices=["train", "val", "test"], default="test",
+                   help="side of --split to score (test)")
+    e.add_argument("--predict-percent", type=float, default=0.4,
+                   help="confidence below which a crop is 'unknown' (0.4)")
+    e.add_argument("--worst", type=int, default=24, help="mistakes on the contact sheet (24)")
+    e.set_defaults(handler=_evaluate)
+
+    x = subparsers.add_parser(
+        "export", help="export a training checkpoint to ONNX",
+        description="Export CHECKPOINT (best.pt or last.pt) to ONNX with its metadata, after "
+        "onnx.checker and a torch-vs-onnxruntime parity check; nothing is written on failure.")
+    x.add_argument("checkpoint", type=Path, metavar="CHECKPOINT")
+    x.add_argument("--out", type=Path, help="ONNX path (default: model.onnx beside CHECKPOINT)")
+    x.set_defaults(handler=_export)

@@ -1,0 +1,155 @@
+"""Integration: a real ``serve`` process and a client, over Zenoh on 127.0.0.1, multicast off."""
+
+from __future__ import annotations
+
+import json
+import struct
+
+import numpy as np
+import pytest
+
+from segmentation.frame import Frame
+from segmentation.synthetic import SceneConfig, generate_scene
+from service.client import ServiceError, detect, list_services, open_session, publish_frame, status
+from service.config import ZenohSettings
+from service.messages import detections_from_json, error_from_json
+from service.wire import encode_frame
+from tests.service.conftest import Collector, Served, start_service, wait_alive
+
+CFG = SceneConfig(n_objects=(3, 5))
+
+
+def _frame(seed: int, source: str, sequence: int) -> Frame:
+    f, _ = generate_scene(CFG, seed=seed)
+    return Frame(f.color, f.depth, f.intrinsics, f.channel_order, 1000 + sequence, sequence,
+                 source, f.pose)
+
+
+def test_two_sources_get_their_own_detections(served: Served) -> None:
+    got = Collector()
+    sub = served.session.declare_subscriber(f"{served.prefix}/**/detections", got)
+    try:
+        sources = ["robot1/head_cam", "robot2"]
+        truth_counts = {}
+        for k in range(3):
+            for j, src in enumerate(sources):
+                f = _frame(10 + j, src, k)
+                truth_counts[src] = len(generate_scene(CFG, seed=10 + j)[1].ids)
+                publish_frame(served.session, f, prefix=served.prefix)
+                got.wait(2 * k + j + 1)  # one at a time: nothing is dropped as stale
+        samples = got.wait(6)
+    finally:
+        sub.undeclare()  # type: ignore[no-untyped-call]
+    assert len(samples) == 6
+    for key, payload in samples:
+        det, extras = detections_from_json(payload)
+        assert key == f"{served.prefix}/{det.source}/detections"
+        assert det.source in sources
+        assert abs(len(det) - truth_counts[det.source]) <= 1
+        assert ((det.distances > 0.3) & (det.distances < 3.0)).all()
+        assert extras["published_ns"] >= extras["received_ns"] > 0
+    by_source = {s: sorted(detections_from_json(p)[0].sequence for k, p in samples
+                           if k.startswith(f"{served.prefix}/{s}/")) for s in sources}
+    assert by_source == {s: [0, 1, 2] for s in sources}
+
+
+def test_detect_request_reply(served: Served) -> None:
+    f = _frame(21, "query_cam", 7)
+    det, _ = detect(served.session, f, prefix=served.prefix, timeout=20)
+    assert det.source == "query_cam" and det.sequence == 7
+    assert len(det) == len(generate_scene(CFG, seed=21)[1].ids)
+    replies = list(served.session.get(f"{served.prefix}/detect?source=x", payload=b"garbage!",
+                                      timeout=20))
+    errs = [error_from_json(r.err.payload.to_bytes()) for r in replies if r.err is not None]
+    assert len(errs) == 1 and "magic" in json.dumps(errs[0])
+    with pytest.raises(ServiceError, match="no service answered"):
+        detect(served.session, f, prefix=served.prefix + "-nobody", timeout=1)
+
+
+def _bad_payloads(good: bytes) -> dict[str, bytes]:
+    header_len = struct.unpack_from("<I", good, 6)[0]
+    header = json.loads(good[10:10 + header_len])
+    def with_header(h: dict[str, object]) -> bytes:
+        hb = json.dumps(h).encode()
+        return good[:6] + struct.pack("<I", len(hb)) + hb + good[10 + header_len:]
+    big = json.loads(json.dumps(header))
+    big["color"]["width"] = 100000
+    other_size = json.loads(json.dumps(header))
+    other_size["depth"]["width"] = header["depth"]["width"] // 2
+    bad_k = json.loads(json.dumps(header))
+    bad_k["intrinsics"]["fx"] = "nan"
+    rng = np.random.default_rng(0)
+    return {
+        "truncated": good[: len(good) // 3],
+        "random": rng.integers(0, 256, 5000, dtype=np.uint8).tobytes(),
+        "version": good[:4] + struct.pack("<H", 99) + good[6:],
+        "encoding": with_header({**header, "color": {**header["color"], "encoding": "yuv422"}}),
+        "oversized": with_header(big),
+        "sizes": with_header(other_size),
+        "intrinsics": with_header(bad_k),
+    }
+
+
+def test_bad_input_is_reported_counted_and_does_not_stop_the_service(served: Served) -> None:
+    good_frame = _frame(31, "bad_cam", 0)
+    good = encode_frame(good_frame)
+    zero = encode_frame(Frame(good_frame.color, np.zeros_like(good_frame.depth),
+                              good_frame.intrinsics, source="bad_cam"))
+    bad = {**_bad_payloads(good), "all_zero_depth": zero}
+    errors = Collector()
+    dets = Collector()
+    s1 = served.session.declare_subscriber(f"{served.prefix}/bad_cam/errors", errors)
+    s2 = served.session.declare_subscriber(f"{served.prefix}/bad_cam/detections", dets)
+    try:
+        for i, payload in enumerate(bad.values()):
+            served.session.put(f"{served.prefix}/bad_cam/frame", payload)
+            errors.wait(i + 1)
+        publish_frame(served.session, good_frame, prefix=served.prefix)  # still serving
+        assert len(dets.wait(1)) == 1
+    finally:
+        s1.undeclare()  # type: ignore[no-untyped-call]
+        s2.undeclare()  # type: ignore[no-untyped-call]
+    messages = [error_from_json(p) for _, p in errors.samples]
+    assert len(messages) == len(bad)
+    text = [json.dumps(m) for m in messages]
+    expectations = {"truncated": "", "random": "magic", "version": "version",
+                    "encoding": "yuv422", "oversized": "100000", "sizes": "depth",
+                    "intrinsics": "fx", "all_zero_depth": "depth"}
+    for (name, needle), t in zip(expectations.items(), text, strict=True):
+        assert needle in t, (name, t)
+    st = status(served.session, prefix=served.prefix, timeout=10)
+    mine = next(s for s in st if s["instance"] == served.instance)
+    assert mine["sources"]["bad_cam"]["rejected"] == len(bad)
+    assert mine["sources"]["bad_cam"]["frames_out"] >= 1
+
+
+def test_status_and_liveliness(served: Served) -> None:
+    st = status(served.session, prefix=served.prefix, timeout=10)
+    mine = [s for s in st if s["instance"] == served.instance]
+    assert mine, st
+    s = mine[0]
+    assert s["uptime_s"] > 0 and s["model"]["architecture"]
+    assert s["config"]["prefix"] == served.prefix
+    assert served.instance in list_services(served.session, prefix=served.prefix, timeout=5)
+    # a second instance appears, then disappears when it stops
+    proc, endpoint = start_service(served.prefix, instance="svc-b",
+                                   extra=["--connect", served.endpoint])
+    try:
+        wait_alive(served.session, served.prefix, "svc-b", proc)
+        assert "svc-b" in list_services(served.session, prefix=served.prefix, timeout=5)
+    finally:
+        proc.terminate()
+        assert proc.wait(timeout=30) == 0
+    with open_session(ZenohSettings(mode="peer", connect=(served.endpoint,), multicast=False)) as s2:
+        assert "svc-b" not in list_services(s2, prefix=served.prefix, timeout=5)
+    del endpoint
+
+
+def test_sigterm_exits_zero_and_reports_totals(served: Served) -> None:
+    proc, _ = start_service(served.prefix + "x", instance="svc-c")
+    with open_session(ZenohSettings(mode="peer", connect=(_,), multicast=False)) as s:
+        wait_alive(s, served.prefix + "x", "svc-c", proc)
+    proc.terminate()
+    out, _err = proc.communicate(timeout=30)
+    assert proc.returncode == 0
+    assert '"frames_in": 0' in out

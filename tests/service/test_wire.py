@@ -1,0 +1,494 @@
+"""The frame message: round trips of every encoding, and every bad input the issue lists."""
+
+from __future__ import annotations
+
+import json
+import pickle
+import re
+import struct
+import tracemalloc
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+import pytest
+
+from segmentation.errors import FormatError, RgbdDetectError, ValidationError
+from segmentation.frame import ChannelOrder, Frame, Intrinsics, depth_to_metres
+from service.wire import (
+    COLOR_ENCODINGS,
+    DEPTH_ENCODINGS,
+    MAGIC,
+    WireError,
+    WireLimits,
+    decode_frame,
+    encode_frame,
+    peek_header,
+)
+
+PROTOCOL_MD = Path(__file__).resolve().parents[2] / "docs" / "protocol.md"
+W, H = 64, 48
+POSE = np.array([[0.0, -1.0, 0.0, 0.5], [1.0, 0.0, 0.0, -0.25], [0.0, 0.0, 1.0, 1.5], [0, 0, 0, 1]])
+DIST = (0.1, -0.05, 0.001, 0.002, 0.01)
+JPEG_MEAN_TOLERANCE = 3.0  # mean absolute difference per channel, quality 90 on a smooth image
+
+
+def smooth_color(w: int = W, h: int = H) -> np.ndarray:
+    """A gradient with two flat blocks: exact for raw/PNG, close for JPEG."""
+    u, v = np.meshgrid(np.arange(w), np.arange(h))
+    img = np.stack([u * 255 // max(w - 1, 1), v * 255 // max(h - 1, 1), (u + v) % 256], axis=-1)
+    img[h // 4:h // 2, w // 4:w // 2] = (20, 200, 60)
+    img[h // 2:, w // 2:] = (220, 40, 90)
+    return img.astype(np.uint8)
+
+
+def make_frame(*, w: int = W, h: int = H, order: ChannelOrder = ChannelOrder.BGR, seed: int = 0,
+               pose: np.ndarray | None = POSE, distortion: tuple[float, ...] = DIST) -> Frame:
+    """A frame whose depth is millimetre-exact (so 16UC1 and png16 round-trip exactly) with holes."""
+    rng = np.random.default_rng(seed)
+    raw = rng.integers(400, 4000, (h, w)).astype(np.uint16)
+    raw[rng.random((h, w)) < 0.1] = 0  # holes: no reading
+    color = smooth_color(w, h)
+    if order is ChannelOrder.RGB:
+        color = np.ascontiguousarray(color[:, :, ::-1])
+    return Frame(color, depth_to_metres(raw, 0.001),
+                 Intrinsics(0.9 * w, 0.9 * w, (w - 1) / 2, (h - 1) / 2, w, h, distortion),
+                 order, timestamp_ns=1_700_000_000_123_456_789, sequence=42, source="robot1/head_cam",
+                 pose=pose)
+
+
+def split(msg: bytes) -> tuple[dict[str, Any], bytes, bytes]:
+    """(header, color payload, depth payload) of a valid message."""
+    n = struct.unpack_from("<I", msg, 6)[0]
+    header = json.loads(msg[10:10 + n])
+    c = header["color"]["bytes"]
+    return header, msg[10 + n:10 + n + c], msg[10 + n + c:]
+
+
+def build(header: dict[str, Any] | bytes, color: bytes, depth: bytes, *, version: int = 1,
+          magic: bytes = MAGIC, header_length: int | None = None) -> bytes:
+    text = header if isinstance(header, bytes) else json.dumps(header).encode()
+    n = len(text) if header_length is None else header_length
+    return magic + struct.pack("<HI", version, n) + text + color + depth
+
+
+def mutated(**changes: Any) -> bytes:
+    """A valid small message with header values replaced (dotted keys reach into objects)."""
+    header, color, depth = split(encode_frame(make_frame()))
+    for dotted, value in changes.items():
+        *parents, last = dotted.split("__")
+        obj = header
+        for p in parents:
+            obj = obj[p]
+        if value is _DELETE:
+            del obj[last]
+        else:
+            obj[last] = value
+    return build(header, color, depth)
+
+
+_DELETE = object()
+
+
+def decode(msg: bytes | bytearray | memoryview, **kw: Any) -> Frame:
+    return decode_frame(msg, source="robot1/head_cam", **kw)
+
+
+def assert_same_depth(a: np.ndarray, b: np.ndarray) -> None:
+    np.testing.assert_array_equal(np.isnan(a), np.isnan(b))
+    np.testing.assert_array_equal(np.nan_to_num(a), np.nan_to_num(b))
+
+
+# ------------------------------------------------------------------ round trips
+
+
+@pytest.mark.parametrize("depth_encoding", DEPTH_ENCODINGS)
+@pytest.mark.parametrize("color_encoding", COLOR_ENCODINGS)
+def test_round_trip_every_encoding(color_encoding: Any, depth_encoding: Any) -> None:
+    f = make_frame()
+    assert np.isnan(f.depth).any()  # holes go out as 0 and come back as NaN
+    msg = encode_frame(f, color_encoding=color_encoding, depth_encoding=depth_encoding)
+    header = peek_header(msg)
+    assert (header["color"]["encoding"], header["depth"]["encoding"]) == (color_encoding, depth_encoding)
+    g = decode(msg)
+    if color_encoding == "jpeg":
+        diff = np.abs(g.bgr().astype(np.int16) - f.bgr().astype(np.int16))
+        assert diff.mean() < JPEG_MEAN_TOLERANCE
+        assert not np.array_equal(g.bgr(), f.bgr())  # it really went through JPEG
+    else:
+        np.testing.assert_array_equal(g.bgr(), f.bgr())
+    assert g.channel_order is (ChannelOrder.RGB if color_encoding == "rgb8" else ChannelOrder.BGR)
+    assert_same_depth(g.depth, f.depth)
+    assert g.depth.dtype == np.float32
+    assert g.intrinsics == f.intrinsics and g.intrinsics.distortion == DIST
+    assert (g.sequence, g.timestamp_ns, g.source) == (42, 1_700_000_000_123_456_789, "robot1/head_cam")
+    assert g.pose is not None
+    np.testing.assert_array_equal(g.pose, POSE)
+
+
+def test_rgb_frame_encodes_as_bgr8_and_rgb8_without_swapping_colors() -> None:
+    f = make_frame(order=ChannelOrder.RGB)
+    for enc in ("bgr8", "rgb8"):
+        np.testing.assert_array_equal(decode(encode_frame(f, color_encoding=enc)).bgr(), f.bgr())
+
+
+def test_32fc1_keeps_sub_millimetre_depth_and_other_scales_work() -> None:
+    f = make_frame()
+    fine = Frame(f.color, (f.depth + np.float32(0.00037)).astype(np.float32), f.intrinsics)
+    assert_same_depth(decode(encode_frame(fine, depth_encoding="32FC1")).depth, fine.depth)
+    tum = Frame(f.color, depth_to_metres(np.full((H, W), 5000, np.uint16), "tum"), f.intrinsics)
+    msg = encode_frame(tum, depth_scale=1 / 5000)
+    assert peek_header(msg)["depth"]["scale"] == pytest.approx(0.0002)
+    np.testing.assert_allclose(decode(msg).depth, 1.0, rtol=1e-6)
+
+
+def test_optional_keys_absent_and_frame_id_present() -> None:
+    f = make_frame(pose=None, distortion=())
+    header = peek_header(encode_frame(f))
+    assert "pose" not in header and "distortion" not in header["intrinsics"] and "frame_id" not in header
+    g = decode(encode_frame(f))
+    assert g.pose is None and g.intrinsics.distortion == ()
+    assert peek_header(encode_frame(f, frame_id="head_cam_optical"))["frame_id"] == "head_cam_optical"
+
+
+def test_decoded_frame_is_read_only_and_independent_of_a_mutable_buffer() -> None:
+    msg = bytearray(encode_frame(make_frame(), depth_encoding="32FC1"))
+    g = decode(msg)
+    before = g.bgr().copy()
+    msg[-(W * H * 4) - 1] ^= 0xFF  # last color byte
+    np.testing.assert_array_equal(g.bgr(), before)
+    with pytest.raises(ValueError, match="read-only"):
+        g.color[0, 0, 0] = 1
+    assert decode(memoryview(bytes(msg))).shape == (H, W)
+
+
+def test_worked_example_in_protocol_md_decodes() -> None:
+    text = PROTOCOL_MD.read_text(encoding="utf-8")
+    block = text.split("<!-- worked-example-hex")[1].split("```")[1]
+    hexes = [line.split(":", 1)[1][:48] for line in block.strip().splitlines()]
+    msg = bytes.fromhex("".join(hexes))
+    assert len(msg) == 270 and msg[:10].hex(" ") == "52 47 42 44 01 00 fa 00 00 00"
+    f = decode_frame(msg, source="demo_cam")
+    assert f.shape == (1, 2) and f.sequence == 7 and f.timestamp_ns == 1_700_000_000_000_000_000
+    np.testing.assert_array_equal(f.bgr(), [[[255, 0, 0], [0, 0, 255]]])
+    assert f.depth[0, 0] == np.float32(1.0) and np.isnan(f.depth[0, 1])
+    # and our encoder produces exactly those bytes
+    assert encode_frame(f) == msg
+
+
+def test_peek_header_does_not_decode_images() -> None:
+    header, color, depth = split(encode_frame(make_frame(), color_encoding="jpeg"))
+    broken = build(header, b"\0" * len(color), depth)
+    assert peek_header(broken)["sequence"] == 42
+    with pytest.raises(WireError, match=r"^color\.data: "):
+        decode(broken)
+
+
+# ------------------------------------------------------------------ framing: truncated, random, version
+
+
+def test_truncated_at_every_cut_point() -> None:
+    msg = encode_frame(make_frame(w=8, h=6))
+    for cut in range(len(msg)):
+        with pytest.raises(WireError, match="truncated") as info:
+            decode(msg[:cut])
+        assert info.value.field in {"magic", "header_length", "payload"}, cut
+
+
+def test_random_bytes_are_rejected() -> None:
+    rng = np.random.default_rng(1234)
+    for i in range(500):
+        junk = rng.integers(0, 256, int(rng.integers(0, 2000)), dtype=np.uint8).tobytes()
+        if i % 2:
+            junk = MAGIC + struct.pack("<HI", 1, int(rng.integers(0, 300))) + junk
+        with pytest.raises(WireError):
+            decode(junk)
+
+
+def test_random_corruption_never_escapes_as_another_exception() -> None:
+    msg = encode_frame(make_frame(w=16, h=12), color_encoding="png", depth_encoding="png16")
+    rng = np.random.default_rng(99)
+    outcomes = {"ok": 0, "rejected": 0}
+    fields: list[tuple[str, str]] = []
+    for _ in range(1500):
+        bad = bytearray(msg)
+        for pos in rng.integers(0, len(bad), int(rng.integers(1, 4))):
+            bad[pos] = int(rng.integers(0, 256))
+        try:
+            decode(bytes(bad))
+            outcomes["ok"] += 1
+        except WireError as err:
+            fields.append((err.field, str(err)))
+            outcomes["rejected"] += 1
+    assert outcomes["rejected"] > 0
+    assert all(field and text.startswith(field + ": ") for field, text in fields)
+
+
+def test_bad_magic_and_unknown_version() -> None:
+    msg = encode_frame(make_frame())
+    with pytest.raises(WireError, match=r"^magic: got b'RGBX'"):
+        decode(b"RGBX" + msg[4:])
+    with pytest.raises(WireError, match=r"^version: got 2; accepted: versions 1$"):
+        decode(msg[:4] + struct.pack("<H", 2) + msg[6:])
+
+
+def test_header_too_long_and_header_length_beyond_message() -> None:
+    header, color, depth = split(encode_frame(make_frame()))
+    padded = json.dumps(header).encode() + b" " * 70_000
+    with pytest.raises(WireError, match=r"^header_length: got \d+; "
+                                        r"accepted: at most max_header_bytes = 65536"):
+        decode(build(padded, color, depth))
+    assert decode(build(padded, color, depth), limits=WireLimits(max_header_bytes=100_000)).shape == (H, W)
+    with pytest.raises(WireError, match=r"^header_length: got 5000 but only \d+ bytes follow"):
+        decode(build(b"{}", b"", b"", header_length=5000))
+
+
+@pytest.mark.parametrize(("text", "pattern"), [
+    (b"{not json", r"^header: got 9 bytes that are not UTF-8 JSON"),
+    (b"\xff\xfe{}", r"^header: got 4 bytes that are not UTF-8 JSON"),
+    (b"[1, 2]", r"^header: got a JSON list; accepted: a JSON object"),
+    (b"[" * 30_000 + b"]" * 30_000, r"^header: .*not UTF-8 JSON"),
+])
+def test_header_that_is_not_a_json_object(text: bytes, pattern: str) -> None:
+    with pytest.raises(WireError, match=pattern) as info:
+        decode(build(text, b"", b""))
+    assert info.value.__cause__ is not None or "list" in pattern
+
+
+def test_trailing_bytes() -> None:
+    with pytest.raises(WireError, match=r"^payload: got \d+ bytes \(5 trailing bytes\); "
+                                        r"accepted: exactly 10 \+"):
+        decode(encode_frame(make_frame()) + b"\0" * 5)
+
+
+# ------------------------------------------------------------------ header keys
+
+
+@pytest.mark.parametrize("key", ["sequence", "stamp_ns", "intrinsics", "color", "depth", "intrinsics__fx",
+                                 "color__encoding", "color__bytes", "depth__width", "depth__scale"])
+def test_missing_required_key_is_named(key: str) -> None:
+    field = key.replace("__", ".")
+    with pytest.raises(WireError, match=rf"^{re.escape(field)}: got no such key"):
+        decode(mutated(**{key: _DELETE}))
+
+
+@pytest.mark.parametrize("value", [-1, 1.5, True, "7", None, 2**64])
+def test_sequence_must_be_a_uint64_integer(value: object) -> None:
+    with pytest.raises(WireError, match=r"^sequence: got .*; accepted: a JSON integer in \[0, "):
+        decode(mutated(sequence=value))
+
+
+def test_error_carries_the_sequence_once_readable() -> None:
+    with pytest.raises(WireError) as info:
+        decode(mutated(stamp_ns=-5))
+    assert info.value.field == "stamp_ns" and info.value.sequence == 42
+
+
+@pytest.mark.parametrize(("key", "value", "pattern"), [
+    ("color__encoding", "yuv422", r"^color\.encoding: got 'yuv422'; accepted: one of bgr8, rgb8, jpeg, png$"),
+    ("depth__encoding", "16UC2", r"^depth\.encoding: got '16UC2'; accepted: one of 16UC1, 32FC1, png16$"),
+    ("depth__encoding", 16, r"^depth\.encoding: got 16;"),
+])
+def test_unknown_encoding(key: str, value: object, pattern: str) -> None:
+    with pytest.raises(WireError, match=pattern):
+        decode(mutated(**{key: value}))
+
+
+def test_dimensions_disagreeing_with_payload() -> None:
+    with pytest.raises(WireError, match=rf"^color\.bytes: got 1000; "
+                                        rf"accepted: width\*height\*3 = {W * H * 3} for bgr8"):
+        decode(mutated(color__bytes=1000))
+    with pytest.raises(WireError, match=rf"^depth\.bytes: got 1000; "
+                                        rf"accepted: width\*height\*2 = {W * H * 2} for 16UC1"):
+        decode(mutated(depth__bytes=1000))
+    # width and height swapped: same byte count, but not the intrinsics' size
+    with pytest.raises(WireError, match=r"^depth\.width: got 48x64; accepted: the color size 64x48"):
+        decode(mutated(depth__width=H, depth__height=W))
+
+
+def test_color_and_depth_of_different_sizes() -> None:
+    f, small = make_frame(), make_frame(w=W // 2, h=H // 2)
+    header, color, _ = split(encode_frame(f))
+    small_header, _, small_depth = split(encode_frame(small))
+    header["depth"] = small_header["depth"]
+    with pytest.raises(WireError, match=r"^depth\.width: got 32x24; "
+                                        r"accepted: the color size 64x48 \(depth registered"):
+        decode(build(header, color, small_depth))
+
+
+def test_intrinsics_of_another_size() -> None:
+    with pytest.raises(WireError, match=r"^intrinsics\.width: got 640x480; accepted: the color size 64x48"):
+        decode(mutated(intrinsics__width=640, intrinsics__height=480))
+
+
+@pytest.mark.parametrize(("key", "literal", "pattern"), [
+    ("fx", "NaN", r"^intrinsics\.fx: got nan; accepted: a finite JSON number"),
+    ("cy", "Infinity", r"^intrinsics\.cy: got inf; accepted: a finite JSON number"),
+    ("fy", "1e400", r"^intrinsics\.fy: got inf;"),
+    ("fx", "-5.0", r"^intrinsics\.fx: got -5\.0; accepted: a finite number > 0"),
+    ("cx", '"320"', r"^intrinsics\.cx: got '320'; accepted: a finite JSON number"),
+])
+def test_non_finite_or_invalid_intrinsics(key: str, literal: str, pattern: str) -> None:
+    header, color, depth = split(encode_frame(make_frame()))
+    header["intrinsics"][key] = "@@"
+    text = json.dumps(header).replace('"@@"', literal).encode()
+    with pytest.raises(WireError, match=pattern):
+        decode(build(text, color, depth))
+
+
+def test_invalid_distortion_is_chained_to_the_validation_error() -> None:
+    with pytest.raises(WireError, match=r"^intrinsics\.distortion: got 3 coefficients") as info:
+        decode(mutated(intrinsics__distortion=[0.1, 0.2, 0.3]))
+    assert isinstance(info.value.__cause__, ValidationError)
+    with pytest.raises(WireError, match=r"^intrinsics\.distortion\[1\]: got 'x'"):
+        decode(mutated(intrinsics__distortion=[0.1, "x", 0, 0]))
+
+
+@pytest.mark.parametrize("depth_encoding", DEPTH_ENCODINGS)
+def test_all_zero_depth_is_rejected(depth_encoding: Any) -> None:
+    f = make_frame()
+    empty = Frame(f.color, np.zeros((H, W), np.float32), f.intrinsics)
+    with pytest.raises(WireError, match=r"^depth: all pixels are 0/NaN \(no reading\)"):
+        decode(encode_frame(empty, depth_encoding=depth_encoding))
+
+
+def test_32fc1_all_nan_negative_or_infinite() -> None:
+    header, color, _ = split(encode_frame(make_frame(), depth_encoding="32FC1"))
+    nan = np.full((H, W), np.nan, "<f4")
+    with pytest.raises(WireError, match=r"^depth: all pixels are 0/NaN"):
+        decode(build(header, color, nan.tobytes()))
+    for bad in (-1.0, np.inf):
+        values = np.ones((H, W), "<f4")
+        values[3, 4] = bad
+        with pytest.raises(WireError, match=r"^depth: got 1 negative or infinite values"):
+            decode(build(header, color, values.tobytes()))
+
+
+@pytest.mark.parametrize(("changes", "pattern"), [
+    ({"depth__scale": 0}, r"^depth\.scale: got 0\.0; accepted: metres per unit > 0"),
+    ({"depth__scale": "mm"}, r"^depth\.scale: got 'mm'"),
+    ({"pose": [1.0] * 15}, r"^pose: got .*; accepted: a list of 16 numbers"),
+    ({"pose": [1.0] * 15 + ["x"]}, r"^pose\[15\]: got 'x'"),
+    ({"frame_id": 5}, r"^frame_id: got 5; accepted: a JSON string"),
+    ({"intrinsics": [1, 2]}, r"^intrinsics: got \[1, 2\]; accepted: a JSON object"),
+    ({"color__width": 0}, r"^color\.width: got 0; accepted: a JSON integer in \[1, "),
+])
+def test_other_bad_header_values(changes: dict[str, Any], pattern: str) -> None:
+    with pytest.raises(WireError, match=pattern):
+        decode(mutated(**changes))
+
+
+def test_32fc1_with_a_scale_is_rejected() -> None:
+    header, color, depth = split(encode_frame(make_frame(), depth_encoding="32FC1"))
+    header["depth"]["scale"] = 0.001
+    with pytest.raises(WireError, match=r"^depth\.scale: got 0\.001; accepted: absent \(or 1\) for 32FC1"):
+        decode(build(header, color, depth))
+
+
+def test_empty_source_is_rejected() -> None:
+    with pytest.raises(WireError, match=r"^source: "):
+        decode_frame(encode_frame(make_frame()), source="")
+
+
+# ------------------------------------------------------------------ limits: no allocation before checks
+
+
+def test_oversized_declaration_is_rejected_before_any_allocation() -> None:
+    header, color, depth = split(encode_frame(make_frame()))
+    for key in ("color", "depth", "intrinsics"):
+        header[key].update(width=100_000, height=100_000)
+    header["color"]["bytes"] = 100_000 * 100_000 * 3
+    msg = build(header, color, depth)
+    tracemalloc.start()
+    try:
+        with pytest.raises(WireError, match=r"^color\.width: got 100000x100000 = 10000000000 pixels; "
+                                            r"accepted: at most max_pixels = 8294400"):
+            decode(msg)
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    assert peak < 1_000_000  # 30 GB declared; far less than one image allocated
+
+
+def test_oversized_jpeg_declaration_is_rejected_before_decoding() -> None:
+    header, color, depth = split(encode_frame(make_frame(), color_encoding="jpeg"))
+    header["color"].update(width=100_000, height=100)
+    with pytest.raises(WireError, match=r"^color\.width: got 100000x100 = 10000000 pixels; .*max_pixels"):
+        decode(build(header, color, depth))
+
+
+def test_custom_limits() -> None:
+    msg = encode_frame(make_frame())
+    with pytest.raises(WireError, match=r"^color\.width: got 64x48 = 3072 pixels; "
+                                        r"accepted: at most max_pixels = 100"):
+        decode(msg, limits=WireLimits(max_pixels=100))
+    with pytest.raises(WireError, match=r"^payload: got \d+ bytes; accepted: at most max_bytes = 1000"):
+        decode(msg, limits=WireLimits(max_bytes=1000))
+    with pytest.raises(WireError, match=r"^color\.bytes: got 20000; accepted: at most max_bytes = 16000"):
+        decode(mutated(color__bytes=20_000), limits=WireLimits(max_bytes=16_000))
+    with pytest.raises(ValidationError, match="WireLimits.max_pixels"):
+        WireLimits(max_pixels=0)
+
+
+def test_embedded_image_size_must_match_the_declaration() -> None:
+    f, small = make_frame(), make_frame(w=W // 2, h=H // 2)
+    header, _, depth = split(encode_frame(f))
+    big_jpeg = split(encode_frame(make_frame(w=2 * W, h=2 * H), color_encoding="jpeg"))[1]
+    header["color"].update(encoding="jpeg", bytes=len(big_jpeg))
+    with pytest.raises(WireError, match=r"^color\.width: got 64x48 declared but the JPEG is 128x96"):
+        decode(build(header, big_jpeg, depth))
+    # a PNG whose IHDR claims a huge image: refused from its header, never decompressed
+    png = bytearray(split(encode_frame(small, color_encoding="png"))[1])
+    png[16:24] = struct.pack(">II", 100_000, 100_000)
+    header["color"].update(encoding="png", bytes=len(png))
+    with pytest.raises(WireError, match=r"^color\.width: got 64x48 declared but the PNG is 100000x100000"):
+        decode(build(header, bytes(png), depth))
+
+
+def test_bad_compressed_data() -> None:
+    header, color, depth = split(encode_frame(make_frame(), color_encoding="jpeg", depth_encoding="png16"))
+    header["color"]["bytes"] = 10
+    with pytest.raises(WireError, match=r"^color\.data: got 10 bytes without a readable JPEG header"):
+        decode(build(header, b"0123456789", depth))
+    header["color"]["bytes"] = len(color)
+    ok, png8 = cv2.imencode(".png", np.full((H, W), 7, np.uint8))
+    assert ok
+    header["depth"]["bytes"] = len(png8)
+    with pytest.raises(WireError, match=r"^depth\.data: got a PNG of bit depth 8 and color type 0; "
+                                        r"accepted: a 16-bit grayscale PNG"):
+        decode(build(header, color, png8.tobytes()))
+    # right header, broken body
+    broken = depth[:40] + b"\0" * (len(depth) - 40)
+    header["depth"]["bytes"] = len(broken)
+    with pytest.raises(WireError, match=r"^depth\.data: "):
+        decode(build(header, color, broken))
+
+
+# ------------------------------------------------------------------ the error type and the encoder
+
+
+def test_wire_error_is_a_format_error_that_pickles() -> None:
+    with pytest.raises(WireError) as info:
+        decode(mutated(color__encoding="yuv"))
+    err = info.value
+    assert isinstance(err, FormatError) and isinstance(err, RgbdDetectError)
+    assert err.field == "color.encoding" and err.sequence == 42
+    again = pickle.loads(pickle.dumps(err))
+    assert (again.field, again.problem, again.sequence, str(again)) == (err.field, err.problem, 42, str(err))
+
+
+def test_encoder_rejects_bad_options_and_unrepresentable_depth() -> None:
+    f = make_frame()
+    with pytest.raises(WireError, match=r"^color_encoding: got 'bgra8'"):
+        encode_frame(f, color_encoding="bgra8")  # type: ignore[arg-type]
+    with pytest.raises(WireError, match=r"^depth_encoding: got 'mm'"):
+        encode_frame(f, depth_encoding="mm")  # type: ignore[arg-type]
+    with pytest.raises(WireError, match=r"^jpeg_quality: got 101"):
+        encode_frame(f, jpeg_quality=101)
+    with pytest.raises(WireError, match=r"^depth_scale: got -1\.0"):
+        encode_frame(f, depth_scale=-1.0)
+    far = Frame(f.color, np.full((H, W), 70.0, np.float32), f.intrinsics)
+    with pytest.raises(WireError, match=r"^depth_scale: got 0\.001 with depths up to 70\.000 m"):
+        encode_frame(far)
+    assert decode(encode_frame(far, depth_scale=0.01)).depth[0, 0] == pytest.approx(70.0)
