@@ -29,7 +29,7 @@ from service.detections import Detections
 from service.messages import detections_to_json, error_to_json
 from service.pipeline import Pipeline
 from service.stats import ServiceStats
-from service.wire import WireError, WireLimits, decode_frame
+from service.wire import WireError, WireLimits, decode_frame, peek_header
 
 __all__ = ["DetectionService", "Sink"]
 
@@ -39,6 +39,7 @@ log = logging.getLogger("rgbd_detect.service")
 Sink = Callable[[Frame, Detections], None]
 
 _FRAME_SUFFIX = "/frame"
+_NO_SOURCE = "(no source)"  # status bucket of frames published on <prefix>/frame itself
 
 
 @dataclass(slots=True)
@@ -135,6 +136,9 @@ class DetectionService:
 
     def _on_frame(self, sample: zenoh.Sample) -> None:
         source = self._source_of(str(sample.key_expr), _FRAME_SUFFIX)
+        if not source:  # <prefix>/frame: no source chunk to answer on
+            self.stats.rejected(_NO_SOURCE, f"{sample.key_expr}: no <source> between prefix and /frame")
+            return
         payload = sample.payload.to_bytes()
         now = time.time_ns()
         self.stats.received(source)
@@ -206,7 +210,11 @@ class DetectionService:
 
     def _run(self, payload: bytes, source: str) -> tuple[Frame, Detections]:
         frame = decode_frame(payload, source=source, limits=self.limits)
-        return frame, self.pipeline(frame)
+        det = self.pipeline(frame)
+        frame_id = peek_header(payload, limits=self.limits).get("frame_id")
+        if isinstance(frame_id, str) and frame_id and det.frame_id == "camera":
+            det = det.replace(frame_id=frame_id)
+        return frame, det
 
     def _process(self, source: str, pending: _Pending) -> None:
         try:
@@ -234,14 +242,8 @@ class DetectionService:
 
     def _reject(self, source: str, err: Exception, payload: bytes, *, kind: str = "") -> None:
         field_name = getattr(err, "field", None)
-        kind = kind or ("wire" if isinstance(err, WireError) else type(err).__name__)
-        sequence = None
-        try:
-            from service.wire import peek_header
-
-            sequence = int(peek_header(payload)["sequence"])
-        except (RgbdDetectError, KeyError, TypeError, ValueError):
-            sequence = None
+        kind = kind or _kind(err)
+        sequence = getattr(err, "sequence", None)  # set by the decoder once it was read and valid
         message = str(err)
         self.stats.rejected(source, message)
         body = error_to_json(source=source, sequence=sequence, kind=kind, field=field_name,
@@ -256,8 +258,8 @@ class DetectionService:
             except Exception as err:  # noqa: BLE001 - answered as an error reply, never raised
                 self.stats.query(ok=False)
                 self.stats.rejected(source, str(err))
-                query.reply_err(error_to_json(source=source, sequence=None,
-                                              kind=type(err).__name__,
+                query.reply_err(error_to_json(source=source, sequence=getattr(err, "sequence", None),
+                                              kind=_kind(err),
                                               field=getattr(err, "field", None), message=str(err),
                                               stamp_ns=time.time_ns()))
                 return
@@ -273,6 +275,11 @@ class DetectionService:
         ok, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, self.settings.annotated_quality])
         if ok:
             self.session.put(f"{self.prefix}/{frame.source}/annotated", buf.tobytes())
+
+
+def _kind(err: Exception) -> str:
+    """The error kind of the protocol: "wire" for undecodable frames, else the error's class."""
+    return "wire" if isinstance(err, WireError) else type(err).__name__
 
 
 def _json(data: dict[str, Any]) -> bytes:

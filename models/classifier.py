@@ -1,0 +1,196 @@
+"""The crop classifier of the service: an rgbd-detect ONNX file run by onnxruntime.
+
+No torch on this path (a test checks it): the service imports this module and nothing
+else from ``models``.  Crops are preprocessed by :func:`models.preprocess.preprocess`, the
+function training used, with the numbers read from the file's metadata.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from models.metadata import INPUT_NAME, UNKNOWN, ModelError, ModelMetadata
+from models.preprocess import preprocess
+from segmentation.regions import Regions
+
+__all__ = ["DEFAULT_MODEL", "Classification", "Classifier", "ClassifierSettings"]
+
+#: the model shipped with the package (trained on the fruits photos, see its MODEL_CARD.md)
+DEFAULT_MODEL = Path(__file__).resolve().parent / "default" / "model.onnx"
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class ClassifierSettings:
+    """How the service runs the classifier."""
+
+    model: str = ""
+    """Path of the ONNX file; empty means the shipped default model."""
+    predict_percent: float = 0.4
+    """Minimum best-class probability to answer a class (else "unknown"); higher gives fewer but
+    surer labels."""
+    batch_size: int = 32
+    """Crops per onnxruntime call; larger amortises call overhead, costs memory."""
+    intra_op_threads: int = 1
+    """onnxruntime threads inside an operator; 0 lets it use every core (faster alone, but
+    competes with segmentation)."""
+    inter_op_threads: int = 1
+    """onnxruntime threads across operators; these small nets gain nothing above 1."""
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.predict_percent <= 1.0 or math.isnan(self.predict_percent):
+            raise ModelError(f"predict_percent: got {self.predict_percent!r}; accepted: 0 to 1")
+        if self.batch_size < 1:
+            raise ModelError(f"batch_size: got {self.batch_size!r}; accepted: an integer >= 1")
+        for name in ("intra_op_threads", "inter_op_threads"):
+            if getattr(self, name) < 0:
+                raise ModelError(f"{name}: got {getattr(self, name)!r}; accepted: >= 0 (0 = auto)")
+
+
+def _ro(a: NDArray[Any]) -> NDArray[Any]:
+    a.flags.writeable = False
+    return a
+
+
+@dataclass(frozen=True, slots=True)
+class Classification:
+    """Results for n crops, n first.
+
+    probabilities: (n, C) float32, rows sum to 1, columns in ``classes`` order.
+    indices: (n,) int64 best class, -1 where the confidence is below the threshold.
+    confidences: (n,) float32 best-class probability.
+    labels: (n,) str array, the class name or ``"unknown"``.
+    """
+
+    probabilities: NDArray[np.float32]
+    indices: NDArray[np.int64]
+    confidences: NDArray[np.float32]
+    labels: NDArray[np.str_]
+    classes: tuple[str, ...]
+
+    def __len__(self) -> int:
+        return int(self.probabilities.shape[0])
+
+
+class Classifier:
+    """Classify BGR uint8 crops with an rgbd-detect ONNX model.
+
+    >>> clf = Classifier.default()                       # doctest: +SKIP
+    >>> result = clf.classify([crop1, crop2])            # doctest: +SKIP
+    >>> result.labels, result.probabilities.shape        # doctest: +SKIP
+    """
+
+    def __init__(
+        self, path: str | os.PathLike[str] | None = None, *, predict_percent: float = 0.4,
+        batch_size: int = 32, intra_op_threads: int = 1, inter_op_threads: int = 1,
+    ) -> None:
+        self.settings = ClassifierSettings(
+            model=str(path or ""), predict_percent=predict_percent, batch_size=batch_size,
+            intra_op_threads=intra_op_threads, inter_op_threads=inter_op_threads)
+        self.path = Path(path) if path else DEFAULT_MODEL
+        self._session, self.metadata = _open(self.path, self.settings)
+
+    @classmethod
+    def from_settings(cls, settings: ClassifierSettings) -> Classifier:
+        return cls(settings.model or None, predict_percent=settings.predict_percent,
+                   batch_size=settings.batch_size, intra_op_threads=settings.intra_op_threads,
+                   inter_op_threads=settings.inter_op_threads)
+
+    @classmethod
+    def default(cls, **options: Any) -> Classifier:
+        """The shipped model (``models/default/model.onnx``)."""
+        return cls(DEFAULT_MODEL, **options)
+
+    @property
+    def classes(self) -> tuple[str, ...]:
+        return self.metadata.class_names
+
+    @property
+    def predict_percent(self) -> float:
+        return self.settings.predict_percent
+
+    def preprocess(self, crops: Sequence[NDArray[Any]] | NDArray[np.uint8]) -> NDArray[np.float32]:
+        """The network input for ``crops``, exactly as training built it."""
+        m = self.metadata
+        return preprocess(crops, size=m.input_size, channel_order=m.channel_order,
+                          mean=m.mean, std=m.std)
+
+    def run(self, batch: NDArray[np.float32]) -> NDArray[np.float32]:
+        """Probabilities (n, C) for a preprocessed (n, 3, S, S) batch, in batches."""
+        n = int(batch.shape[0])
+        out = np.empty((n, self.metadata.num_classes), dtype=np.float32)
+        step = self.settings.batch_size
+        for start in range(0, n, step):
+            (probs,) = self._session.run(None, {INPUT_NAME: batch[start:start + step]})[:1]
+            out[start:start + step] = probs
+        return out
+
+    def predict_proba(self, crops: Sequence[NDArray[Any]] | NDArray[np.uint8]) -> NDArray[np.float32]:
+        """Class probabilities (n, C) of BGR uint8 crops of any size."""
+        if len(crops) == 0:
+            return np.zeros((0, self.metadata.num_classes), dtype=np.float32)
+        out = np.empty((len(crops), self.metadata.num_classes), dtype=np.float32)
+        step = self.settings.batch_size
+        for start in range(0, len(crops), step):
+            out[start:start + step] = self.run(self.preprocess(crops[start:start + step]))
+        return out
+
+    def classify(self, crops: Sequence[NDArray[Any]] | NDArray[np.uint8]) -> Classification:
+        """Probabilities and labels; a label is "unknown" below ``predict_percent``."""
+        return self.decide(self.predict_proba(crops))
+
+    __call__ = classify
+
+    def classify_regions(self, image: NDArray[np.uint8], regions: Regions) -> Classification:
+        """Classify the crop square of every region of ``image`` (BGR), in region order."""
+        return self.classify(regions.crops(image))
+
+    def decide(self, probabilities: NDArray[np.float32]) -> Classification:
+        """Labels from probabilities with the confidence threshold."""
+        probs = np.asarray(probabilities, dtype=np.float32)
+        n = probs.shape[0]
+        best = probs.argmax(axis=1).astype(np.int64) if n else np.zeros(0, np.int64)
+        conf = probs[np.arange(n), best] if n else np.zeros(0, np.float32)
+        indices = np.where(conf >= self.settings.predict_percent, best, -1).astype(np.int64)
+        names = np.asarray((*self.classes, UNKNOWN))
+        labels = names[indices]  # -1 picks UNKNOWN, the last entry
+        return Classification(_ro(probs), _ro(indices), _ro(conf.astype(np.float32)),
+                              _ro(labels), self.classes)
+
+
+def _open(path: Path, settings: ClassifierSettings) -> tuple[Any, ModelMetadata]:
+    import onnxruntime as ort
+
+    if not path.is_file():
+        raise ModelError(f"model file {path}: not found")
+    opts = ort.SessionOptions()
+    opts.intra_op_num_threads = settings.intra_op_threads
+    opts.inter_op_num_threads = settings.inter_op_threads
+    opts.log_severity_level = 3
+    try:
+        session = ort.InferenceSession(str(path), sess_options=opts,
+                                       providers=["CPUExecutionProvider"])
+    except Exception as err:  # onnxruntime raises its own non-exported exception types
+        raise ModelError(f"model file {path}: not a loadable ONNX model ({err})") from err
+    props = dict(session.get_modelmeta().custom_metadata_map)
+    meta = ModelMetadata.from_props(props, source=f"model file {path}")
+    inputs = session.get_inputs()
+    outputs = session.get_outputs()
+    if len(inputs) != 1 or inputs[0].name != INPUT_NAME or len(outputs) < 1:
+        raise ModelError(f"model file {path}: expected one input {INPUT_NAME!r}")
+    shape = list(inputs[0].shape)
+    if len(shape) != 4 or shape[1:] != [3, meta.input_size, meta.input_size]:
+        raise ModelError(f"model file {path}: input shape {shape} does not match the metadata "
+                         f"input size {meta.input_size}")
+    out_shape = list(outputs[0].shape)
+    if len(out_shape) != 2 or out_shape[1] != meta.num_classes:
+        raise ModelError(f"model file {path}: output shape {out_shape} does not match "
+                         f"{meta.num_classes} classes")
+    return session, meta

@@ -1,0 +1,136 @@
+"""The torch-free inference path: preprocessing, metadata, the onnxruntime Classifier."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from models.classifier import DEFAULT_MODEL, Classifier, ClassifierSettings
+from models.metadata import FORMAT_KEY, UNKNOWN, ModelError, ModelMetadata
+from models.preprocess import as_bgr, preprocess
+from segmentation.errors import RgbdDetectError, ValidationError
+from segmentation.frame import ChannelOrder
+from segmentation.regions import Regions
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def test_classifier_import_does_not_import_torch() -> None:
+    code = ("import sys, models, models.classifier, models.preprocess, models.metadata\n"
+            "c = models.classifier.Classifier.default()\n"
+            "sys.exit(1 if 'torch' in sys.modules else 0)")
+    done = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True,
+                          timeout=60, check=False)
+    assert done.returncode == 0, done.stderr or "torch was imported"
+
+
+def test_preprocess_resizes_orders_and_normalises() -> None:
+    crop = np.zeros((30, 50, 3), np.uint8)
+    crop[..., 0] = 255  # pure blue in BGR
+    gray = np.full((8, 8), 128, np.uint8)
+    x = preprocess([crop, gray], size=16, channel_order=ChannelOrder.RGB,
+                   mean=(0.5, 0.5, 0.5), std=(0.25, 0.25, 0.25))
+    assert x.shape == (2, 3, 16, 16) and x.dtype == np.float32
+    np.testing.assert_allclose(x[0, 2], 2.0, atol=1e-6)  # blue is the last RGB channel
+    np.testing.assert_allclose(x[0, 0], -2.0, atol=1e-6)
+    np.testing.assert_allclose(x[1], (128 / 255 - 0.5) / 0.25, atol=1e-5)
+    bgr = preprocess(np.stack([crop, crop]), size=16, channel_order=ChannelOrder.BGR)
+    np.testing.assert_allclose(bgr[:, 0], 1.0)
+
+
+def test_preprocess_accepts_bgra_and_uint16() -> None:
+    bgra = np.full((4, 4, 4), 200, np.uint8)
+    assert as_bgr(bgra).shape == (4, 4, 3)
+    assert as_bgr(np.full((4, 4), 65535, np.uint16)).max() == 255
+
+
+@pytest.mark.parametrize(("bad", "match"), [
+    (np.zeros((4, 4, 3), np.float32), "uint8"),
+    (np.zeros((4, 4, 2), np.uint8), r"\(H, W\)"),
+    ("not an image", "uint8 image"),
+])
+def test_preprocess_rejects_bad_crops(bad: object, match: str) -> None:
+    with pytest.raises(ValidationError, match=match):
+        preprocess([bad], size=8)  # type: ignore[list-item]
+
+
+def test_metadata_round_trip_and_foreign_marker() -> None:
+    meta = ModelMetadata(arch="fast", class_names=("a", "b"), input_size=64,
+                         channel_order=ChannelOrder.RGB, mean=(0.5,) * 3, std=(0.25,) * 3,
+                         metrics={"accuracy": 1.0})
+    props = meta.to_props()
+    assert ModelMetadata.from_props(props) == meta
+    with pytest.raises(ModelError, match="not an rgbd-detect classifier"):
+        ModelMetadata.from_props({k: v for k, v in props.items() if k != FORMAT_KEY})
+    with pytest.raises(ModelError, match="format"):
+        ModelMetadata.from_props({**props, FORMAT_KEY: "something-else/9"})
+    with pytest.raises(ModelError, match="reserved"):
+        ModelMetadata(arch="fast", class_names=("a", UNKNOWN), input_size=64,
+                      channel_order=ChannelOrder.RGB, mean=(0.0,) * 3, std=(1.0,) * 3)
+
+
+def test_missing_and_garbage_files(tmp_path: Path) -> None:
+    with pytest.raises(ModelError, match="not found"):
+        Classifier(tmp_path / "nothing.onnx")
+    junk = tmp_path / "junk.onnx"
+    junk.write_bytes(b"\x00not onnx at all" * 10)
+    with pytest.raises(ModelError, match="not a loadable ONNX model"):
+        Classifier(junk)
+    assert issubclass(ModelError, RgbdDetectError)
+
+
+def test_foreign_onnx_file_is_rejected(tmp_path: Path) -> None:
+    onnx = pytest.importorskip("onnx")
+    from onnx import TensorProto, helper
+
+    node = helper.make_node("Softmax", ["input"], ["probabilities"], axis=1)
+    graph = helper.make_graph(
+        [node], "foreign", [helper.make_tensor_value_info("input", TensorProto.FLOAT, [None, 4])],
+        [helper.make_tensor_value_info("probabilities", TensorProto.FLOAT, [None, 4])])
+    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)])
+    path = tmp_path / "foreign.onnx"
+    onnx.save(model, path)
+    with pytest.raises(ModelError, match="not an rgbd-detect classifier"):
+        Classifier(path)
+
+
+def test_default_model_classifies_batches_and_thresholds() -> None:
+    clf = Classifier.default(batch_size=3, intra_op_threads=1)
+    assert clf.path == DEFAULT_MODEL and len(clf.classes) >= 2
+    rng = np.random.default_rng(0)
+    crops = [rng.integers(0, 256, (40 + i, 60, 3), dtype=np.uint8) for i in range(7)]
+    res = clf.classify(crops)
+    assert len(res) == 7 and res.probabilities.shape == (7, len(clf.classes))
+    np.testing.assert_allclose(res.probabilities.sum(axis=1), 1.0, atol=1e-5)
+    best = res.probabilities.argmax(axis=1)
+    np.testing.assert_array_equal(res.indices[res.indices >= 0], best[res.indices >= 0])
+    assert not res.probabilities.flags.writeable
+    sure = Classifier.default(predict_percent=1.0).classify(crops)
+    assert set(sure.labels.tolist()) == {UNKNOWN} and (sure.indices == -1).all()
+    empty = clf.classify([])
+    assert empty.probabilities.shape == (0, len(clf.classes))
+    one_at_a_time = np.concatenate([clf.predict_proba([c]) for c in crops])
+    np.testing.assert_allclose(one_at_a_time, res.probabilities, atol=1e-5)
+
+
+def test_classify_regions_cuts_the_squares() -> None:
+    img = np.full((60, 80, 3), 255, np.uint8)
+    labels = np.zeros((60, 80), np.int32)
+    labels[10:30, 10:30] = 1
+    labels[20:50, 40:70] = 2
+    regions = Regions.from_labels(labels, valid=None, margin=3, preset="test")
+    clf = Classifier.default()
+    res = clf.classify_regions(img, regions)
+    assert len(res) == 2
+    np.testing.assert_allclose(res.probabilities, clf.predict_proba(regions.crops(img)))
+
+
+def test_settings_are_checked() -> None:
+    with pytest.raises(ModelError, match="predict_percent"):
+        ClassifierSettings(predict_percent=1.5)
+    with pytest.raises(ModelError, match="batch_size"):
+        Classifier.from_settings(ClassifierSettings(batch_size=0))

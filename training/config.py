@@ -1,0 +1,220 @@
+"""Settings of dataset building, augmentation and training: frozen, keyword-only dataclasses.
+
+They load from an optional TOML file (tables ``[build]``, ``[train]`` and ``[train.augment]``)
+with command-line overrides on top, and are saved back as the effective configuration.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+from dataclasses import dataclass, field
+from typing import Any, Literal, TypeVar
+
+from models.archs import Arch
+from segmentation.errors import ConfigError, RgbdDetectError
+from segmentation.settings import from_mapping, load_toml
+
+__all__ = ["AugmentConfig", "BuildConfig", "DatasetError", "TrainConfig", "load_section"]
+
+T = TypeVar("T")
+
+Balance = Literal["weights", "sampler", "none"]
+Monitor = Literal["val_loss", "val_accuracy"]
+Schedule = Literal["cosine", "constant"]
+
+#: the original crop margin: 75 px at 1920 px
+ORIGINAL_MARGIN_FRACTION = 75.0 / 1920.0
+
+
+class DatasetError(RgbdDetectError):
+    """A data folder, image, split or reject list cannot be used."""
+
+
+def _check(cond: bool, name: str, value: object, accepted: str) -> None:
+    if not cond:
+        raise ConfigError(f"{name}: got {value!r}; accepted: {accepted}")
+
+
+def _fraction(name: str, value: float, *, lo: float = 0.0, hi: float = 1.0) -> None:
+    _check(isinstance(value, (int, float)) and math.isfinite(value) and lo <= value <= hi,
+           name, value, f"{lo} to {hi}")
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class BuildConfig:
+    """How ``dataset build`` turns raw photos into square crops."""
+
+    size: int = 160
+    """Side of the saved crops in pixels; larger keeps detail for big-input nets, costs disk."""
+    margin_fraction: float = ORIGINAL_MARGIN_FRACTION
+    """Margin added on every side of a square, as a fraction of the photo's larger side (the
+    original's 75 px at 1920); more margin keeps context (and background)."""
+    min_side_fraction: float = 0.1
+    """Squares smaller than this fraction of the photo's smaller side are dropped; higher
+    rejects more specks, and more small objects."""
+    min_image_side: int = 32
+    """Photos whose smaller side is below this many pixels are rejected as too small."""
+    thicken_dark_px: int = 0
+    """Thicken dark strokes by this many pixels before segmenting (line drawings: the original's
+    3x3 openings erase 1-px outlines); 0 for photos of solid objects."""
+    foreground_fraction: float = 0.4
+    """Watershed sure-foreground threshold (fraction of the distance maximum); lower merges
+    touching objects, higher loses thin ones."""
+    augment: bool = False
+    """Also write the original's five augmented copies of each crop (x6 on disk); training
+    makes them in memory anyway, so leave off unless another tool reads the folder."""
+
+    def __post_init__(self) -> None:
+        _check(16 <= self.size <= 1024, "build.size", self.size, "16 to 1024 pixels")
+        _fraction("build.margin_fraction", self.margin_fraction, hi=0.5)
+        _fraction("build.min_side_fraction", self.min_side_fraction)
+        _check(0 <= self.thicken_dark_px <= 20, "build.thicken_dark_px", self.thicken_dark_px,
+               "0 to 20 pixels")
+        _check(self.min_image_side >= 8, "build.min_image_side", self.min_image_side, ">= 8")
+        _fraction("build.foreground_fraction", self.foreground_fraction, lo=0.01, hi=0.99)
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class AugmentConfig:
+    """Random augmentation applied on the fly to every training crop, every epoch."""
+
+    background_prob: float = 0.3
+    """Probability of replacing a bright photo background with a random texture or colour;
+    higher prepares for tabletop crops, lower keeps more clean studio-like crops."""
+    background_threshold: int = 215
+    """Pixels whose darkest channel is at least this, and that touch the border, count as
+    background; lower also eats pale object parts."""
+    scale: tuple[float, float] = (0.75, 1.1)
+    """Range of the random zoom (below 1 shows more margin, as a loose segmentation square)."""
+    rotation_deg: float = 30.0
+    """Maximum random rotation either way, in degrees."""
+    shift_fraction: float = 0.08
+    """Maximum random shift of the object as a fraction of the crop side (crop jitter)."""
+    hflip: bool = True
+    """Random horizontal flips (off for classes that differ by handedness)."""
+    vflip: bool = True
+    """Random vertical flips (off when up and down matter)."""
+    brightness: float = 0.25
+    """Maximum relative brightness change."""
+    contrast: float = 0.25
+    """Maximum relative contrast change."""
+    saturation: float = 0.3
+    """Maximum relative saturation change."""
+    hue_deg: float = 6.0
+    """Maximum hue shift in degrees; large values turn lemons into limes."""
+    blur_prob: float = 0.2
+    """Probability of a small Gaussian blur (out-of-focus or moving objects)."""
+    noise_std: float = 6.0
+    """Maximum std of added Gaussian noise in 8-bit levels (sensor noise)."""
+
+    def __post_init__(self) -> None:
+        _fraction("augment.background_prob", self.background_prob)
+        _check(0 <= self.background_threshold <= 255, "augment.background_threshold",
+               self.background_threshold, "0 to 255")
+        lo, hi = self.scale
+        _check(0.2 <= lo <= hi <= 3.0, "augment.scale", self.scale, "0.2 <= min <= max <= 3")
+        _check(0.0 <= self.rotation_deg <= 180.0, "augment.rotation_deg", self.rotation_deg,
+               "0 to 180")
+        _fraction("augment.shift_fraction", self.shift_fraction, hi=0.5)
+        for name in ("brightness", "contrast", "saturation"):
+            _fraction(f"augment.{name}", getattr(self, name))
+        _check(0.0 <= self.hue_deg <= 90.0, "augment.hue_deg", self.hue_deg, "0 to 90")
+        _fraction("augment.blur_prob", self.blur_prob)
+        _check(0.0 <= self.noise_std <= 50.0, "augment.noise_std", self.noise_std, "0 to 50")
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class TrainConfig:
+    """How ``train`` fits a network."""
+
+    arch: Arch = Arch.FAST
+    """Architecture: fast (CPU default) or seed (the original)."""
+    seed: int = 0
+    """Seed of the split, the initial weights, the sampling and the augmentation."""
+    epochs: int = 60
+    """Maximum number of epochs (early stopping usually ends sooner)."""
+    batch_size: int = 32
+    """Crops per step; larger is faster per crop on CPU but gives fewer updates per epoch."""
+    learning_rate: float | None = None
+    """Peak AdamW learning rate; unset picks the architecture's (fast 3e-3, seed 5e-4)."""
+    weight_decay: float = 1e-4
+    """AdamW decoupled weight decay."""
+    schedule: Schedule = "cosine"
+    """Learning-rate schedule after the warm-up: cosine decay over ``epochs``, or constant."""
+    warmup_epochs: float = 1.0
+    """Linear warm-up length in epochs."""
+    label_smoothing: float = 0.05
+    """Cross-entropy label smoothing; higher calibrates against over-confidence, too high blurs."""
+    patience: int = 12
+    """Epochs without improvement of ``monitor`` before stopping; lower stops sooner."""
+    min_delta: float = 1e-4
+    """Smallest change of ``monitor`` that counts as an improvement."""
+    monitor: Monitor = "val_loss"
+    """Validation quantity that picks the best epoch (val_loss resolves ties of a small set)."""
+    balance: Balance = "weights"
+    """Class imbalance: inverse-frequency loss weights, balanced sampling, or nothing."""
+    offline_augment: bool = True
+    """Add the original's five augmented copies (flips, rotate 30, noise, blur) of each training
+    photo, x6, unless the folder already holds them."""
+    val_fraction: float = 0.2
+    """Share of each class's source photos held out for validation (early stopping)."""
+    test_fraction: float = 0.2
+    """Share of each class's source photos held out for the final test metrics."""
+    threads: int = 1
+    """torch threads.  These small nets gain ~10 % from a second thread on an idle machine but
+    run up to 10x slower when another process holds a core; augmentation runs in its own
+    thread beside it."""
+    time_budget_s: float = 150.0
+    """Stop (keeping the best epoch) once training has run this long; 0 means no limit."""
+    augment: AugmentConfig = field(default_factory=AugmentConfig)
+    """On-the-fly augmentation."""
+
+    def __post_init__(self) -> None:
+        try:
+            object.__setattr__(self, "arch", Arch(self.arch))
+        except ValueError as err:
+            raise ConfigError(f"train.arch: got {self.arch!r}; accepted: "
+                              + ", ".join(a.value for a in Arch)) from err
+        _check(self.epochs >= 1, "train.epochs", self.epochs, ">= 1")
+        _check(self.batch_size >= 2, "train.batch_size", self.batch_size, ">= 2")
+        if self.learning_rate is not None:
+            _check(0.0 < self.learning_rate < 1.0, "train.learning_rate", self.learning_rate,
+                   "0 < lr < 1")
+        _check(self.weight_decay >= 0, "train.weight_decay", self.weight_decay, ">= 0")
+        _check(self.warmup_epochs >= 0, "train.warmup_epochs", self.warmup_epochs, ">= 0")
+        _fraction("train.label_smoothing", self.label_smoothing, hi=0.5)
+        _check(self.patience >= 1, "train.patience", self.patience, ">= 1")
+        _check(self.min_delta >= 0, "train.min_delta", self.min_delta, ">= 0")
+        _fraction("train.val_fraction", self.val_fraction, lo=0.01, hi=0.5)
+        _fraction("train.test_fraction", self.test_fraction, hi=0.5)
+        _check(self.threads >= 1, "train.threads", self.threads, ">= 1")
+        _check(self.time_budget_s >= 0, "train.time_budget_s", self.time_budget_s, ">= 0")
+
+    @property
+    def lr(self) -> float:
+        """The effective peak learning rate."""
+        if self.learning_rate is not None:
+            return self.learning_rate
+        return 5e-4 if self.arch is Arch.SEED else 3e-3
+
+
+def load_section(cls: type[T], path: str | os.PathLike[str] | None, section: str,
+                 overrides: dict[str, Any] | None = None) -> T:
+    """``cls`` from table ``section`` of TOML file ``path`` (optional), with ``overrides``
+    (None values ignored) on top."""
+    data: dict[str, Any] = {}
+    if path is not None:
+        table = load_toml(path).get(section, {})
+        if not isinstance(table, dict):
+            raise ConfigError(f"config file {path}: [{section}] is not a table")
+        data = dict(table)
+    obj = from_mapping(cls, data, prefix=f"{section}.")
+    changes = {k: v for k, v in (overrides or {}).items() if v is not None}
+    if changes:
+        try:
+            obj = dataclasses.replace(obj, **changes)  # type: ignore[type-var]
+        except (TypeError, ValueError) as err:
+            raise ConfigError(f"{section}: {err}") from err
+    return obj

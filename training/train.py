@@ -1,0 +1,271 @@
+"""``train``: fit a CNN from scratch on a data folder, on CPU, reproducibly from a seed.
+
+Per epoch: a shuffled (or class-balanced) pass over the augmented training crops with a
+tqdm bar showing loss and accuracy, then validation.  The learning rate warms up
+linearly and decays by cosine; training stops after ``patience`` epochs without
+improvement (or at the time budget).  ``last.pt`` and ``best.pt`` are written atomically
+every epoch (``resume=True`` continues from ``last.pt``), with ``history.csv`` and
+``learning_curve.png``.  At the end the best weights are scored on the held-out test
+side, exported to ``model.onnx`` (checked, parity-tested) and evaluated again by
+onnxruntime into ``metrics.json``.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import io
+import math
+import time
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+import torch
+from torch.nn import functional as F  # noqa: N812
+from tqdm import tqdm
+
+from models.nets import ClassifierNet, build, count_parameters
+from segmentation.settings import atomic_write_bytes, atomic_write_text, save_toml, to_mapping
+from training.checkpoint import (
+    export_checkpoint,
+    load_checkpoint,
+    model_from_checkpoint,
+    save_checkpoint,
+)
+from training.config import DatasetError, TrainConfig
+from training.evaluate import evaluate, write_json
+from training.metrics import classification_metrics
+from training.reports import learning_curve_png
+from training.splits import save_split, split_from_dict
+from training.trainset import TrainData, class_weights, prepare
+
+__all__ = ["TrainResult", "train"]
+
+_HISTORY_FIELDS = ("epoch", "train_loss", "train_accuracy", "val_loss", "val_accuracy", "lr",
+                   "epoch_s")
+
+
+@dataclass(frozen=True, slots=True)
+class TrainResult:
+    """Where the run left its files and what it scored."""
+
+    run_dir: Path
+    model_path: Path
+    metrics: dict[str, Any]
+    train_seconds: float
+    epochs_run: int
+    best_epoch: int
+
+
+def _schedule(cfg: TrainConfig, steps_per_epoch: int) -> Any:
+    warm = max(1, round(cfg.warmup_epochs * steps_per_epoch)) if cfg.warmup_epochs else 0
+    total = max(cfg.epochs * steps_per_epoch, warm + 1)
+
+    def factor(step: int) -> float:
+        if step < warm:
+            return (step + 1) / warm
+        if cfg.schedule == "constant":
+            return 1.0
+        return 0.5 * (1.0 + math.cos(math.pi * min(1.0, (step - warm) / (total - warm))))
+    return factor
+
+
+def _order(data: TrainData, cfg: TrainConfig, rng: np.random.Generator) -> np.ndarray:
+    n = len(data.train_images)
+    if cfg.balance != "sampler":
+        return rng.permutation(n)
+    w = class_weights(data.train_labels, len(data.classes))[data.train_labels].astype(np.float64)
+    return rng.choice(n, size=n, replace=True, p=w / w.sum())
+
+
+@torch.no_grad()
+def _predict(model: ClassifierNet, x: np.ndarray) -> torch.Tensor:
+    model.eval()
+    outs = [model.logits(torch.from_numpy(x[i:i + 128])) for i in range(0, len(x), 128)]
+    return torch.cat(outs) if outs else torch.zeros(0, model.num_classes)
+
+
+def _held_out(model: ClassifierNet, x: np.ndarray, y: np.ndarray) -> tuple[float, float]:
+    if len(x) == 0:
+        return float("nan"), float("nan")
+    logits = _predict(model, x)
+    target = torch.from_numpy(y)
+    loss = float(F.cross_entropy(logits, target))
+    return loss, float((logits.argmax(1) == target).float().mean())
+
+
+def _improved(cfg: TrainConfig, row: dict[str, float], best: float | None) -> bool:
+    if best is None:
+        return True
+    if cfg.monitor == "val_loss":
+        return row["val_loss"] < best - cfg.min_delta
+    return row["val_accuracy"] > best + cfg.min_delta
+
+
+def _write_history(run_dir: Path, history: list[dict[str, float]], title: str) -> None:
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=list(_HISTORY_FIELDS), extrasaction="ignore")
+    writer.writeheader()
+    writer.writerows(history)
+    atomic_write_text(run_dir / "history.csv", buf.getvalue())
+    atomic_write_bytes(run_dir / "learning_curve.png", learning_curve_png(history, title=title))
+
+
+def _check_run_dir(run_dir: Path, resume: bool) -> None:
+    if resume and not (run_dir / "last.pt").is_file():
+        raise DatasetError(f"run folder {run_dir}: nothing to resume (no last.pt)")
+    if not resume and (run_dir / "last.pt").exists():
+        raise DatasetError(f"run folder {run_dir} already holds a run; pass --resume to "
+                           "continue it or choose a new folder")
+
+
+def train(data_dir: str | Path, run_dir: str | Path, cfg: TrainConfig | None = None, *,
+          resume: bool = False, split_file: str | Path | None = None,
+          progress: bool = True, epochs: int | None = None) -> TrainResult:
+    """Train on ``data_dir`` into ``run_dir``; see the module docstring for the files.
+
+    With ``resume``, the run continues from ``last.pt`` with its saved configuration and
+    split (``cfg`` is ignored); ``epochs`` may raise its maximum number of epochs.
+    """
+    run = Path(run_dir)
+    _check_run_dir(run, resume)
+    state: dict[str, Any] | None = load_checkpoint(run / "last.pt") if resume else None
+    if state is not None:
+        from segmentation.settings import from_mapping
+
+        cfg = from_mapping(TrainConfig, state["config"])
+        if epochs is not None:
+            cfg = dataclasses.replace(cfg, epochs=epochs)
+        seed_split = split_from_dict(state["split"], source=f"checkpoint {run / 'last.pt'}")
+    else:
+        cfg = cfg or TrainConfig()
+        seed_split = None
+    torch.set_num_threads(cfg.threads)
+    cv2.setNumThreads(1)
+    data = prepare(data_dir, cfg, split_file=split_file, seed_split=seed_split)
+    if state is not None and state["fingerprint"] != data.fingerprint:
+        raise DatasetError(f"data folder {data_dir} changed since the run in {run} started "
+                           "(fingerprint differs); start a new run")
+    run.mkdir(parents=True, exist_ok=True)
+    config_map = to_mapping(cfg)
+    save_toml(run / "config.toml", {"train": config_map, "data": {
+        "dir": str(data_dir), "fingerprint": data.fingerprint, "classes": list(data.classes)}})
+    save_split(data.split, run / "split.json")
+
+    torch.manual_seed(cfg.seed)
+    model = build(cfg.arch, len(data.classes))
+    opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    steps = max(1, len(data.train_images) // cfg.batch_size)
+    sched = torch.optim.lr_scheduler.LambdaLR(opt, _schedule(cfg, steps))
+    history: list[dict[str, float]] = []
+    best_score: float | None = None
+    best_epoch, bad, start, elapsed = 0, 0, 0, 0.0
+    if state is not None:
+        model.load_state_dict(state["model"])
+        opt.load_state_dict(state["optimizer"])
+        sched.load_state_dict(state["scheduler"])
+        history, best_score = list(state["history"]), state["best_score"]
+        best_epoch, bad, start, elapsed = (state["best_epoch"], state["bad_epochs"],
+                                           state["epoch"], state["elapsed_s"])
+    weights = (torch.from_numpy(class_weights(data.train_labels, len(data.classes)))
+               if cfg.balance == "weights" else None)
+    base = {"arch": cfg.arch.value, "classes": list(data.classes), "config": config_map,
+            "fingerprint": data.fingerprint, "split": data.split.to_dict()}
+    tqdm.write(f"train: {cfg.arch.value} ({count_parameters(model):,} parameters), "
+               f"{len(data.train_images)} training crops"
+               f"{' (x6 offline)' if cfg.offline_augment else ''} + on-the-fly augmentation, "
+               f"{len(data.val_y)} val, {len(data.test_y)} test, classes {', '.join(data.classes)}")
+    t_start = time.perf_counter() - elapsed
+    for epoch in range(start + 1, cfg.epochs + 1):
+        t0 = time.perf_counter()
+        rng = np.random.default_rng([cfg.seed, epoch])
+        torch.manual_seed(cfg.seed * 100_003 + epoch)
+        order = _order(data, cfg, rng)
+        model.train()
+        tot_loss, tot_ok, seen = 0.0, 0, 0
+        bar = tqdm(range(steps), desc=f"epoch {epoch}/{cfg.epochs}", unit="batch",
+                   leave=False, disable=not progress)
+
+        def make(b: int, order: np.ndarray = order, rng: np.random.Generator = rng,
+                 ) -> tuple[np.ndarray, np.ndarray]:
+            return data.batch(order[b * cfg.batch_size:(b + 1) * cfg.batch_size], cfg, rng)
+
+        # one worker thread augments the next batch while torch computes this one (OpenCV
+        # and numpy release the GIL); batches are made in order, so the RNG stream is fixed
+        pool = ThreadPoolExecutor(max_workers=1)
+        pending = pool.submit(make, 0)
+        for b in bar:
+            x, y = pending.result()
+            if b + 1 < steps:
+                pending = pool.submit(make, b + 1)
+            xt, yt = torch.from_numpy(x), torch.from_numpy(y)
+            logits = model.logits(xt)
+            loss = F.cross_entropy(logits, yt, weight=weights,
+                                   label_smoothing=cfg.label_smoothing)
+            opt.zero_grad(set_to_none=True)
+            loss.backward()  # type: ignore[no-untyped-call]
+            opt.step()
+            sched.step()
+            tot_loss += float(loss.detach()) * len(y)
+            tot_ok += int((logits.argmax(1) == yt).sum())
+            seen += len(y)
+            bar.set_postfix(loss=f"{tot_loss / seen:.3f}", acc=f"{tot_ok / seen:.3f}")
+        bar.close()
+        pool.shutdown()
+        val_loss, val_acc = _held_out(model, data.val_x, data.val_y)
+        row = {"epoch": epoch, "train_loss": tot_loss / seen, "train_accuracy": tot_ok / seen,
+               "val_loss": val_loss, "val_accuracy": val_acc,
+               "lr": float(opt.param_groups[0]["lr"]), "epoch_s": time.perf_counter() - t0}
+        history.append(row)
+        better = _improved(cfg, row, best_score)
+        if better:
+            best_score = row["val_loss"] if cfg.monitor == "val_loss" else row["val_accuracy"]
+            best_epoch, bad = epoch, 0
+            save_checkpoint(run / "best.pt", {**base, "model": model.state_dict(),
+                                              "epoch": epoch, "val_metrics": dict(row)})
+        else:
+            bad += 1
+        elapsed = time.perf_counter() - t_start
+        save_checkpoint(run / "last.pt", {
+            **base, "model": model.state_dict(), "optimizer": opt.state_dict(),
+            "scheduler": sched.state_dict(), "history": history, "best_score": best_score,
+            "best_epoch": best_epoch, "bad_epochs": bad, "epoch": epoch, "elapsed_s": elapsed})
+        _write_history(run, history, f"{cfg.arch.value} on {Path(data_dir).name}")
+        tqdm.write(f"epoch {epoch:3d}  loss {row['train_loss']:.4f}  acc {row['train_accuracy']:.3f}"
+                   f"  val_loss {val_loss:.4f}  val_acc {val_acc:.3f}  lr {row['lr']:.2e}"
+                   f"  {row['epoch_s']:.1f} s{'  *' if better else ''}")
+        if bad >= cfg.patience:
+            tqdm.write(f"early stop: no {cfg.monitor} improvement for {bad} epochs")
+            break
+        if cfg.time_budget_s and elapsed >= cfg.time_budget_s:
+            tqdm.write(f"time budget of {cfg.time_budget_s:.0f} s reached")
+            break
+    return _finish(run, data, cfg, data_dir, elapsed, len(history), best_epoch)
+
+
+def _finish(run: Path, data: TrainData, cfg: TrainConfig, data_dir: str | Path, elapsed: float,
+            epochs_run: int, best_epoch: int) -> TrainResult:
+    best = load_checkpoint(run / "best.pt")
+    model = model_from_checkpoint(best)
+    x, y, side = ((data.test_x, data.test_y, "test") if len(data.test_y)
+                  else (data.val_x, data.val_y, "val"))
+    pred = _predict(model, x).argmax(1).numpy().astype(np.int64)
+    held = classification_metrics(y, pred, data.classes)
+    held["side"] = side
+    save_checkpoint(run / "best.pt", {**best, "test_metrics": held})
+    parity = export_checkpoint(run / "best.pt", run / "model.onnx")
+    metrics = evaluate(run / "model.onnx", data_dir, run, split_file=run / "split.json",
+                       subset=side, threads=cfg.threads)  # type: ignore[arg-type]
+    metrics.update(arch=cfg.arch.value, parameters=count_parameters(model),
+                   onnx_bytes=(run / "model.onnx").stat().st_size, parity_max_abs_diff=parity,
+                   train_seconds=elapsed, epochs_run=epochs_run, best_epoch=best_epoch,
+                   torch_accuracy=held["accuracy"], dataset_fingerprint=data.fingerprint)
+    write_json(run / "metrics.json", metrics)
+    tqdm.write(f"trained in {elapsed:.1f} s ({epochs_run} epochs, best {best_epoch}); held-out "
+               f"{side} accuracy {metrics['accuracy']:.4f} on {metrics['n']} crops "
+               f"(onnxruntime; torch {held['accuracy']:.4f}); model -> {run / 'model.onnx'}")
+    return TrainResult(run, run / "model.onnx", metrics, elapsed, epochs_run, best_epoch)

@@ -1,0 +1,117 @@
+"""In-memory training data: the checked data folder, its split, augmented batches.
+
+Training crops are kept at a working side a little above the network input (so zoom and
+rotation have pixels to work with) and expanded x6 by the original's offline operations;
+each batch gets fresh random augmentation and then :func:`models.preprocess.preprocess`,
+the function the classifier uses.  Held-out crops go through ``preprocess`` only.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from models.archs import ARCH_SPECS, ArchSpec
+from models.preprocess import preprocess, resize_square
+from training.augment import augment, offline_variants
+from training.config import DatasetError, TrainConfig
+from training.data import DataIndex, fingerprint, load_images, scan, source_key
+from training.splits import Split, load_split, make_split
+
+__all__ = ["TrainData", "class_weights", "prepare"]
+
+
+@dataclass(frozen=True, slots=True)
+class TrainData:
+    """Everything one training run reads, prepared once."""
+
+    index: DataIndex
+    split: Split
+    fingerprint: str
+    spec: ArchSpec
+    train_images: tuple[NDArray[np.uint8], ...]
+    train_labels: NDArray[np.int64]
+    val_x: NDArray[np.float32]
+    val_y: NDArray[np.int64]
+    test_x: NDArray[np.float32]
+    test_y: NDArray[np.int64]
+
+    @property
+    def classes(self) -> tuple[str, ...]:
+        return self.index.classes
+
+    def net_input(self, crops: Sequence[NDArray[np.uint8]]) -> NDArray[np.float32]:
+        s = self.spec
+        return preprocess(crops, size=s.input_size, channel_order=s.channel_order,
+                          mean=s.mean, std=s.std)
+
+    def batch(self, indices: NDArray[np.int64], cfg: TrainConfig,
+              rng: np.random.Generator) -> tuple[NDArray[np.float32], NDArray[np.int64]]:
+        """An augmented, preprocessed training batch."""
+        crops = [augment(self.train_images[i], cfg.augment, rng) for i in indices]
+        return self.net_input(crops), self.train_labels[indices]
+
+
+def _check_split(split: Split, index: DataIndex) -> None:
+    if split.classes != index.classes:
+        raise DatasetError(f"split classes {list(split.classes)} differ from the data folder's "
+                           f"{list(index.classes)}")
+    for side in ("train", "val"):
+        if not getattr(split, side):
+            raise DatasetError(f"split: the {side} side is empty")
+
+
+def prepare(data_dir: str | Path, cfg: TrainConfig, *, split_file: str | Path | None = None,
+            seed_split: Split | None = None) -> TrainData:
+    """Scan, check and load ``data_dir``; split it (or use ``split_file``); build the arrays."""
+    index = scan(data_dir)
+    images = load_images(index)
+    by_path = dict(zip(index.paths, images, strict=True))
+    split = seed_split or (load_split(split_file) if split_file else make_split(
+        index, seed=cfg.seed, val_fraction=cfg.val_fraction, test_fraction=cfg.test_fraction))
+    _check_split(split, index)
+    train_idx = index.subset(split.train)
+    spec = ARCH_SPECS[cfg.arch]
+    work = math.ceil(spec.input_size * 1.25)
+    rng = np.random.default_rng([cfg.seed, 6])
+    has_copies = {source_key(p)[0] for p in split.train if source_key(p)[1] is not None}
+    crops: list[NDArray[np.uint8]] = []
+    labels: list[int] = []
+    for rel, label in zip(train_idx.paths, train_idx.labels, strict=True):
+        img = resize_square(by_path[rel], work)
+        crops.append(img)
+        labels.append(int(label))
+        key, op = source_key(rel)
+        if cfg.offline_augment and op is None and key not in has_copies:
+            for variant in offline_variants(img, rng=rng).values():
+                crops.append(variant)
+                labels.append(int(label))
+    present = set(labels)
+    missing = [c for k, c in enumerate(index.classes) if k not in present]
+    if missing:
+        raise DatasetError(f"split: no training image for class(es) {missing}")
+
+    def held_out(paths: Sequence[str]) -> tuple[NDArray[np.float32], NDArray[np.int64]]:
+        sub = index.subset(paths)
+        s = spec
+        x = preprocess([by_path[p] for p in sub.paths], size=s.input_size,
+                       channel_order=s.channel_order, mean=s.mean, std=s.std)
+        return x, sub.labels
+
+    val_x, val_y = held_out(split.val)
+    test_x, test_y = held_out(split.test)
+    return TrainData(index, split, fingerprint(index), spec, tuple(crops),
+                     np.asarray(labels, np.int64), val_x, val_y, test_x, test_y)
+
+
+def class_weights(labels: NDArray[np.int64], num_classes: int) -> NDArray[np.float32]:
+    """Inverse-frequency weights, mean 1 over the samples: n / (C * n_c)."""
+    counts = np.bincount(labels, minlength=num_classes).astype(np.float64)
+    w = np.divide(len(labels), num_classes * counts, out=np.zeros(num_classes),
+                  where=counts > 0)
+    return w.astype(np.float32)
