@@ -27,7 +27,7 @@ from segmentation.settings import to_mapping
 from service.config import ServiceSettings, zenoh_config
 from service.detections import Detections
 from service.messages import detections_to_json, error_to_json
-from service.pipeline import Pipeline
+from service.pipeline import Pipeline, Prepared
 from service.stats import ServiceStats
 from service.wire import WireError, WireLimits, decode_frame, peek_header
 
@@ -63,7 +63,9 @@ class DetectionService:
         self._own_session = session is None
         self._cond = threading.Condition()
         self._pending: dict[str, _Pending] = {}
-        self._busy: set[str] = set()
+        self._preparing: set[str] = set()
+        self._prepared: dict[str, tuple[Prepared, str, _Pending]] = {}
+        self._finishing: set[str] = set()
         self._queries: deque[tuple[zenoh.Query, bytes, str, int]] = deque()
         self._last: dict[str, Detections] = {}
         self._stop = False
@@ -128,7 +130,8 @@ class DetectionService:
     def idle(self) -> bool:
         """No frame or query waiting or in progress."""
         with self._cond:
-            return not self._pending and not self._busy and not self._queries
+            return not (self._pending or self._preparing or self._prepared or self._finishing
+                        or self._queries)
 
     # ---------------------------------------------------------------- zenoh callbacks (cheap)
     def _source_of(self, key: str, suffix: str) -> str:
@@ -176,16 +179,24 @@ class DetectionService:
                 "config": to_mapping(self.settings)}
 
     # ---------------------------------------------------------------- workers
+    # Two stages per frame: "prepare" (decode, segment, measure, crop) and "finish"
+    # (classify, track, publish, sinks).  A source may prepare frame k+1 while frame k is
+    # finishing, so one camera keeps both cores busy; finishes stay in frame order.
     def _next_job(self) -> tuple[str, Any] | None:
-        """Under the lock: a queued query, or the oldest pending frame of a source not busy."""
+        """Under the lock: a query, a finish whose turn it is, or the oldest frame to prepare."""
         if self._queries:
             return ("query", self._queries.popleft())
-        ready = [(p.received_ns, src) for src, p in self._pending.items() if src not in self._busy]
+        for src in list(self._prepared):
+            if src not in self._finishing:
+                self._finishing.add(src)
+                return ("finish", (src, self._prepared.pop(src)))
+        ready = [(p.received_ns, src) for src, p in self._pending.items()
+                 if src not in self._preparing and src not in self._prepared]
         if not ready:
             return None
         _, src = min(ready)
-        self._busy.add(src)
-        return ("frame", (src, self._pending.pop(src)))
+        self._preparing.add(src)
+        return ("prepare", (src, self._pending.pop(src)))
 
     def _work(self) -> None:
         while True:
@@ -199,26 +210,44 @@ class DetectionService:
             kind, item = job
             if kind == "query":
                 self._answer_query(*item)
-            else:
-                src, pending = item
-                try:
-                    self._process(src, pending)
-                finally:
+                continue
+            src = item[0]
+            try:
+                if kind == "prepare":
+                    ready = self._prepare(src, item[1])
                     with self._cond:
-                        self._busy.discard(src)
-                        self._cond.notify_all()
+                        if ready is not None:
+                            self._prepared[src] = ready
+                else:
+                    self._finish(src, *item[1])
+            finally:
+                with self._cond:
+                    (self._preparing if kind == "prepare" else self._finishing).discard(src)
+                    self._cond.notify_all()
+
+    def _decode(self, payload: bytes, source: str) -> tuple[Frame, str]:
+        frame = decode_frame(payload, source=source, limits=self.limits)
+        frame_id = peek_header(payload, limits=self.limits).get("frame_id")
+        return frame, frame_id if isinstance(frame_id, str) else ""
 
     def _run(self, payload: bytes, source: str) -> tuple[Frame, Detections]:
-        frame = decode_frame(payload, source=source, limits=self.limits)
-        det = self.pipeline(frame)
-        frame_id = peek_header(payload, limits=self.limits).get("frame_id")
-        if isinstance(frame_id, str) and frame_id and det.frame_id == "camera":
-            det = det.replace(frame_id=frame_id)
-        return frame, det
+        frame, frame_id = self._decode(payload, source)
+        return frame, _with_frame_id(self.pipeline(frame), frame_id)
 
-    def _process(self, source: str, pending: _Pending) -> None:
+    def _prepare(self, source: str, pending: _Pending) -> tuple[Prepared, str, _Pending] | None:
         try:
-            frame, det = self._run(pending.payload, source)
+            frame, frame_id = self._decode(pending.payload, source)
+            return self.pipeline.prepare(frame), frame_id, pending
+        except RgbdDetectError as err:
+            self._reject(source, err, pending.payload)
+        except Exception as err:
+            log.exception("internal error on a frame of %s", source)
+            self._reject(source, err, pending.payload, kind="internal")
+        return None
+
+    def _finish(self, source: str, prepared: Prepared, frame_id: str, pending: _Pending) -> None:
+        try:
+            det = _with_frame_id(self.pipeline.finish(prepared), frame_id)
         except RgbdDetectError as err:
             self._reject(source, err, pending.payload)
             return
@@ -226,6 +255,7 @@ class DetectionService:
             log.exception("internal error on a frame of %s", source)
             self._reject(source, err, pending.payload, kind="internal")
             return
+        frame = prepared.frame
         published = time.time_ns()
         body = detections_to_json(det, received_ns=pending.received_ns, published_ns=published)
         self.session.put(f"{self.prefix}/{source}/detections", body)
@@ -275,6 +305,11 @@ class DetectionService:
         ok, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, self.settings.annotated_quality])
         if ok:
             self.session.put(f"{self.prefix}/{frame.source}/annotated", buf.tobytes())
+
+
+def _with_frame_id(det: Detections, frame_id: str) -> Detections:
+    """The message's frame_id on camera-frame detections (world-frame ones keep "world")."""
+    return det.replace(frame_id=frame_id) if frame_id and det.frame_id == "camera" else det
 
 
 def _kind(err: Exception) -> str:
