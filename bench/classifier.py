@@ -16,11 +16,16 @@ from __future__ import annotations
 
 import argparse
 import csv
+import sys
 import tempfile
 import time
 from collections.abc import Callable
 from functools import partial
 from pathlib import Path
+
+# run as a script, bench/ comes first on sys.path and bench/segmentation.py would shadow the
+# ``segmentation`` package
+sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).resolve().parent]
 
 import cv2
 import numpy as np

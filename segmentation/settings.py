@@ -26,6 +26,9 @@ __all__ = ["atomic_write_bytes", "atomic_write_text", "from_mapping", "load_toml
 
 T = TypeVar("T")
 
+_MODE_BITS = 0o777  # permission bits kept from a file being replaced
+_NEW_FILE_MODE = 0o644  # a new output file: readable by everyone, writable by its owner
+
 
 def _coerce(name: str, tp: Any, value: Any) -> Any:
     origin = typing.get_origin(tp)
@@ -141,6 +144,8 @@ def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> None:
     p.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
     try:
+        # mkstemp makes 0600 files; keep an existing file's mode, else the usual 0644
+        os.fchmod(fd, p.stat().st_mode & _MODE_BITS if p.exists() else _NEW_FILE_MODE)
         with os.fdopen(fd, "wb") as f:
             f.write(data)
             f.flush()

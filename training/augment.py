@@ -16,6 +16,7 @@ from numpy.typing import NDArray
 
 from training.config import AugmentConfig
 from training.data import AUG_OPS
+from training.outline import outline_mask, shade_and_tint
 
 __all__ = ["augment", "background_mask", "offline_variants", "random_background"]
 
@@ -108,7 +109,8 @@ def augment(image: Image, cfg: AugmentConfig, rng: np.random.Generator) -> Image
     """One random augmentation of a square BGR crop, same size out.
 
     Geometry first (the border replicated, so no mirrored copies of the object appear),
-    then the background, flips, blur and colour.
+    then (outline drawings) shading and tint of the inside, the background, flips, blur
+    and colour.
     """
     side = image.shape[0]
     img = image
@@ -117,8 +119,15 @@ def augment(image: Image, cfg: AugmentConfig, rng: np.random.Generator) -> Image
     img = _rotate(img, float(rng.uniform(-cfg.rotation_deg, cfg.rotation_deg)),
                   scale=float(rng.uniform(lo, hi)), shift=(float(shift[0]), float(shift[1])),
                   border=cv2.BORDER_REPLICATE)
+    obj = outline_mask(img, threshold=cfg.background_threshold) if cfg.outline_objects else None
+    if obj is not None and rng.random() < cfg.shade_prob:
+        img = shade_and_tint(img, obj, rng, tint=bool(rng.random() < 0.5))
     if rng.random() < cfg.background_prob:
-        mask = background_mask(img, cfg.background_threshold)[..., None]
+        if obj is not None:
+            soft = cv2.GaussianBlur((~obj).astype(np.float32), (3, 3), 0)
+            mask = np.asarray(soft, dtype=np.float32)[..., None]
+        else:
+            mask = background_mask(img, cfg.background_threshold)[..., None]
         if float(mask.mean()) > 0.02:
             bg = random_background(side, rng).astype(np.float32)
             img = (img.astype(np.float32) * (1.0 - mask) + bg * mask).astype(np.uint8)

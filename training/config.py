@@ -86,6 +86,12 @@ class AugmentConfig:
     background_threshold: int = 215
     """Pixels whose darkest channel is at least this, and that touch the border, count as
     background; lower also eats pale object parts."""
+    outline_objects: bool = False
+    """Line drawings (dark outlines on white, as the shipped fruit data): the outline and what
+    it encloses are the object, so a replaced background keeps the inside; off for photos."""
+    shade_prob: float = 0.0
+    """Outline drawings only: probability of shading (and half the time tinting) the inside, as
+    rendered tabletop scenes show such objects."""
     scale: tuple[float, float] = (0.75, 1.1)
     """Range of the random zoom (below 1 shows more margin, as a loose segmentation square)."""
     rotation_deg: float = 30.0
@@ -113,6 +119,7 @@ class AugmentConfig:
         _fraction("augment.background_prob", self.background_prob)
         _check(0 <= self.background_threshold <= 255, "augment.background_threshold",
                self.background_threshold, "0 to 255")
+        _fraction("augment.shade_prob", self.shade_prob)
         lo, hi = self.scale
         _check(0.2 <= lo <= hi <= 3.0, "augment.scale", self.scale, "0.2 <= min <= max <= 3")
         _check(0.0 <= self.rotation_deg <= 180.0, "augment.rotation_deg", self.rotation_deg,

@@ -134,3 +134,20 @@ def test_config_file_and_overrides(tmp_path: Path) -> None:
         load_section(TrainConfig, path, "train")
     with pytest.raises(ConfigError, match="train.patience"):
         TrainConfig(patience=0)
+
+
+def test_outline_mask_finds_the_inside_of_an_open_outline() -> None:
+    from training.augment import augment
+    from training.config import AugmentConfig
+    from training.outline import outline_mask
+
+    img = np.full((100, 100, 3), 255, np.uint8)
+    cv2.ellipse(img, (50, 60), (35, 45), 0, 0, 360, (40, 40, 40), 1)
+    img[96:] = 255  # the photo cut the fruit at its bottom: the outline is open there
+    mask = outline_mask(img)
+    assert mask is not None
+    assert mask[60, 50] and mask[30, 50] and not mask[5, 5] and not mask[90, 5]
+    assert outline_mask(np.full((50, 50, 3), 255, np.uint8)) is None
+    cfg = AugmentConfig(outline_objects=True, shade_prob=1.0, background_prob=1.0)
+    out = augment(img, cfg, np.random.default_rng(0))
+    assert out.shape == img.shape and out.dtype == np.uint8
