@@ -15,6 +15,7 @@ __all__ = ["annotate", "colorize_depth", "palette"]
 
 _FONT = cv2.FONT_HERSHEY_SIMPLEX
 _MASK_ALPHA = 0.35  # mask tint opacity: visible without hiding the object
+_PALETTE_SIZE = 64  # distinct box colors; ids (track ids, even -1) pick one modulo this
 _REFERENCE_WIDTH = 640.0  # line widths and font sizes are tuned at this width and scale with it
 
 
@@ -41,8 +42,8 @@ def annotate(
     n = len(b)
     if texts is not None and len(texts) != n:
         raise ValidationError("texts", f"{len(texts)} texts", f"one per box ({n})")
-    ids = list(range(n)) if color_ids is None else [int(c) for c in color_ids]
-    colors = palette(max(ids, default=0) + 1)
+    ids = list(range(n)) if color_ids is None else [int(c) % _PALETTE_SIZE for c in color_ids]
+    colors = palette(_PALETTE_SIZE)
     out = bgr.copy()
     if labels is not None and n:
         tint = out.copy()

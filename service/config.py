@@ -19,6 +19,7 @@ import zenoh
 from segmentation.errors import ConfigError
 from segmentation.settings import from_mapping, load_toml
 from service.pipeline import PipelineSettings
+from service.sinks import SinkSettings
 
 __all__ = ["ServiceSettings", "ZenohSettings", "load_service_settings", "zenoh_config"]
 
@@ -56,8 +57,11 @@ class ServiceSettings:
     """JPEG quality of the annotated frames."""
     latency_window: int = 1000
     """Frames kept per source for the latency percentiles in status."""
+    log_path: str = ""
+    """Experiment log (.xlsx, .csv or .jsonl) written by ``serve``; empty = none."""
     zenoh: ZenohSettings = field(default_factory=ZenohSettings)
     pipeline: PipelineSettings = field(default_factory=PipelineSettings)
+    log: SinkSettings = field(default_factory=SinkSettings)
 
     def __post_init__(self) -> None:
         if not self.prefix or self.prefix.startswith("/") or self.prefix.endswith("/") \
@@ -81,7 +85,7 @@ def load_service_settings(path: str | os.PathLike[str] | None,
     data: dict[str, Any] = dict(load_toml(path)) if path else {}
     if "service" in data:
         svc = dict(data.pop("service"))
-        for k in ("zenoh", "pipeline"):
+        for k in ("zenoh", "pipeline", "log"):
             if k in data:
                 svc[k] = data.pop(k)
         if data:

@@ -13,7 +13,6 @@ import logging
 import threading
 import time
 from collections import deque
-from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -28,6 +27,7 @@ from service.config import ServiceSettings, zenoh_config
 from service.detections import Detections
 from service.messages import detections_to_json, error_to_json
 from service.pipeline import Pipeline, Prepared
+from service.sinks import Sink
 from service.stats import ServiceStats
 from service.wire import WireError, WireLimits, decode_frame, peek_header
 
@@ -35,8 +35,6 @@ __all__ = ["DetectionService", "Sink"]
 
 log = logging.getLogger("rgbd_detect.service")
 
-#: something that wants every frame's detections (spreadsheet, CSV, ...): called by workers
-Sink = Callable[[Frame, Detections], None]
 
 _FRAME_SUFFIX = "/frame"
 _NO_SOURCE = "(no source)"  # status bucket of frames published on <prefix>/frame itself
@@ -264,9 +262,9 @@ class DetectionService:
             self._last[source] = det
         if self.settings.publish_annotated:
             self._publish_annotated(frame, det)
-        for sink in self.sinks:
+        for sink in self.sinks:  # spreadsheets, CSV, ...: a copy in memory, journalled in the background
             try:
-                sink(frame, det)
+                sink.write(det)
             except Exception:
                 log.exception("sink %r failed", sink)
 

@@ -12,6 +12,7 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -23,11 +24,16 @@ from segmentation.measure import Measurements, MeasureSettings, measure
 from segmentation.regions import Regions
 from segmentation.segment import Segmenter, SegmentSettings
 from service.detections import Detections, MotionState
+from service.tracking import TrackerSettings, make_tracker_factory
 
 __all__ = ["Pipeline", "PipelineSettings", "Prepared", "Tracker"]
 
-#: a tracker takes one source's detections and returns them with ids, states and speeds
-Tracker = Callable[[Detections], Detections]
+class Tracker(Protocol):
+    """One source's tracker: the frame's detections (and camera pose) in, with ids, states,
+    speeds and displacements filled out."""
+
+    def __call__(self, det: Detections, *, pose: NDArray[np.float64] | None = None) -> Detections:
+        ...
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -39,6 +45,9 @@ class PipelineSettings:
     classifier: ClassifierSettings = field(default_factory=ClassifierSettings)
     classify: bool = True
     """Run the CNN on each crop; off gives class "unknown" and saves the model's time."""
+    track: bool = True
+    """Track objects per source (ids, static/dynamic, speed); off gives per-frame indices."""
+    tracker: TrackerSettings = field(default_factory=TrackerSettings)
 
 
 @dataclass(frozen=True, slots=True)
@@ -67,6 +76,8 @@ class Pipeline:
         if self.classifier is None and self.settings.classify:
             self.classifier = Classifier.from_settings(self.settings.classifier)
         self._segmenter = Segmenter(self.settings.segment)
+        if tracker_factory is None and self.settings.track:
+            tracker_factory = make_tracker_factory(self.settings.tracker)
         self._tracker_factory = tracker_factory
         self._trackers: dict[str, Tracker] = {}
         self._lock = threading.Lock()
@@ -125,7 +136,7 @@ class Pipeline:
                 tracker = self._trackers.get(f.source)
                 if tracker is None:
                     tracker = self._trackers[f.source] = self._tracker_factory(f.source)
-            det = tracker(det)
+            det = tracker(det, pose=f.pose)
             timings["track"] = _ms(t1)
         timings["total"] = sum(v for k, v in timings.items() if k != "total")
         return det.replace(timings_ms=timings)

@@ -23,6 +23,9 @@ _COMMAND_MODULES = (
     "service.cli.demo_cmd",
     "service.cli.service_cmds",
     "service.cli.training_cmds",
+    "service.cli.detect_cmd",
+    "service.cli.log_cmds",
+    "service.cli.calibrate_cmd",
 )
 
 

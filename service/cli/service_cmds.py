@@ -56,6 +56,9 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument("--annotated", action="store_true", help="also publish annotated JPEGs")
     p.add_argument("--save-config", type=Path, default=None, metavar="FILE.toml",
                    help="write the effective config here")
+    p.add_argument("--log", type=Path, default=None, metavar="RUN.xlsx",
+                   help="experiment log: .xlsx (crash-safe workbook), .csv or .jsonl; the "
+                   "effective config is saved beside it")
     add_zenoh_flags(p)
     p.set_defaults(handler=run_serve)
 
@@ -102,12 +105,16 @@ def _service_settings(args: argparse.Namespace) -> Any:
         pipe["segment"] = {"preset": args.preset}
     if pipe:
         o["pipeline"] = pipe
+    if getattr(args, "log", None):
+        o["log_path"] = str(args.log)
     return load_service_settings(args.config, o)
 
 
 def run_serve(args: argparse.Namespace) -> int:
     from segmentation.settings import save_toml, to_mapping
     from service.node import DetectionService
+    from service.pipeline import Pipeline
+    from service.sinks import open_sink, totals_from_stats
 
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(message)s")
     settings = _service_settings(args)
@@ -115,6 +122,12 @@ def run_serve(args: argparse.Namespace) -> int:
     logging.getLogger("rgbd_detect.service").info("effective config: %s", json.dumps(effective))
     if args.save_config:
         save_toml(args.save_config, effective)
+    pipeline = Pipeline(settings.pipeline)
+    sink = None
+    if settings.log_path:
+        save_toml(Path(settings.log_path + ".config.toml"), effective)
+        sink = open_sink(settings.log_path, settings=settings.log,
+                         run_info={"config": effective, "model": pipeline.model_card})
     done = threading.Event()
 
     def on_signal(signum: int, _frame: FrameType | None) -> None:
@@ -122,12 +135,21 @@ def run_serve(args: argparse.Namespace) -> int:
 
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
-    with DetectionService(settings) as svc:
-        print(f"serving {svc.prefix}/**/frame as {settings.instance}", flush=True)
-        done.wait()
-        print("stopping: finishing frames in flight", flush=True)
+    try:
+        with DetectionService(settings, pipeline=pipeline, sinks=[sink] if sink else []) as svc:
+            print(f"serving {svc.prefix}/**/frame as {settings.instance}", flush=True)
+            while not done.wait(_TOTALS_EVERY_S):
+                if sink is not None:
+                    sink.set_totals(totals_from_stats(svc.stats.totals()))
+            print("stopping: finishing frames in flight", flush=True)
+    finally:
+        if sink is not None:  # after the workers stopped: every detection is in the log
+            sink.close(totals_from_stats(svc.stats.totals()))
     print(json.dumps(svc.stats.totals()), flush=True)
     return 0
+
+
+_TOTALS_EVERY_S = 2.0  # how often serve copies the frame counters into the log's Run sheet
 
 
 def _zenoh(args: argparse.Namespace) -> Any:

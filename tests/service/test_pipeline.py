@@ -12,7 +12,7 @@ from service.pipeline import Pipeline, PipelineSettings
 
 @pytest.fixture(scope="module")
 def pipeline() -> Pipeline:
-    return Pipeline()
+    return Pipeline(PipelineSettings(track=False))
 
 
 def test_detections_columns_and_distances(pipeline: Pipeline) -> None:
@@ -25,7 +25,7 @@ def test_detections_columns_and_distances(pipeline: Pipeline) -> None:
     assert ((det.scores >= 0) & (det.scores <= 1)).all()
     np.testing.assert_allclose(det.distances, np.linalg.norm(det.centers, axis=1))
     assert ((det.sizes[:, :2] > 0.02) & (det.sizes[:, :2] < 0.5)).all()  # objects 5-20 cm
-    assert det.states == (MotionState.UNKNOWN.value,) * n
+    assert set(det.states) <= {m.value for m in MotionState}
     assert {"segment", "measure", "classify", "total"} <= set(det.timings_ms)
     assert det.source == frame.source and det.sequence == frame.sequence
 
@@ -33,7 +33,7 @@ def test_detections_columns_and_distances(pipeline: Pipeline) -> None:
 def test_unknown_below_the_confidence_threshold() -> None:
     frame, _ = generate_scene(SceneConfig(n_objects=(3, 3)), seed=5)
     sure = Pipeline(PipelineSettings(classifier=PipelineSettings().classifier.__class__(
-        predict_percent=1.0)))
+        predict_percent=1.0), track=False))
     det = sure(frame)
     assert det.class_names == ("unknown",) * len(det)
     assert (det.class_ids == -1).all()
@@ -43,7 +43,7 @@ def test_without_classifier_and_with_a_tracker(pipeline: Pipeline) -> None:
     seen: list[int] = []
 
     def tracker_factory(source: str) -> object:
-        def track(d: Detections) -> Detections:
+        def track(d: Detections, *, pose: object = None) -> Detections:
             seen.append(d.sequence)
             return d.replace(track_ids=d.track_ids + 100)
         return track

@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 import json
+import signal
 import struct
+import uuid
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -153,3 +156,34 @@ def test_sigterm_exits_zero_and_reports_totals(served: Served) -> None:
     out, _err = proc.communicate(timeout=30)
     assert proc.returncode == 0
     assert '"frames_in": 0' in out
+
+
+def test_serve_log_workbook_matches_what_zenoh_published(tmp_path: Path) -> None:
+    from tests.service.test_sinks import check_rows_match_message, sheet
+
+    prefix = f"log{uuid.uuid4().hex[:6]}"
+    log = tmp_path / "run.xlsx"
+    proc, endpoint = start_service(prefix, instance="svc-log", extra=["--log", str(log)])
+    got = Collector()
+    try:
+        with open_session(ZenohSettings(mode="peer", connect=(endpoint,), multicast=False)) as s:
+            wait_alive(s, prefix, "svc-log", proc)
+            sub = s.declare_subscriber(f"{prefix}/**/detections", got)
+            try:
+                for k in range(4):
+                    publish_frame(s, _frame(40 + k % 2, "logged_cam", k), prefix=prefix)
+                    got.wait(k + 1)
+            finally:
+                sub.undeclare()  # type: ignore[no-untyped-call]
+    finally:
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(timeout=60) == 0
+    messages = {detections_from_json(p)[0].sequence: p for _, p in got.samples}
+    assert sorted(messages) == [0, 1, 2, 3]
+    headers, rows = sheet(log, "Detections")
+    assert "Distance (m)" in headers
+    for seq, payload in messages.items():
+        check_rows_match_message([r for r in rows if r["Frame No."] == seq], payload)
+    _, run_rows = sheet(log, "Run")
+    assert any("frames" in str(r) for r in run_rows)
+    assert (tmp_path / "run.xlsx.config.toml").is_file()

@@ -1,0 +1,151 @@
+"""The crash-safe workbook sink: journal first, workbook rebuilt from it.
+
+``write`` appends the frame's detection lines to ``<workbook>.journal.jsonl`` (a memory
+copy); the journal's sync thread makes them durable within ``sync_interval_s``; a rebuild
+thread turns the journal into the workbook every ``rebuild_interval_s`` (or less often, see
+``rebuild_budget``), reading only what is already flushed; ``close`` writes the end record,
+syncs and rebuilds once more.  Opening a path whose journal exists continues it as a new
+session and rebuilds the workbook at once: that is the recovery after a crash.
+"""
+
+from __future__ import annotations
+
+import glob
+import logging
+import os
+import threading
+import time
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+from segmentation.errors import RgbdDetectError
+from service.detections import Detections
+from service.sinks.base import BaseSink, SinkError, SinkSettings, check_totals, normalize_run_info
+from service.sinks.durable import DurableAppender
+from service.sinks.journal import (
+    encode,
+    end_record,
+    header_record,
+    journal_path,
+    last_session,
+    totals_record,
+)
+from service.sinks.rows import RowBuilder
+from service.sinks.workbook import BuildCancelledError, BuildReport, build_workbook
+
+__all__ = ["WorkbookSink"]
+
+log = logging.getLogger("rgbd_detect.sinks")
+
+
+class WorkbookSink(BaseSink):
+    """``run.xlsx`` (Objects, Detections, Chart, Run) backed by ``run.xlsx.journal.jsonl``."""
+
+    def __init__(self, path: str | os.PathLike[str], *, run_info: Mapping[str, Any] | None = None,
+                 settings: SinkSettings | None = None) -> None:
+        super().__init__()
+        self.path = Path(path)
+        self.journal = journal_path(self.path)
+        self.settings = settings or SinkSettings()
+        info = normalize_run_info(run_info)
+        if self.path.exists() and not self.journal.exists():
+            raise SinkError(f"{self.path} exists but has no journal {self.journal.name} beside it, so it "
+                            "is not a log of ours and would be replaced; choose another path")
+        self.session = last_session(self.journal) + 1
+        self._file = DurableAppender(self.journal, sync_interval_s=self.settings.sync_interval_s)
+        #: True when an earlier run's journal was found (and is rebuilt right away)
+        self.continued = self._file.initial_size > 0
+        try:
+            if self.continued:
+                log.warning("%s: continuing an existing journal as session %d (rebuilding the "
+                            "workbook from it)", self.journal, self.session)
+            self._remove_stale_temps()
+            self._rows = RowBuilder(session=self.session)
+            self._file.write(encode(header_record(session=self.session, info=info)))
+            self._file.sync()
+        except BaseException:
+            self._file.close()
+            raise
+        #: the report of the last successful rebuild (None before the first)
+        self.last_report: BuildReport | None = None
+        self._build_lock = threading.Lock()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._rebuild_loop, name=f"rebuild-{self.path.name}",
+                                        daemon=True)
+        self._thread.start()
+
+    # ------------------------------------------------------------------ Sink
+    def write(self, det: Detections) -> None:
+        self._check_open("write")
+        rows = self._rows.rows(det)
+        if rows:
+            self._file.write(b"".join(encode({"kind": "det", **row}) for row in rows))
+
+    def flush(self) -> None:
+        self._check_open("flush")
+        self._file.sync()
+
+    def set_totals(self, totals: Mapping[str, int]) -> None:
+        self._check_open("set_totals")
+        self._file.write(encode(totals_record(session=self.session, totals=check_totals(totals))))
+
+    def close(self, totals: Mapping[str, int] | None = None) -> None:
+        """Totals and end time to the journal, sync, stop the rebuilds, rebuild a last time."""
+        if self.closed:
+            return
+        if totals is not None:
+            self.set_totals(totals)
+        if not self._mark_closed():
+            return
+        try:
+            self._file.write(encode(end_record(session=self.session, ended_ns=time.time_ns())))
+        finally:
+            self._stop.set()
+            self._thread.join()
+            self._file.close()
+        self.rebuild()
+
+    # ------------------------------------------------------------------ rebuilds
+    def rebuild(self, *, end_offset: int | None = None,
+                cancel: threading.Event | None = None) -> BuildReport:
+        """Rebuild the workbook now from the journal (what is flushed, unless closed)."""
+        with self._build_lock:
+            if end_offset is None and not self.closed:
+                end_offset = self._file.flushed_offset
+            report = build_workbook(self.journal, self.path, settings=self.settings,
+                                    end_offset=end_offset, cancel=cancel)
+            self.last_report = report
+        if report.read.bad_count:
+            log.warning("%s", report.read.describe())
+        return report
+
+    def _rebuild_loop(self) -> None:
+        wait, built = 0.0, -1  # the first rebuild right away: creates, or recovers, the workbook
+        while not self._stop.wait(wait):
+            wait = self.settings.rebuild_interval_s
+            offset = self._file.flushed_offset
+            if offset == built:
+                continue
+            t0 = time.monotonic()
+            try:
+                self.rebuild(end_offset=offset, cancel=self._stop)
+                built = offset
+            except BuildCancelledError:
+                return
+            except RgbdDetectError as err:  # e.g. the workbook is open in another program
+                log.warning("%s: periodic rebuild failed (the journal is intact; will retry): %s",
+                            self.path, err)
+            except Exception:  # a logging thread must never take the service down
+                log.exception("%s: periodic rebuild failed (will retry)", self.path)
+            took = time.monotonic() - t0
+            wait = max(wait, took / self.settings.rebuild_budget)
+
+    def _remove_stale_temps(self) -> None:
+        """Temp workbooks a crash left behind (we hold the journal's lock: none is live)."""
+        pattern = os.path.join(glob.escape(str(self.path.parent)), f".{glob.escape(self.path.name)}.*.tmp")
+        for stale in glob.glob(pattern):
+            try:
+                os.unlink(stale)
+            except OSError as err:
+                log.warning("cannot remove the stale temp file %s: %s", stale, err.strerror)
