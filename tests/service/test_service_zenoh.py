@@ -187,3 +187,31 @@ def test_serve_log_workbook_matches_what_zenoh_published(tmp_path: Path) -> None
     _, run_rows = sheet(log, "Run")
     assert any("frames" in str(r) for r in run_rows)
     assert (tmp_path / "run.xlsx.config.toml").is_file()
+
+
+def test_replay_watch_and_status_commands(served: Served) -> None:
+    import subprocess
+    import sys
+
+    from tests.service.conftest import ROOT
+
+    got = Collector()
+    sub = served.session.declare_subscriber(f"{served.prefix}/synthetic/detections", got)
+    common = ["--connect", served.endpoint, "--no-multicast", "--prefix", served.prefix]
+    try:
+        watch = subprocess.Popen([sys.executable, "-m", "service", "watch", "--seconds", "4", *common],
+                                 cwd=ROOT, stdout=subprocess.PIPE, text=True)
+        replay = subprocess.run([sys.executable, "-m", "service", "replay", "synthetic:2:5",
+                                 "--fps", "10", *common], cwd=ROOT, capture_output=True, text=True,
+                                timeout=120)
+        assert replay.returncode == 0, replay.stderr
+        assert "published 5 frames" in replay.stdout
+        assert len(got.wait(3, timeout=30)) >= 3  # newest-wins may drop a stale frame or two
+        out, _ = watch.communicate(timeout=60)
+        assert watch.returncode == 0 and "synthetic" in out and "dist m" in out
+    finally:
+        sub.undeclare()  # type: ignore[no-untyped-call]
+    st = subprocess.run([sys.executable, "-m", "service", "status", *common], cwd=ROOT,
+                        capture_output=True, text=True, timeout=60)
+    assert st.returncode == 0, st.stderr
+    assert served.instance in st.stdout and "synthetic" in st.stdout
