@@ -83,6 +83,7 @@ def load_service_settings(path: str | os.PathLike[str] | None,
     """Settings from a TOML file (``[service]`` table holding ``zenoh`` and ``pipeline``
     sub-tables, or those three at the top level), with ``overrides`` merged on top."""
     data: dict[str, Any] = dict(load_toml(path)) if path else {}
+    data.pop("ros2", None)  # the ROS 2 bridge's table, read by service.ros2.load_ros2_settings
     if "service" in data:
         svc = dict(data.pop("service"))
         for k in ("zenoh", "pipeline", "log"):

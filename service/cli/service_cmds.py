@@ -56,6 +56,9 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument("--annotated", action="store_true", help="also publish annotated JPEGs")
     p.add_argument("--save-config", type=Path, default=None, metavar="FILE.toml",
                    help="write the effective config here")
+    p.add_argument("--ros2", type=Path, default=None, metavar="ROS2.toml",
+                   help="also speak ROS 2 (rmw_zenoh or zenoh-bridge-ros2dds keys): sensor_msgs "
+                   "Image/CameraInfo in, vision_msgs Detection3DArray out; see docs/ros2.md")
     p.add_argument("--log", type=Path, default=None, metavar="RUN.xlsx",
                    help="experiment log: .xlsx (crash-safe workbook), .csv or .jsonl; the "
                    "effective config is saved beside it")
@@ -137,16 +140,32 @@ def run_serve(args: argparse.Namespace) -> int:
     signal.signal(signal.SIGTERM, on_signal)
     try:
         with DetectionService(settings, pipeline=pipeline, sinks=[sink] if sink else []) as svc:
-            print(f"serving {svc.prefix}/**/frame as {settings.instance}", flush=True)
-            while not done.wait(_TOTALS_EVERY_S):
-                if sink is not None:
-                    sink.set_totals(totals_from_stats(svc.stats.totals()))
-            print("stopping: finishing frames in flight", flush=True)
+            bridge = _ros2_bridge(args.ros2, svc)
+            print(f"serving {svc.prefix}/**/frame as {settings.instance}"
+                  + (" (+ ROS 2)" if bridge else ""), flush=True)
+            try:
+                while not done.wait(_TOTALS_EVERY_S):
+                    if sink is not None:
+                        sink.set_totals(totals_from_stats(svc.stats.totals()))
+                print("stopping: finishing frames in flight", flush=True)
+            finally:
+                if bridge is not None:
+                    bridge.stop()
     finally:
         if sink is not None:  # after the workers stopped: every detection is in the log
             sink.close(totals_from_stats(svc.stats.totals()))
     print(json.dumps(svc.stats.totals()), flush=True)
     return 0
+
+
+def _ros2_bridge(path: Path | None, svc: Any) -> Any:
+    """The ROS 2 bridge on the service's session and pipeline, started (None without --ros2)."""
+    if path is None:
+        return None
+    from service.ros2 import Ros2Bridge, load_ros2_settings
+
+    return Ros2Bridge(load_ros2_settings(path), session=svc.session, pipeline=svc.pipeline,
+                      sinks=svc.sinks).start()
 
 
 _TOTALS_EVERY_S = 2.0  # how often serve copies the frame counters into the log's Run sheet

@@ -1,0 +1,3 @@
+# A point in the image plane (pixels).
+float64 x
+float64 y

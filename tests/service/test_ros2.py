@@ -1,0 +1,398 @@
+"""ROS 2 over Zenoh: a pure-Python ROS 2 camera node and listener against the Ros2Bridge.
+
+The camera and the listener are written from the published wire formats, not from the
+service's helpers: messages are built with the rosbags type store, keys are literal strings
+(the type hashes are the ones ROS's own generator embeds in sensor_msgs and vision_msgs), and
+the rmw_zenoh attachment is made with zenoh's own serializer.  Real zenoh sessions on
+127.0.0.1, multicast scouting off; every wait is on an event.
+"""
+
+from __future__ import annotations
+
+import json
+import threading
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import zenoh
+from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+from zenoh.ext import Int64, z_deserialize, z_serialize
+
+from models.metadata import UNKNOWN
+from segmentation.errors import ConfigError, FormatError, ValidationError
+from segmentation.frame import ChannelOrder, Frame, Intrinsics, depth_to_metres
+from segmentation.synthetic import SceneConfig, generate_scene
+from service.pipeline import Pipeline
+from service.ros2 import Attachment, KeyStyle, Ros2Bridge, Ros2Settings, cdr, load_ros2_settings
+from service.ros2.keys import fully_qualified, liveliness_key, subscription_key, topic_key
+from service.ros2.sync import ApproximateSync, Stamped, Stream
+from tests.service.conftest import free_port
+
+IMAGE_HASH = "RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47"
+INFO_HASH = "RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275"
+DET3D_HASH = "RIHS01_793f5eab9595ac1c0da07873cc859db42eae51f0ee76056db8562515d830e018"
+DET2D_HASH = "RIHS01_214274120007f4a683866481336b70310268cfa107aebe9d594a6acf75bda968"
+RMW_KEYS = {
+    "color": f"0/camera/color/image_raw/sensor_msgs::msg::dds_::Image_/{IMAGE_HASH}",
+    "depth": f"0/camera/aligned_depth_to_color/image_raw/sensor_msgs::msg::dds_::Image_/{IMAGE_HASH}",
+    "info": f"0/camera/color/camera_info/sensor_msgs::msg::dds_::CameraInfo_/{INFO_HASH}",
+    "det3d": f"0/rgbd_detect/detections_3d/vision_msgs::msg::dds_::Detection3DArray_/{DET3D_HASH}",
+    "det2d": f"0/rgbd_detect/detections_2d/vision_msgs::msg::dds_::Detection2DArray_/{DET2D_HASH}",
+}
+BRIDGE_KEYS = {  # zenoh-bridge-ros2dds run with namespace "bot1"
+    "color": "bot1/camera/color/image_raw",
+    "depth": "bot1/camera/aligned_depth_to_color/image_raw",
+    "info": "bot1/camera/color/camera_info",
+    "det3d": "bot1/rgbd_detect/detections_3d",
+    "det2d": "bot1/rgbd_detect/detections_2d",
+}
+SCENE = SceneConfig(n_objects=(3, 4))
+SEEDS = (3, 11)
+WAIT_S = 20.0
+DISTANCE_TOL_M = 0.05
+NS = 1_000_000_000
+
+
+def _ros_typestore() -> Any:
+    """What a ROS 2 Jazzy machine with vision_msgs installed knows."""
+    ts = get_typestore(Stores.ROS2_JAZZY)
+    types: dict[str, Any] = {}
+    for path in sorted((cdr.MSG_DIR / "vision_msgs").glob("*.msg")):
+        types.update(get_types_from_msg(path.read_text(), f"vision_msgs/msg/{path.stem}"))
+    ts.register(types)
+    return ts
+
+
+ROS = _ros_typestore()
+
+
+def _session(*, listen: str = "", connect: str = "") -> zenoh.Session:
+    conf = zenoh.Config()
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    if listen:
+        conf.insert_json5("listen/endpoints", json.dumps([listen]))
+    if connect:
+        conf.insert_json5("connect/endpoints", json.dumps([connect]))
+    return zenoh.open(conf)
+
+
+@dataclass
+class Listener:
+    """A ROS 2 subscriber: samples by arrival, with an event per arrival."""
+
+    samples: list[tuple[str, bytes, bytes | None]] = field(default_factory=list)
+    cond: threading.Condition = field(default_factory=threading.Condition)
+
+    def __call__(self, sample: zenoh.Sample) -> None:
+        att = sample.attachment.to_bytes() if sample.attachment is not None else None
+        with self.cond:
+            self.samples.append((str(sample.key_expr), sample.payload.to_bytes(), att))
+            self.cond.notify_all()
+
+    def wait(self, n: int) -> list[tuple[str, bytes, bytes | None]]:
+        with self.cond:
+            assert self.cond.wait_for(lambda: len(self.samples) >= n, timeout=WAIT_S), self.samples
+            return list(self.samples)
+
+
+class Camera:
+    """A ROS 2 camera driver: color, registered depth and camera info on ``keys``."""
+
+    def __init__(self, session: zenoh.Session, keys: dict[str, str], *, rmw: bool,
+                 color_encoding: str, depth_encoding: str) -> None:
+        self.rmw = rmw
+        self.color_encoding, self.depth_encoding = color_encoding, depth_encoding
+        self.pubs = {k: session.declare_publisher(keys[k]) for k in ("color", "depth", "info")}
+        self.gids = {k: bytes([i + 1] * 16) for i, k in enumerate(self.pubs)}
+        self.seq = dict.fromkeys(self.pubs, 0)
+
+    def wait_matched(self) -> None:
+        """Wait until the service subscribes every topic (a matching-status event each)."""
+        for pub in self.pubs.values():
+            ev = threading.Event()
+
+            def on_status(st: zenoh.MatchingStatus, ev: threading.Event = ev) -> None:
+                if st.matching:
+                    ev.set()
+
+            li = pub.declare_matching_listener(on_status)
+            try:
+                assert pub.matching_status or ev.wait(WAIT_S)
+            finally:
+                li.undeclare()  # type: ignore[no-untyped-call]  # zenoh's stub is untyped
+
+    def _put(self, name: str, msg: Any, msgtype: str) -> None:
+        payload = bytes(ROS.serialize_cdr(msg, msgtype, little_endian=True))
+        self.seq[name] += 1
+        att = z_serialize((Int64(self.seq[name]), Int64(12345), self.gids[name])) if self.rmw else None
+        self.pubs[name].put(payload, attachment=att)
+
+    def publish(self, frame: Frame, *, stamp_ns: int, depth_offset_ns: int = 0) -> Frame:
+        """Publish ``frame``; returns the frame as the service will see it (quantised depth)."""
+        t = ROS.types
+
+        def header(ns: int) -> Any:
+            return t["std_msgs/msg/Header"](stamp=t["builtin_interfaces/msg/Time"](
+                sec=ns // NS, nanosec=ns % NS), frame_id="camera_color_optical_frame")
+
+        color = frame.color if self.color_encoding == "bgr8" else \
+            np.ascontiguousarray(frame.color[:, :, ::-1])
+        h, w = color.shape[:2]
+        if self.depth_encoding == "16UC1":
+            raw = np.nan_to_num(frame.depth * 1000.0, nan=0.0).round().astype(np.uint16)
+            seen = depth_to_metres(raw, "mm")
+        else:
+            raw = frame.depth.astype(np.float32)
+            seen = frame.depth
+        k = frame.intrinsics.matrix
+        self._put("info", t["sensor_msgs/msg/CameraInfo"](
+            header=header(stamp_ns), height=h, width=w, distortion_model="plumb_bob",
+            d=np.zeros(5), k=k.ravel(), r=np.eye(3).ravel(), p=np.hstack([k, np.zeros((3, 1))]).ravel(),
+            binning_x=0, binning_y=0, roi=t["sensor_msgs/msg/RegionOfInterest"](
+                x_offset=0, y_offset=0, height=0, width=0, do_rectify=False)), cdr.CAMERA_INFO)
+        self._put("depth", t["sensor_msgs/msg/Image"](
+            header=header(stamp_ns + depth_offset_ns), height=h, width=w, encoding=self.depth_encoding,
+            is_bigendian=0, step=w * raw.itemsize, data=np.frombuffer(raw.tobytes(), np.uint8)), cdr.IMAGE)
+        self._put("color", t["sensor_msgs/msg/Image"](
+            header=header(stamp_ns), height=h, width=w, encoding=self.color_encoding, is_bigendian=0,
+            step=w * 3, data=np.frombuffer(color.tobytes(), np.uint8)), cdr.IMAGE)
+        return Frame(frame.color, seen, frame.intrinsics, ChannelOrder.BGR, stamp_ns, 0, "ref")
+
+    def close(self) -> None:
+        for pub in self.pubs.values():
+            pub.undeclare()  # type: ignore[no-untyped-call]
+
+
+@pytest.fixture(scope="module")
+def pipeline() -> Pipeline:
+    return Pipeline()
+
+
+@pytest.fixture
+def sessions() -> Iterator[tuple[zenoh.Session, zenoh.Session]]:
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    with _session(listen=endpoint) as service, _session(connect=endpoint) as ros:
+        yield service, ros
+
+
+def _run(sessions: tuple[zenoh.Session, zenoh.Session], pipeline: Pipeline, settings: Ros2Settings,
+         keys: dict[str, str], *, color_encoding: str, depth_encoding: str) -> dict[str, Any]:
+    """Camera -> bridge -> listener for two scenes; checks the messages, returns the run's facts."""
+    service, ros = sessions
+    got3d, got2d = Listener(), Listener()
+    subs = [ros.declare_subscriber(keys["det3d"], got3d), ros.declare_subscriber(keys["det2d"], got2d)]
+    sunk: list[tuple[Frame, Any]] = []
+    frames: list[Frame] = []
+
+    class Recorder:  # a sink (the service's protocol) that keeps what the bridge logged
+        def write(self, det: Any) -> None:
+            sunk.append((frames[len(sunk)], det))
+
+    def detector(frame: Frame) -> Any:  # the pipeline, remembering the frames it was given
+        frames.append(frame)
+        return pipeline(frame)
+    camera = Camera(ros, keys, rmw=settings.style is KeyStyle.RMW_ZENOH,
+                    color_encoding=color_encoding, depth_encoding=depth_encoding)
+    try:
+        with Ros2Bridge(settings, session=service, pipeline=detector,
+                        sinks=[Recorder()]) as bridge:  # type: ignore[list-item]
+            assert bridge.wait_for_subscribers(WAIT_S)
+            camera.wait_matched()
+            ros.put(keys["color"], b"junk")  # not CDR: counted and skipped, never fatal
+            refs = []
+            for i, seed in enumerate(SEEDS):
+                frame, truth = generate_scene(SCENE, seed=seed)
+                stamp = (1_700_000_000 + i) * NS + 250_000_000
+                refs.append((camera.publish(frame, stamp_ns=stamp, depth_offset_ns=4_000_000), truth, stamp))
+                got3d.wait(i + 1)
+                got2d.wait(i + 1)
+        status = bridge.status()  # after stop: the worker has finished counting
+    finally:
+        camera.close()
+        for s in subs:
+            s.undeclare()  # type: ignore[no-untyped-call]
+    assert len(sunk) == len(SEEDS)
+    assert pipeline.classifier is not None
+    classes = set(pipeline.classifier.metadata.class_names) | {UNKNOWN}
+    for i, ((ref_frame, truth, stamp), (frame, det)) in enumerate(zip(refs, sunk, strict=True)):
+        # the service decoded what the camera sent
+        assert frame.source == settings.source and frame.timestamp_ns == stamp
+        assert np.array_equal(frame.bgr(), ref_frame.bgr())
+        assert np.array_equal(frame.depth, ref_frame.depth, equal_nan=True)
+        assert frame.intrinsics == ref_frame.intrinsics
+        # ... found the scene's objects ...
+        assert abs(len(det) - len(truth.ids)) <= 1
+        assert set(det.class_names) <= classes
+        # ... and the listener got exactly those detections
+        key3, payload3, att3 = got3d.samples[i]
+        key2, payload2, att2 = got2d.samples[i]
+        assert (key3, key2) == (keys["det3d"], keys["det2d"])
+        msg3 = ROS.deserialize_cdr(payload3, cdr.DETECTION_3D_ARRAY)
+        msg2 = ROS.deserialize_cdr(payload2, cdr.DETECTION_2D_ARRAY)
+        for msg in (msg3, msg2):
+            assert msg.header.frame_id == "camera_color_optical_frame"
+            assert msg.header.stamp.sec * NS + msg.header.stamp.nanosec == stamp
+            assert len(msg.detections) == len(det)
+        for j, d in enumerate(msg3.detections):
+            hyp = d.results[0].hypothesis
+            assert hyp.class_id == det.class_names[j]
+            assert hyp.score == pytest.approx(float(det.scores[j]), abs=1e-6)
+            c = d.bbox.center.position
+            assert [c.x, c.y, c.z] == pytest.approx(det.centers[j].tolist(), abs=1e-12)
+            s = d.bbox.size
+            assert [s.x, s.y, s.z] == pytest.approx(det.sizes[j].tolist(), abs=1e-12, nan_ok=True)
+            assert d.id == (str(det.track_ids[j]) if det.track_ids[j] >= 0 else "")
+            # the object is where the scene put it: its distance matches a true surface distance
+            assert np.min(np.abs(truth.surface_distance - np.linalg.norm([c.x, c.y, c.z]))) < DISTANCE_TOL_M
+        for j, d in enumerate(msg2.detections):
+            x, y, w, h = det.boxes[j].tolist()
+            b = d.bbox
+            assert (b.center.position.x, b.center.position.y, b.size_x, b.size_y) == \
+                pytest.approx((x + w / 2, y + h / 2, w, h))
+            assert d.results[0].hypothesis.class_id == det.class_names[j]
+        if settings.style is KeyStyle.RMW_ZENOH:
+            for att in (att3, att2):
+                assert att is not None
+                n, ts, gid = z_deserialize(tuple[Int64, Int64, bytes], zenoh.ZBytes(att))
+                assert n == i + 1 and ts > 0 and len(gid) == 16
+        else:
+            assert att3 is None and att2 is None
+    return status
+
+
+def test_rmw_zenoh_camera_to_ros2_listener(sessions: tuple[zenoh.Session, zenoh.Session],
+                                           pipeline: Pipeline) -> None:
+    settings = Ros2Settings()  # the documented defaults: domain 0, no namespace, Jazzy hashes
+    status = _run(sessions, pipeline, settings, RMW_KEYS, color_encoding="bgr8", depth_encoding="16UC1")
+    assert status["received"] == {"color": 2, "depth": 2, "info": 2}
+    assert status["published"] == 2 and status["rejected"] == 1 and status["lost"] == 0
+    assert status["bad_attachments"] == 0
+
+
+def test_rmw_zenoh_graph_tokens(sessions: tuple[zenoh.Session, zenoh.Session],
+                                pipeline: Pipeline) -> None:
+    service, ros = sessions
+    seen = Listener()  # graph tokens as ROS's graph cache sees them: one event per token
+    sub = ros.liveliness().declare_subscriber("@ros2_lv/0/**", seen, history=True)
+    try:
+        with Ros2Bridge(Ros2Settings(), session=service, pipeline=pipeline):
+            tokens = [key for key, _, _ in seen.wait(6)]  # node, 2 publishers, 3 subscriptions
+    finally:
+        sub.undeclare()  # type: ignore[no-untyped-call]
+    zid = str(service.info.zid())
+    assert f"@ros2_lv/0/{zid}/0/0/NN/%/%/rgbd_detect" in tokens
+    assert (f"@ros2_lv/0/{zid}/0/1/MP/%/%/rgbd_detect/%rgbd_detect%detections_3d/"
+            f"vision_msgs::msg::dds_::Detection3DArray_/{DET3D_HASH}/::,:,:,:,,") in tokens
+    assert any("/MS/%/%/rgbd_detect/%camera%color%image_raw/sensor_msgs::msg::dds_::Image_/" in t
+               for t in tokens)
+    assert len(set(tokens)) == 6
+
+
+def test_bridge_style_camera_to_ros2_listener(sessions: tuple[zenoh.Session, zenoh.Session],
+                                              pipeline: Pipeline) -> None:
+    settings = Ros2Settings(style=KeyStyle.BRIDGE, namespace="bot1")
+    status = _run(sessions, pipeline, settings, BRIDGE_KEYS, color_encoding="rgb8", depth_encoding="32FC1")
+    assert status["published"] == 2 and status["rejected"] == 1 and "not a CDR" in status["last_error"]
+    assert status["inputs"]["color"] == "bot1/camera/color/image_raw"
+
+
+# ---------------------------------------------------------------- units (no network)
+def test_keys_and_type_hashes_match_ros() -> None:
+    assert cdr.type_hash(cdr.IMAGE) == IMAGE_HASH and cdr.type_hash(cdr.CAMERA_INFO) == INFO_HASH
+    assert cdr.type_hash(cdr.DETECTION_3D_ARRAY) == DET3D_HASH
+    assert cdr.type_hash(cdr.DETECTION_2D_ARRAY) == DET2D_HASH
+    assert cdr.type_hash(cdr.DETECTION_3D_ARRAY, "humble") == "TypeHashNotSupported"
+    assert topic_key("/camera/color/image_raw", cdr.IMAGE, style="rmw_zenoh",
+                     type_hash=IMAGE_HASH) == RMW_KEYS["color"]
+    assert subscription_key("camera/color/camera_info/", cdr.CAMERA_INFO, style="rmw_zenoh", domain_id=5,
+                            namespace="/robot1") == \
+        "5/robot1/camera/color/camera_info/sensor_msgs::msg::dds_::CameraInfo_/*"
+    assert topic_key("/rgbd_detect/detections_3d", cdr.DETECTION_3D_ARRAY, style="bridge",
+                     namespace="bot1") == BRIDGE_KEYS["det3d"]
+    assert fully_qualified("a/b", "") == "/a/b"
+    for bad in ("/a//b", "/a/*", "", "/1a"):
+        with pytest.raises(ValidationError):
+            fully_qualified(bad)
+    assert liveliness_key(domain_id=0, zid="z", node_id=0, entity_id=0, kind="NN",
+                          node_name="n", namespace="/ns") == "@ros2_lv/0/z/0/0/NN/%/%ns/n"
+
+
+def test_attachment_formats() -> None:
+    gid = bytes(range(16))
+    a = Attachment(7, 1_700_000_000_123, gid)
+    assert a.encode() == z_serialize((Int64(7), Int64(1_700_000_000_123), gid)).to_bytes()
+    assert Attachment.decode(a.encode()) == a
+    keyed = z_serialize(("sequence_number", Int64(7), "source_timestamp", Int64(1_700_000_000_123),
+                         "source_gid", gid)).to_bytes()
+    assert Attachment.decode(keyed) == a
+    with pytest.raises(FormatError):
+        Attachment.decode(b"\x01\x02")
+
+
+def test_images_and_camera_info_decode() -> None:
+    rng = np.random.default_rng(0)
+    rgb = rng.integers(0, 256, (5, 7, 3), dtype=np.uint8)
+    msg = cdr.image_message(rgb, "rgb8", stamp_ns=3 * NS + 5, frame_id="f")
+    back = cdr.deserialize(cdr.serialize(msg, cdr.IMAGE), cdr.IMAGE)
+    color, order = cdr.color_from_image(back)
+    assert order is ChannelOrder.RGB and np.array_equal(color, rgb)
+    assert cdr.peek_stamp_ns(cdr.serialize(msg, cdr.IMAGE)) == 3 * NS + 5
+    padded = ROS.types[cdr.IMAGE](header=msg.header, height=2, width=3, encoding="16UC1", is_bigendian=1,
+                                  step=8, data=np.frombuffer(np.array([[1, 2, 3, 0], [4, 5, 0, 9]], ">u2")
+                                                             .tobytes(), np.uint8))
+    depth = cdr.depth_from_image(padded)
+    assert np.allclose(depth, [[0.001, 0.002, 0.003], [0.004, 0.005, np.nan]], equal_nan=True)
+    with pytest.raises(ValidationError, match="yuv422"):
+        cdr.color_from_image(ROS.types[cdr.IMAGE](header=msg.header, height=1, width=1, encoding="yuv422",
+                                                  is_bigendian=0, step=2, data=np.zeros(2, np.uint8)))
+    intr = Intrinsics(500.0, 510.0, 319.5, 239.5, 640, 480, (0.1, -0.2, 0.0, 0.0, 0.01))
+    info = cdr.deserialize(cdr.serialize(cdr.camera_info_message(intr, stamp_ns=0, frame_id="f"),
+                                         cdr.CAMERA_INFO), cdr.CAMERA_INFO)
+    assert cdr.intrinsics_from_camera_info(info, width=640, height=480) == intr
+    assert cdr.intrinsics_from_camera_info(info, width=320, height=240).fx == pytest.approx(250.0)
+    with pytest.raises(FormatError):
+        cdr.deserialize(b"\x00\x01\x00\x00\x01", cdr.IMAGE)
+
+
+def test_approximate_sync() -> None:
+    ms = 1_000_000
+    sync = ApproximateSync(slop_ns=10 * ms, queue_size=4)
+    item = {t: Stamped(t * ms, b"") for t in (0, 33, 40, 66, 100)}
+    sync.add(Stream.COLOR, item[0])
+    sync.add(Stream.COLOR, item[33])
+    sync.add(Stream.INFO, item[0])
+    sync.add(Stream.INFO, item[33])
+    assert sync.pop() is None  # no depth yet
+    sync.add(Stream.DEPTH, item[40])  # 7 ms after color 33: within the slop
+    m = sync.pop()
+    assert m is not None and (m.color, m.depth, m.info) == (item[33], item[40], item[33])
+    assert sync.dropped == 1 and sync.pending(Stream.COLOR) == 0  # color 0 was skipped
+    sync.add(Stream.COLOR, item[66])
+    sync.add(Stream.DEPTH, Stamped(80 * ms, b""))  # 14 ms off: too far
+    assert sync.pop() is None
+    latest = ApproximateSync(slop_ns=10 * ms, queue_size=4, info_latest=True)
+    latest.add(Stream.INFO, item[0])
+    latest.add(Stream.COLOR, item[100])
+    latest.add(Stream.DEPTH, item[100])
+    m = latest.pop()
+    assert m is not None and m.info == item[0]
+    latest.add(Stream.COLOR, item[33])  # time went backwards: start over
+    assert latest.resets == 1 and latest.pending(Stream.INFO) == 0
+
+
+def test_settings_from_toml(tmp_path: Path) -> None:
+    path = tmp_path / "ros2.toml"
+    path.write_text('[ros2]\nstyle = "bridge"\nnamespace = "bot1"\nslop_s = 0.01\n'
+                    'detections_2d_topic = ""\ninfo_sync = "latest"\n\n[service]\nworkers = 1\n')
+    s = load_ros2_settings(path)
+    assert s.style is KeyStyle.BRIDGE and s.slop_ns == 10_000_000 and s.info_sync == "latest"
+    assert s.source == "bot1/camera/color/image_raw" and not s.detections_2d_topic
+    assert load_ros2_settings(None, {"distro": "humble"}).distro is cdr.Distro.HUMBLE
+    for bad in ({"style": "dds"}, {"domain_id": 300}, {"color_topic": "/a/*"}, {"slop_s": -1.0},
+                {"detections_3d_topic": "", "detections_2d_topic": ""}, {"colour_topic": "/x"}):
+        with pytest.raises(ConfigError):
+            load_ros2_settings(None, bad)
