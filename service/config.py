@@ -57,6 +57,9 @@ class ServiceSettings:
     """JPEG quality of the annotated frames."""
     latency_window: int = 1000
     """Frames kept per source for the latency percentiles in status."""
+    radial_sources: tuple[str, ...] = ()
+    """Sources whose depth is radial distance along each ray (time-of-flight sensors); it is
+    converted to z-depth on the way in. Others are taken as z-depth."""
     log_path: str = ""
     """Experiment log (.xlsx, .csv or .jsonl) written by ``serve``; empty = none."""
     zenoh: ZenohSettings = field(default_factory=ZenohSettings)

@@ -22,6 +22,7 @@ import zenoh
 from segmentation.annotate import annotate
 from segmentation.errors import RgbdDetectError
 from segmentation.frame import Frame
+from segmentation.registration import DepthModel, to_z_depth
 from segmentation.settings import to_mapping
 from service.config import ServiceSettings, zenoh_config
 from service.detections import Detections
@@ -225,6 +226,10 @@ class DetectionService:
 
     def _decode(self, payload: bytes, source: str) -> tuple[Frame, str]:
         frame = decode_frame(payload, source=source, limits=self.limits)
+        if source in self.settings.radial_sources:  # time-of-flight: radial distance -> z
+            f = frame
+            frame = Frame(f.color, to_z_depth(f.depth, f.intrinsics, DepthModel.RADIAL), f.intrinsics,
+                          f.channel_order, f.timestamp_ns, f.sequence, f.source, f.pose)
         frame_id = peek_header(payload, limits=self.limits).get("frame_id")
         return frame, frame_id if isinstance(frame_id, str) else ""
 

@@ -7,6 +7,8 @@ import json
 from pathlib import Path
 from typing import Any
 
+from service.cli.recording_args import add_recording_flags, open_from_args
+
 __all__ = ["register"]
 
 
@@ -27,6 +29,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
                    help="tracker mode: track (3D tracking) or seed (the original 5 cm rule)")
     p.add_argument("--as-source", default=None, help="source id to log the frames under")
     p.add_argument("--json", action="store_true", help="print one JSON line of totals at the end")
+    add_recording_flags(p)
     p.set_defaults(handler=run)
 
 
@@ -37,7 +40,6 @@ def run(args: argparse.Namespace) -> int:
     from segmentation.settings import save_toml, to_mapping
     from service.config import load_service_settings
     from service.pipeline import Pipeline
-    from service.recordings import open_recording
     from service.sinks import open_sink
 
     pipe: dict[str, Any] = {}
@@ -48,7 +50,7 @@ def run(args: argparse.Namespace) -> int:
     if args.tracker:
         pipe["tracker"] = {"mode": args.tracker}
     settings = load_service_settings(args.config, {"pipeline": pipe} if pipe else None)
-    rec = open_recording(args.recording)
+    rec = open_from_args(args, args.recording)
     pipeline = Pipeline(settings.pipeline)
     effective = {"recording": args.recording, "pipeline": to_mapping(settings.pipeline),
                  "log": to_mapping(settings.log)}

@@ -12,6 +12,8 @@ from pathlib import Path
 from types import FrameType
 from typing import Any
 
+from service.cli.recording_args import add_recording_flags, open_from_args
+
 __all__ = ["add_zenoh_flags", "register", "zenoh_overrides"]
 
 
@@ -74,6 +76,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument("--as-source", default=None, help="source id to publish as")
     p.add_argument("--color-encoding", choices=["bgr8", "rgb8", "jpeg", "png"], default="bgr8")
     p.add_argument("--depth-encoding", choices=["16UC1", "32FC1", "png16"], default="16UC1")
+    add_recording_flags(p)
     add_zenoh_flags(p)
     p.set_defaults(handler=run_replay)
 
@@ -182,9 +185,7 @@ def run_replay(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from service.client import open_session, publish_frame
-    from service.recordings import open_recording
-
-    rec = open_recording(args.source_path)
+    rec = open_from_args(args, args.source_path)
     fps = args.fps or rec.fps
     prefix = args.prefix or "rgbd"
     sent = 0

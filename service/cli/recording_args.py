@@ -1,0 +1,46 @@
+"""Recording options shared by ``replay`` and ``detect`` (bags, TUM folders, depth model)."""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+__all__ = ["add_recording_flags", "open_from_args"]
+
+
+def add_recording_flags(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("recording")
+    g.add_argument("--depth-model", choices=["z", "radial"], default=None,
+                   help="what the depth values measure: z-depth (default) or radial distance "
+                   "along the ray (time-of-flight sensors)")
+    g.add_argument("--intrinsics", default=None, metavar="FX,FY,CX,CY",
+                   help="override the recording's color intrinsics (e.g. a TUM sequence's)")
+    g.add_argument("--color-topic", default=None, help="bags: color image topic (auto-detected)")
+    g.add_argument("--depth-topic", default=None, help="bags: depth image topic (auto-detected)")
+    g.add_argument("--slop", type=float, default=None, metavar="S",
+                   help="bags: largest color/depth stamp difference for a pair (default 0.15 s)")
+    g.add_argument("--align", choices=["color", "depth", "none"], default=None,
+                   help="bags: register depth to color (default), color to depth, or neither")
+
+
+def open_from_args(args: argparse.Namespace, spec: str) -> Any:
+    """``open_recording`` with the flags of :func:`add_recording_flags`."""
+    from segmentation.frame import Intrinsics
+    from service.recordings import open_recording
+    from service.ros import Align, BagOptions
+
+    bag_kw: dict[str, Any] = {}
+    if args.color_topic:
+        bag_kw["color_topic"] = args.color_topic
+    if args.depth_topic:
+        bag_kw["depth_topic"] = args.depth_topic
+    if args.slop is not None:
+        bag_kw["slop_s"] = args.slop
+    if args.align:
+        bag_kw["align"] = Align(args.align)
+    intr = None
+    if args.intrinsics:
+        w, h = 640, 480  # TUM's size; bags and folders carry their own
+        intr = Intrinsics.parse(args.intrinsics, width=w, height=h)
+    return open_recording(spec, intrinsics=intr, depth_model=args.depth_model,
+                          bag=BagOptions(**bag_kw) if bag_kw else None)
