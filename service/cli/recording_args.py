@@ -3,9 +3,13 @@
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 from typing import Any
 
 __all__ = ["add_recording_flags", "open_from_args"]
+
+_INTRINSICS_FILES = {".json", ".yaml", ".yml"}  # camera_info / OpenCV YAML or our JSON
+_TUM_SIZE = (640, 480)  # image size for FX,FY,CX,CY given on the command line (TUM, Kinect)
 
 
 def add_recording_flags(p: argparse.ArgumentParser) -> None:
@@ -13,8 +17,9 @@ def add_recording_flags(p: argparse.ArgumentParser) -> None:
     g.add_argument("--depth-model", choices=["z", "radial"], default=None,
                    help="what the depth values measure: z-depth (default) or radial distance "
                    "along the ray (time-of-flight sensors)")
-    g.add_argument("--intrinsics", default=None, metavar="FX,FY,CX,CY",
-                   help="override the recording's color intrinsics (e.g. a TUM sequence's)")
+    g.add_argument("--intrinsics", default=None, metavar="FX,FY,CX,CY|FILE",
+                   help="override the recording's color intrinsics (e.g. a TUM sequence's): four "
+                   "numbers for 640x480, or a camera_info / OpenCV YAML or JSON file")
     g.add_argument("--color-topic", default=None, help="bags: color image topic (auto-detected)")
     g.add_argument("--depth-topic", default=None, help="bags: depth image topic (auto-detected)")
     g.add_argument("--slop", type=float, default=None, metavar="S",
@@ -26,6 +31,7 @@ def add_recording_flags(p: argparse.ArgumentParser) -> None:
 def open_from_args(args: argparse.Namespace, spec: str) -> Any:
     """``open_recording`` with the flags of :func:`add_recording_flags`."""
     from segmentation.frame import Intrinsics
+    from segmentation.loaders import read_intrinsics
     from service.recordings import open_recording
     from service.ros import Align, BagOptions
 
@@ -40,7 +46,9 @@ def open_from_args(args: argparse.Namespace, spec: str) -> Any:
         bag_kw["align"] = Align(args.align)
     intr = None
     if args.intrinsics:
-        w, h = 640, 480  # TUM's size; bags and folders carry their own
-        intr = Intrinsics.parse(args.intrinsics, width=w, height=h)
+        if Path(args.intrinsics).suffix.lower() in _INTRINSICS_FILES:  # e.g. from `calibrate --out`
+            intr = read_intrinsics(args.intrinsics)
+        else:
+            intr = Intrinsics.parse(args.intrinsics, width=_TUM_SIZE[0], height=_TUM_SIZE[1])
     return open_recording(spec, intrinsics=intr, depth_model=args.depth_model,
                           bag=BagOptions(**bag_kw) if bag_kw else None)
