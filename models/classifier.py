@@ -21,10 +21,12 @@ from models.metadata import INPUT_NAME, UNKNOWN, ModelError, ModelMetadata
 from models.preprocess import preprocess
 from segmentation.regions import Regions
 
-__all__ = ["DEFAULT_MODEL", "Classification", "Classifier", "ClassifierSettings"]
+__all__ = ["DEFAULT_MODEL", "TABLETOP_MODEL", "Classification", "Classifier", "ClassifierSettings"]
 
 #: the model shipped with the package (trained on the fruits photos, see its MODEL_CARD.md)
 DEFAULT_MODEL = Path(__file__).resolve().parent / "default" / "model.onnx"
+#: the demo's model: the generated tabletop scenes' objects, as the segmentation crops them
+TABLETOP_MODEL = Path(__file__).resolve().parent / "tabletop" / "model.onnx"
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)

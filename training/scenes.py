@@ -55,10 +55,13 @@ def main() -> None:
     ap.add_argument("out", type=Path)
     ap.add_argument("--scenes", type=int, default=400)
     ap.add_argument("--first-seed", type=int, default=FIRST_SEED)
+    ap.add_argument("--photos", choices=[p.value for p in PhotoSplit], default="training",
+                    help="which fruit photo folder textures the fruits (validation for testing)")
     args = ap.parse_args()
-    counts = harvest(args.out, scenes=args.scenes, first_seed=args.first_seed)
+    counts = harvest(args.out, scenes=args.scenes, first_seed=args.first_seed,
+                     photo_split=PhotoSplit(args.photos))
     for cls, n in sorted(counts.items()):
-        print(f"{cls:<14} {n:>5} crops")
+        print(f"{cls:<14} {n:>5} crops")  # noqa: T201 - a command-line tool
 
 
 if __name__ == "__main__":

@@ -1,11 +1,12 @@
 """``rgbd-detect demo``: the whole service on an embedded, generated tabletop sequence.
 
 No camera, no other server, no network: in one process the detection service starts on a
-loopback Zenoh endpoint (multicast off) with the shipped model, a client session replays
+loopback Zenoh endpoint (multicast off) with the shipped tabletop model (the fruit model of
+``models/default`` knows outline drawings, not scene crops), a client session replays
 a seeded synthetic RGB-D sequence (fruit outlines, boxes and cans on a table, some moving)
-at 15 fps and collects the detections.  A summary table is printed; annotated frames, a
-depth picture, a summary JSON and the effective config land under ``--out`` (default
-``runs/demo-<time>``).
+at 15 fps and collects the detections.  A summary table is printed; annotated frames, the
+experiment workbook (run.xlsx), a depth picture, a summary JSON and the effective config
+land under ``--out`` (default ``runs/demo-<time>``).
 """
 
 from __future__ import annotations
@@ -64,6 +65,9 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
                    help="frames to generate (default 30)")
     p.add_argument("--width", type=int, default=_DEFAULTS.width, choices=[320, 640, 1280, 1920],
                    help="image width (default 640)")
+    p.add_argument("--model", type=Path, default=None,
+                   help="classifier ONNX file (default: models/tabletop, trained on crops of "
+                   "generated scenes; see its MODEL_CARD.md)")
     p.set_defaults(handler=run)
 
 
@@ -89,10 +93,16 @@ def run(args: argparse.Namespace) -> int:
     (out / "frames").mkdir(parents=True, exist_ok=True)
     scene = SceneConfig(width=demo.width, height=demo.width * 3 // 4, n_frames=demo.frames,
                         n_objects=(4, 6), moving_fraction=0.4)
+    from models.classifier import TABLETOP_MODEL, ClassifierSettings
+    from service.pipeline import Pipeline, PipelineSettings
+    from service.sinks import open_sink, totals_from_stats
+
     endpoint = f"tcp/127.0.0.1:{_free_port()}"
+    model = str(args.model) if args.model else str(TABLETOP_MODEL)
     svc_settings = ServiceSettings(
         prefix="rgbd", instance="demo",
-        zenoh=ZenohSettings(mode="peer", listen=(endpoint,), multicast=False))
+        zenoh=ZenohSettings(mode="peer", listen=(endpoint,), multicast=False),
+        pipeline=PipelineSettings(classifier=ClassifierSettings(model=model)))
     save_toml(out / "config.toml", {"demo": to_mapping(demo), "scene": to_mapping(scene),
                                     "service": to_mapping(svc_settings)})
     received: dict[int, Detections] = {}
@@ -104,7 +114,10 @@ def run(args: argparse.Namespace) -> int:
 
     frames: dict[int, tuple[Frame, GroundTruth]] = {}
     t0 = time.perf_counter()
-    with DetectionService(svc_settings) as svc, \
+    pipeline = Pipeline(svc_settings.pipeline)
+    sink = open_sink(out / "run.xlsx", run_info={"config": to_mapping(svc_settings),
+                                                  "model": pipeline.model_card})
+    with DetectionService(svc_settings, pipeline=pipeline, sinks=[sink]) as svc, \
             open_session(ZenohSettings(mode="peer", connect=(endpoint,), multicast=False)) as client:
         sub = subscribe_detections(client, on_det, prefix=svc.prefix, source="demo")
         try:
@@ -123,6 +136,7 @@ def run(args: argparse.Namespace) -> int:
         finally:
             sub.undeclare()  # type: ignore[no-untyped-call]
         totals = svc.stats.totals()
+    sink.close(totals_from_stats(totals))  # the workers have stopped: every detection is in
     elapsed = time.perf_counter() - t0
     return _report(out, demo, frames, received, totals, elapsed)
 
@@ -188,7 +202,8 @@ def _report(out: Path, demo: DemoSettings, frames: dict[int, tuple[Frame, Ground
           f"{len(received)} answered, {totals['dropped']} dropped, {totals['rejected']} rejected, "
           f"in {elapsed:.1f} s; objects found (box IoU >= 0.5) {s['recall']:.1%}, "
           f"false positives {s['false_positive_rate']:.1%}")
-    print(f"wrote {out}/frames/*.png, depth_last.png, summary.json, config.toml")
+    print(f"wrote {out}/frames/*.png, run.xlsx (experiment log), depth_last.png, summary.json, "
+          "config.toml")
     return 0 if received else 1
 
 

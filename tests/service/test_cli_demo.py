@@ -7,6 +7,7 @@ import tomllib
 from pathlib import Path
 
 import cv2
+import openpyxl
 import pytest
 
 from service.cli import main
@@ -34,6 +35,16 @@ def test_demo_writes_frames_summary_and_config(tmp_path: Path,
     assert config["service"]["pipeline"]["segment"]["preset"] == "rgbd"
     assert config["service"]["zenoh"]["multicast"] is False
     assert (out / "depth_last.png").exists()
+    wb = openpyxl.load_workbook(out / "run.xlsx", read_only=True)
+    assert {"Objects", "Detections", "Run"} <= set(wb.sheetnames)
+    rows = list(wb["Detections"].iter_rows(values_only=True))
+    wb.close()
+    header = list(rows[0])
+    logged = [dict(zip(header, r, strict=False)) for r in rows[1:]]
+    assert len(logged) >= len(last)  # every answered frame's detections, at least the last's
+    assert {d["Frame No."] for d in logged} <= set(range(4))
+    classes = {r["class"] for r in last}
+    assert classes <= {"apple_red_1", "banana", "box", "can", "lemon", "orange", "unknown"}
     assert sorted(p.name for p in tmp_path.iterdir()) == ["demo"]
 
 
