@@ -90,7 +90,14 @@ class Track:
     log_size: F64 = field(default_factory=lambda: np.full(2, np.nan))
     """Smoothed log metric width and height (for the size cost)."""
     usual_box: F64 = field(default_factory=lambda: np.zeros(4))
-    """2D box of the latest consistent measurement (not of a region merely grown for a frame)."""
+    """2D box of the object's usual segmentation: of the latest consistent measurement, but not
+    within ``resegment_frames`` of a region that grew (which may be a merge with a neighbour)."""
+    usual_wait: int = 0
+    """Consistent measurements still to come before ``usual_box`` follows them again."""
+    undo: tuple[F64, F64] | None = None
+    """(size before, jump) of the latest adoption of a segmentation, while it can be undone."""
+    undo_left: int = 0
+    """Measurements left during which a return to the old segmentation undoes the adoption."""
     measurements: list[F64] = field(default_factory=list)
     """Raw positions while tentative (the settled point is their mean)."""
     state: MotionState = MotionState.UNKNOWN
@@ -151,51 +158,86 @@ class Track:
         on its velocity, a static one stays).  The track adopts the new segmentation at once if
         the region grew (a split object whole again), else after ``resegment_frames`` of them in
         a row: it jumps to the measurement and moves its settled point by the same jump, so a
-        segmentation change is never taken for motion."""
+        segmentation change is never taken for motion.  Within ``resegment_frames`` after, a
+        measurement closer in size to the old segmentation undoes the adoption."""
         dt = max(0.0, now - self.t)
         f = np.array([[1.0, dt], [0.0, 1.0]])
         q = s.accel_sigma_m_s2 ** 2 * np.array([[dt ** 4 / 4, dt ** 3 / 2], [dt ** 3 / 2, dt ** 2]])
         cov = f @ self.cov @ f.T + q
         noise = float(measurement_variance(m.depth, s))
-        pred = self.predict(now)
+        self._maybe_undo(m)
         consistent = self.consistent(m, s)
         if consistent:
-            self.odd = 0
-            gain = cov[:, 0] / (cov[0, 0] + noise)
-            r = m.z - pred
-            self.x = pred + gain[0] * r
-            self.v = self.v + gain[1] * r
-            self.cov = cov - np.outer(gain, cov[0])
-            if not self.confirmed:
-                self.measurements.append(m.z.copy())
-            fresh, old = np.isfinite(m.log_size), np.isfinite(self.log_size)
-            self.log_size = np.where(fresh & old, self.log_size + SIZE_GAIN * (m.log_size - self.log_size),
-                                     np.where(fresh, m.log_size, self.log_size))
-            self.usual_box = m.box.copy()
+            self._correct(m, self.predict(now), cov, noise)
         else:
-            self.odd += 1
-            self.cov = cov
-            if self.state is MotionState.DYNAMIC:
-                self.x = pred
-            grown = bool(np.isfinite(m.log_size).all() and (m.log_size - self.log_size).sum() > 0)
-            if grown or self.odd >= s.resegment_frames:  # adopt the new segmentation
-                jump = m.z - self.x
-                self.x = m.z.copy()
-                self.cov[0, 0], self.cov[0, 1], self.cov[1, 0] = noise, 0.0, 0.0
-                self.settled = self.settled + jump
-                self.still_center = self.still_center + jump
-                self.log_size = m.log_size.copy()
-                if not grown:
-                    self.usual_box = m.box.copy()
-                self.odd = 0
-                if not self.confirmed:
-                    self.measurements = [m.z.copy()]
+            self._inconsistent(m, self.predict(now), cov, noise, s)
         self.t = now
         self.hits += 1
         self.misses = 0
         self.classes[m.class_name] += 1
         self.last = m
         return consistent
+
+    def _maybe_undo(self, m: Measurement) -> None:
+        """Back to the previous segmentation if ``m`` is closer in size to it than to the adopted
+        one (a flicker between two segmentations then never shifts the settled point)."""
+        if self.undo is None:
+            return
+        old_size, jump = self.undo
+        if np.nansum(np.abs(m.log_size - old_size)) < np.nansum(np.abs(m.log_size - self.log_size)):
+            self.x = self.x - jump
+            self.settled = self.settled - jump
+            self.still_center = self.still_center - jump
+            self.log_size = old_size
+            self.usual_wait = 0
+            self.undo = None
+            return
+        self.undo_left -= 1
+        if self.undo_left <= 0:
+            self.undo = None
+
+    def _correct(self, m: Measurement, pred: F64, cov: F64, noise: float) -> None:
+        """The Kalman correction, and the size and usual box following ``m``."""
+        self.odd = 0
+        gain = cov[:, 0] / (cov[0, 0] + noise)
+        r = m.z - pred
+        self.x = pred + gain[0] * r
+        self.v = self.v + gain[1] * r
+        self.cov = cov - np.outer(gain, cov[0])
+        if not self.confirmed:
+            self.measurements.append(m.z.copy())
+        fresh, old = np.isfinite(m.log_size), np.isfinite(self.log_size)
+        self.log_size = np.where(fresh & old, self.log_size + SIZE_GAIN * (m.log_size - self.log_size),
+                                 np.where(fresh, m.log_size, self.log_size))
+        if self.usual_wait:
+            self.usual_wait -= 1
+        else:
+            self.usual_box = m.box.copy()
+
+    def _inconsistent(self, m: Measurement, pred: F64, cov: F64, noise: float,
+                      s: TrackerSettings) -> None:
+        """A measurement of another segmentation: hold (or coast), or adopt it without motion."""
+        self.odd += 1
+        self.cov = cov
+        if self.state is MotionState.DYNAMIC:
+            self.x = pred
+        grown = bool(np.isfinite(m.log_size).all() and (m.log_size - self.log_size).sum() > 0)
+        if not grown and self.odd < s.resegment_frames:
+            return
+        jump = m.z - self.x
+        self.undo, self.undo_left = (self.log_size.copy(), jump), s.resegment_frames
+        self.x = m.z.copy()
+        self.cov[0, 0], self.cov[0, 1], self.cov[1, 0] = noise, 0.0, 0.0
+        self.settled = self.settled + jump
+        self.still_center = self.still_center + jump
+        self.log_size = m.log_size.copy()
+        if grown:  # maybe a merge with a neighbour: the usual box waits to see it last
+            self.usual_wait = s.resegment_frames
+        else:
+            self.usual_box = m.box.copy()
+        self.odd = 0
+        if not self.confirmed:
+            self.measurements = [m.z.copy()]
 
     def confirm(self, track_id: int, now: float) -> None:
         """Give the track its id and let it settle at the mean of its measurements."""

@@ -104,108 +104,79 @@ class TrackerSettings:
     """Everything the tracker decides with.  Distances in metres, times in seconds."""
 
     mode: TrackerMode = TrackerMode.TRACK
-    """``track`` (3D tracking, the default) or ``seed`` (the original per-class rule, for old runs)."""
+    """``track``: 3D tracking (default); ``seed``: the original per-class rule, to reproduce old runs."""
     coordinates: Coordinates = Coordinates.CAMERA
-    """``camera`` frame, or ``world`` (needs a per-frame pose or an extrinsic) for moving cameras."""
+    """``camera`` for a fixed camera; ``world`` (per-frame pose or extrinsic) for a moving one."""
     extrinsic: tuple[float, ...] = ()
-    """Fixed 4x4 camera-to-world matrix, 16 numbers row-major; empty = none (world mode falls
-    back to it when a frame carries no pose)."""
+    """Fixed camera-to-world 4x4, 16 numbers row-major (world mode without a pose); empty = none."""
     extrinsic_file: str = ""
-    """A TOML/JSON file with the fixed extrinsic (``camera_to_world``); used when ``extrinsic`` is empty."""
+    """TOML/JSON file with ``camera_to_world`` (used when ``extrinsic`` is empty); empty = none."""
     world_frame_id: str = "world"
-    """``frame_id`` of output detections in world mode."""
+    """``frame_id`` of the output in world mode."""
 
-    # --- association ---------------------------------------------------------------------
+    # --- association -------------------------------------------------------------------------
     max_speed_m_s: float = 0.5
-    """Fastest object expected (the prior of a new track's velocity, and a cap of the speed the
-    gate allows); higher follows faster objects, but lets a track jump to a neighbour."""
+    """Fastest object expected (velocity prior, gate speed cap); higher follows faster, swaps more."""
     speed_margin_m_s: float = 0.2
-    """Speed beyond its filtered one a track may have gained while unseen: the gate grows by
-    (speed + this) times the time unseen; higher re-finds objects that start moving while
-    hidden, lower keeps a lost still object off things passing nearby."""
+    """Gate growth per second unseen beyond the track's speed; higher re-finds, lower steals less."""
     max_jump_m: float = 0.2
-    """Cap of that growth after a long loss; larger re-finds fast movers, smaller steals less."""
+    """Cap of the gate's growth while unseen; larger re-finds fast movers, smaller steals less."""
     gate_m: float = 0.06
-    """Gate slack for measurement noise and segmentation jitter (raised to ``noise_sigmas`` sigmas
-    of the depth noise at range); larger survives worse measurements, smaller swaps fewer."""
+    """Gate slack for noise and segmentation jitter; larger survives worse data, smaller swaps less."""
     class_penalty_m: float = 0.05
-    """Cost added when a track's class and a detection's differ (neither unknown); higher keeps
-    neighbours of different classes apart, lower tolerates classifier flicker (never forbids)."""
+    """Cost when known classes differ (a cost, not a ban); higher separates, lower tolerates flicker."""
     size_penalty_m: float = 0.03
-    """Cost per unit log-ratio of metric width and height (track vs detection); higher keeps a
-    whole object's track off its fragments, lower tolerates segmentation that grows and shrinks."""
-
+    """Cost per unit log size ratio; higher keeps tracks off fragments, lower tolerates size jitter."""
     miss_cost: float = 0.5
-    """Cost of leaving a track and a detection unmatched, in gates beyond 1 (a pair costs its
-    distance plus penalties over its gate); higher takes doubtful pairs (other class or size)
-    rather than start a new track, lower prefers a new track."""
-
+    """Cost (in gates, beyond 1) of leaving a pair unmatched; higher takes doubtful pairs, lower not."""
     lost_cost: float = 0.5
-    """Extra cost (in gates) of a track unseen for max_lost_s, growing linearly with the time
-    unseen; higher lets visible tracks keep their detections against lost ones coasting on their
-    velocity, lower re-finds lost tracks more eagerly."""
+    """Cost (in gates) of a track unseen for max_lost_s; higher favours visible tracks over lost ones."""
 
     # --- motion model (constant-velocity Kalman filter on position) --------------------------
     accel_sigma_m_s2: float = 0.5
-    """How sharply objects may change velocity (white acceleration, 1 sigma); higher follows
-    starts, stops and turns sooner, lower smooths depth noise more."""
+    """Acceleration noise; higher follows starts, stops and turns sooner, lower smooths noise more."""
     noise_floor_m: float = 0.005
-    """Position noise (1 sigma) of a detection at any range (segmentation jitter); higher trusts
-    each detection less, lower follows it more closely."""
+    """Position noise of a detection at any range; higher trusts detections less, lower follows them."""
 
+    # --- segmentation changes (a region that grows or shrinks is not motion) -----------------
     resegment_gap: float = 0.3
-    """A detection whose metric width and height differ from the track's by more than this (sum
-    of |log ratios|) is another segmentation of the object: it does not move the track; lower
-    ignores more glitches (and some real moves), higher lets segmentation changes look like motion."""
+    """Size change (sum of log ratios) deemed a re-segmentation; lower ignores more, higher fewer."""
     resegment_frames: int = 5
-    """Inconsistent detections in a row after which the track adopts the new segmentation (its
-    centroid jump still not counted as motion); more rides out longer glitches, fewer adapts sooner."""
+    """Re-segmented frames in a row before adopted; more rides out glitches, fewer adapts sooner."""
 
-    # --- track lifecycle ------------------------------------------------------------------
+    # --- track lifecycle ---------------------------------------------------------------------
     confirm_hits: int = 3
-    """Matched frames before a track is confirmed and gets an id; more rejects flicker, fewer
-    reports sooner."""
+    """Matches before a track is confirmed (gets an id); more rejects flicker, fewer reports sooner."""
     fragment_inside: float = 0.7
-    """A new detection whose 2D box lies this much (area share) inside a confirmed track's box, at
-    a similar depth, is a suspected fragment; lower suspects more, 1 suspects only full containment."""
+    """Box share inside a confirmed track's box that suspects a fragment; lower suspects more."""
     fragment_depth_m: float = 0.05
-    """Depth difference under which a contained detection counts as a fragment (farther is a
-    separate object in front or behind); larger suspects more."""
+    """Depth difference under which a contained box is a fragment; larger suspects more."""
     fragment_confirm_hits: int = 15
-    """Matched frames a suspected fragment needs to be confirmed (flickering fragments never get
-    there, a real object next to another does, later); more suppresses persistent splits."""
+    """Matches a suspected fragment needs to confirm; more suppresses persistent splits longer."""
     tentative_max_misses: int = 1
     """Misses a tentative track survives; more keeps flickering objects, fewer drops clutter."""
     max_lost_s: float = 1.0
-    """How long a confirmed track survives unseen (keeping its id); longer bridges occlusions,
-    shorter forgets objects that left sooner."""
+    """Time a confirmed track survives unseen; longer bridges occlusions, shorter forgets sooner."""
 
-    # --- static or dynamic ----------------------------------------------------------------
+    # --- static or dynamic -------------------------------------------------------------------
     epsilon_m: float = 0.05
-    """Displacement from where a track settled that makes it dynamic (the original's 5 cm);
-    smaller catches smaller moves, but noise comes closer."""
+    """Move from the settled point that makes a track dynamic (the original's 5 cm); smaller is touchier."""
     dynamic_frames: int = 3
-    """Consecutive updates beyond the threshold before dynamic; more ignores noise bursts and
-    segmentation glitches, fewer reacts sooner."""
+    """Updates in a row beyond the threshold before dynamic; more ignores bursts, fewer reacts sooner."""
     settle_frames: int = 10
-    """Measurements averaged into the point a track settles at; more gives a steadier point
-    under noise, fewer lets a slow mover's first steps shift it less."""
+    """Measurements averaged into the settled point; more is steadier, fewer lags slow movers less."""
     still_radius_m: float = 0.02
-    """A dynamic track is still while it stays within this of one point; larger returns to
-    static sooner, but calls slow movers still."""
+    """Radius a dynamic track must stay within to be still; larger settles sooner, calls slow movers still."""
     still_time_s: float = 1.5
-    """Still time before a dynamic track returns to static (and re-settles there); longer is
-    surer, shorter reacts sooner."""
+    """Still time before dynamic returns to static (re-settling there); longer is surer, shorter quicker."""
     noise_at_1m_m: float = 0.01
-    """Depth noise (1 sigma) of a detection at 1 m, growing with z² (Kinect-like); sets the filter's
-    smoothing and raises threshold and gate at range so noise never flips a still object."""
+    """Depth noise of a detection at 1 m, growing with z²; higher smooths and raises thresholds at range."""
     noise_sigmas: float = 4.0
-    """The dynamic threshold (and the gate slack) is at least this many sigmas of the noise;
-    more is safer at range, fewer detects smaller moves far away."""
+    """Threshold and gate are at least this many noise sigmas; more is safer at range, fewer touchier."""
 
-    # --- time -------------------------------------------------------------------------------
+    # --- time --------------------------------------------------------------------------------
     nominal_dt_s: float = 1.0 / DEFAULT_FPS
-    """Time between frames assumed when stamps do not advance (0 or repeated stamps)."""
+    """Time between frames assumed when stamps do not advance."""
 
     def __post_init__(self) -> None:
         for name, enum_type in (("mode", TrackerMode), ("coordinates", Coordinates)):
@@ -216,24 +187,24 @@ class TrackerSettings:
                 raise ValidationError(name, describe(value),
                                       "one of " + ", ".join(m.value for m in enum_type)) from err
         if self.extrinsic:
-            object.__setattr__(self, "extrinsic", tuple(float(v) for v in self.extrinsic))
-            check_pose(self.extrinsic, "extrinsic")
+            m = check_pose(self.extrinsic, "extrinsic")
+            object.__setattr__(self, "extrinsic", tuple(float(v) for v in m.ravel()))
         if not isinstance(self.extrinsic_file, str):
             raise ValidationError("extrinsic_file", describe(self.extrinsic_file), "a path string")
         if not isinstance(self.world_frame_id, str) or not self.world_frame_id:
             raise ValidationError("world_frame_id", describe(self.world_frame_id), "a non-empty string")
-        for name in ("max_speed_m_s", "speed_margin_m_s", "gate_m", "max_jump_m", "max_lost_s", "epsilon_m",
-                     "still_radius_m", "still_time_s", "noise_sigmas", "nominal_dt_s",
-                     "accel_sigma_m_s2"):
+        for name in ("max_speed_m_s", "speed_margin_m_s", "gate_m", "max_jump_m", "max_lost_s",
+                     "epsilon_m", "still_radius_m", "still_time_s", "noise_sigmas", "nominal_dt_s",
+                     "accel_sigma_m_s2", "noise_floor_m"):
             _positive(name, getattr(self, name))
         for name in ("class_penalty_m", "size_penalty_m", "noise_at_1m_m", "fragment_depth_m",
-                     "miss_cost", "lost_cost", "noise_floor_m", "resegment_gap"):
+                     "miss_cost", "lost_cost", "resegment_gap"):
             _positive(name, getattr(self, name), allow_zero=True)
         _positive("fragment_inside", self.fragment_inside)
         if self.fragment_inside > 1.0:
             raise ValidationError("fragment_inside", self.fragment_inside, "a share in (0, 1]")
-        for name in ("confirm_hits", "fragment_confirm_hits", "tentative_max_misses", "dynamic_frames",
-                     "settle_frames", "resegment_frames"):
+        for name in ("confirm_hits", "fragment_confirm_hits", "tentative_max_misses",
+                     "dynamic_frames", "settle_frames", "resegment_frames"):
             _count(name, getattr(self, name))
 
     def fixed_extrinsic(self) -> NDArray[np.float64] | None:

@@ -110,20 +110,33 @@ class Tracker:
         if world is not None:
             centers = centers @ world[:3, :3].T + world[:3, 3]
         obs = _Observations(det, centers)
+        owner, free = self._match(obs, now)
+        self._step(obs, owner, free, now)
+        return self._output(det, owner, centers if world is not None else None, world)
+
+    def _match(self, obs: _Observations, now: float) -> tuple[dict[int, Track], NDArray[np.int64]]:
+        """Detection index -> matched track, and the detections left over."""
         owner: dict[int, Track] = {}
-        free = np.flatnonzero(np.isfinite(centers).all(axis=1))
+        free = np.flatnonzero(np.isfinite(obs.centers).all(axis=1))
         for tracks in self._stages():
             pairs = self._associate(tracks, obs, free, now)
             for ti, di in pairs:
                 owner[int(free[di])] = tracks[ti]
             taken = {di for _, di in pairs}
-            free = np.array([d for k, d in enumerate(free) if k not in taken], np.int64)
-        suspect = self._fragments(obs)
-        meas = {i: obs.measurement(i) for i in [*owner, *free.tolist()]}
+            free = np.array([d for k, d in enumerate(free.tolist()) if k not in taken], np.int64)
+        return owner, free
+
+    def _step(self, obs: _Observations, owner: dict[int, Track], free: NDArray[np.int64],
+              now: float) -> None:
+        """Update matched tracks, retire dead ones, start new ones, confirm and decide;
+        ``owner`` gains the new tentative tracks."""
+        s = self.settings
+        before = [t.last for t in self.tracks if t.confirmed]
         absorbed = self._absorbed(obs, owner)
+        meas = {i: obs.measurement(i) for i in [*owner, *free.tolist()]}
         consistent = {i: track.update(meas[i], now, s) for i, track in owner.items()}
-        survivors: list[Track] = []
         matched = {id(t) for t in owner.values()}
+        survivors: list[Track] = []
         for track in self.tracks:
             if id(track) in absorbed:
                 continue
@@ -141,25 +154,28 @@ class Tracker:
         for i, track in owner.items():
             if track.confirmed:
                 track.decide(meas[i], now, s, consistent=consistent.get(i, True))
-                continue
-            track.clean_hits = 0 if suspect[i] else track.clean_hits + 1
+        # largest first, so a fragment confirmed in the same frame as its whole is suspected
+        tentative = sorted(((i, t) for i, t in owner.items() if not t.confirmed),
+                           key=lambda it: -float(obs.boxes[it[0], 2] * obs.boxes[it[0], 3]))
+        for i, track in tentative:
+            refs = [*before, *(t.last for t in owner.values() if t.confirmed)]
+            track.clean_hits = 0 if self._fragment(meas[i], refs) else track.clean_hits + 1
             if track.clean_hits >= s.confirm_hits or track.hits >= s.fragment_confirm_hits:
                 track.confirm(self._next_id, now)
                 self._next_id += 1
-        return self._output(det, owner, centers if world is not None else None, world)
 
     def _stages(self) -> list[list[Track]]:
         """Tracks in association order: confirmed ones, then tentative ones."""
         return [[t for t in self.tracks if t.confirmed], [t for t in self.tracks if not t.confirmed]]
 
-    def _fragments(self, obs: _Observations) -> NDArray[np.bool_]:
-        """(n,) detections lying inside a confirmed track's last box at a similar depth."""
-        ref = [t for t in self.tracks if t.confirmed]
-        if not ref or not len(obs.boxes):
-            return np.zeros(len(obs.boxes), bool)
-        inside = self._contained(obs.boxes, obs.depths, np.array([t.last.box for t in ref]),
-                                 np.array([t.last.depth for t in ref]))
-        return np.asarray(inside.any(axis=1))
+    def _fragment(self, m: Measurement, refs: list[Measurement]) -> bool:
+        """Whether ``m`` lies inside one of the boxes ``refs`` (confirmed tracks' last and
+        current detections) at a similar depth: a likely fragment of a split object."""
+        if not refs:
+            return False
+        inside = self._contained(m.box[None, :], np.array([m.depth]), np.array([r.box for r in refs]),
+                                 np.array([r.depth for r in refs]))
+        return bool(inside.any())
 
     def _absorbed(self, obs: _Observations, owner: dict[int, Track]) -> set[int]:
         """Confirmed tracks unmatched since this frame whose last box lies, at a similar depth,
