@@ -29,7 +29,7 @@ sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__)
 
 from segmentation.frame import Frame
 from segmentation.synthetic import SceneConfig, generate_scene
-from service.client import open_session, publish_frame
+from service.client import open_session
 from service.config import ZenohSettings
 from service.messages import detections_from_json
 from service.pipeline import Pipeline
@@ -75,15 +75,15 @@ def run_load(session: object, frames: dict[str, list[Frame]], fps: float, second
 
     sub = session.declare_subscriber(f"{PREFIX}/**/detections", on_sample)  # type: ignore[attr-defined]
     n = int(seconds * fps)
-    payloads = {s: [encode_frame(f) for f in fs] for s, fs in frames.items()}
     t0 = time.perf_counter()
     for k in range(n):
-        for s, ps in payloads.items():
-            f = frames[s][k % len(ps)]
+        for s, fs in frames.items():
+            f = fs[k % len(fs)]
             frame = Frame(f.color, f.depth, f.intrinsics, f.channel_order, k, k, s)
+            payload = encode_frame(frame)  # the client's encoding is not the service's latency
             with lock:
                 sent[(s, k)] = time.perf_counter_ns()
-            publish_frame(session, frame, prefix=PREFIX)  # type: ignore[arg-type]
+            session.put(f"{PREFIX}/{s}/frame", payload)  # type: ignore[attr-defined]
         delay = t0 + (k + 1) / fps - time.perf_counter()
         if delay > 0:
             time.sleep(delay)
