@@ -104,22 +104,33 @@ class Measurements:
         return len(self.depth_m)
 
 
-def _statistic(d: NDArray[np.float32], s: MeasureSettings) -> float:
-    """The configured statistic of one region's valid depths (non-empty)."""
-    if s.statistic is DepthStatistic.MEDIAN:
-        m = len(d)
-        part = np.partition(d, ((m - 1) // 2, m // 2))
-        return 0.5 * (float(part[(m - 1) // 2]) + float(part[m // 2]))
-    if s.statistic is DepthStatistic.MINIMUM:
-        srt = np.sort(d)
-        return float(srt[int(np.floor((len(srt) - 1) * s.minimum_percentile / 100.0))])
-    srt = np.sort(d).astype(np.float64)
-    cut = int(np.floor(len(srt) * s.trim_fraction))
-    return float(srt[cut:len(srt) - cut].mean())
+def _statistic(d: NDArray[np.float32], s: MeasureSettings, *, spread: bool) -> tuple[float, float]:
+    """The configured statistic of one region's valid depths (non-empty), and (with
+    ``spread``) their spread between the ``_SPREAD_PERCENTILE`` percentiles, else NaN."""
+    m = len(d)
+    spread = spread and m >= _MIN_SPREAD_PIXELS
+    lo_k = int((m - 1) * _SPREAD_PERCENTILE / 100.0)
+    hi_k = m - 1 - lo_k
+    if s.statistic is DepthStatistic.MEDIAN:  # one partition for median (and spread)
+        ks = {(m - 1) // 2, m // 2} | ({lo_k, hi_k} if spread else set())
+        part = np.partition(d, sorted(ks))
+        z = 0.5 * (float(part[(m - 1) // 2]) + float(part[m // 2]))
+    else:
+        part = np.sort(d)
+        if s.statistic is DepthStatistic.MINIMUM:
+            z = float(part[int(np.floor((m - 1) * s.minimum_percentile / 100.0))])
+        else:
+            cut = int(np.floor(m * s.trim_fraction))
+            z = float(part[cut:m - cut].astype(np.float64).mean())
+    return z, (float(part[hi_k]) - float(part[lo_k]) if spread else float("nan"))
 
 
-def measure(frame: Frame, regions: Regions, *, settings: MeasureSettings | None = None) -> Measurements:
+def measure(frame: Frame, regions: Regions, *, settings: MeasureSettings | None = None,
+            with_extent: bool = False) -> Measurements:
     """Measure every region of ``regions`` in ``frame`` (see the module docstring).
+
+    ``with_extent`` also estimates each region's metric size (``extent_m``; NaN otherwise),
+    which costs a little more per region.
 
     Each region is measured inside its bounding box only, so the cost follows the objects'
     size, not the image's.
@@ -142,11 +153,7 @@ def measure(frame: Frame, regions: Regions, *, settings: MeasureSettings | None 
         if mom["m00"] == 0:
             continue
         counts[i] = round(mom["m00"])
-        vals = d[sel]
-        z[i] = _statistic(vals, s)
-        if len(vals) >= _MIN_SPREAD_PIXELS:
-            p_lo, p_hi = np.percentile(vals, (_SPREAD_PERCENTILE, 100.0 - _SPREAD_PERCENTILE))
-            spread[i] = float(p_hi - p_lo)
+        z[i], spread[i] = _statistic(d[sel], s, spread=with_extent)
         uv[i] = (mom["m10"] / mom["m00"] + x, mom["m01"] / mom["m00"] + y)
     xyz = frame.intrinsics.deproject(uv[:, 0], uv[:, 1], z).reshape(n, 3)
     dist = np.linalg.norm(xyz, axis=1)

@@ -99,7 +99,7 @@ class Pipeline:
         regions = self._segmenter(frame)
         t_seg = _ms(t0)
         t1 = time.perf_counter()
-        m = measure(frame, regions, settings=self.settings.measure)
+        m = measure(frame, regions, settings=self.settings.measure, with_extent=True)
         t_meas = _ms(t1)
         t2 = time.perf_counter()
         crops = regions.crops(frame.bgr()) if self.classifier is not None else []
