@@ -261,8 +261,9 @@ class DetectionService:
         frame = prepared.frame
         published = time.time_ns()
         body = detections_to_json(det, received_ns=pending.received_ns, published_ns=published)
-        self.session.put(f"{self.prefix}/{source}/detections", body)
+        # counted before it is sent: a client that got the message sees it in status
         self.stats.answered(source, (published - pending.received_ns) / 1e6)
+        self.session.put(f"{self.prefix}/{source}/detections", body)
         with self._cond:
             self._last[source] = det
         if self.settings.publish_annotated:
