@@ -304,7 +304,10 @@ def _color_markers(lab: NDArray[np.uint8], support: NDArray[np.bool_], holes: ND
                    fg: NDArray[np.uint8], s: RgbdSettings, min_area: int,
                    ) -> tuple[NDArray[np.int32], int, NDArray[np.bool_]]:
     """Markers where depth is missing and the color is not the support's (black, shiny objects)."""
-    cue = _color_outliers(lab, support, holes, s)
+    # specks and 1-px bands of missing depth cannot seed an object (the opening below would
+    # erase them) and lie inside the watershed's band anyway: skip their color test
+    blobs = cv2.morphologyEx(holes.view(np.uint8), cv2.MORPH_OPEN, _K3) > 0
+    cue = _color_outliers(lab, support, blobs, s)
     if not cue.any():
         return np.zeros(cue.shape, np.int32), 0, cue
     cue_u8 = cv2.morphologyEx(cue.astype(np.uint8), cv2.MORPH_OPEN, _K3)
@@ -409,7 +412,7 @@ def segment_rgbd(frame: Frame, *, settings: RgbdSettings | None = None,
     keep = ((regions.areas >= s.min_area_fraction * total)
             & (regions.areas <= s.max_area_fraction * total)
             & (regions.valid_depth >= s.min_valid_fraction))
-    return RgbdResult(regions.select(keep), plane)
+    return RgbdResult(regions if bool(keep.all()) else regions.select(keep), plane)
 
 
 def _supported(labels: NDArray[np.int32], k: int, height: NDArray[np.float32] | None,
