@@ -25,6 +25,7 @@ from numpy.typing import NDArray
 
 from segmentation.errors import FormatError, ValidationError, describe
 from segmentation.frame import ChannelOrder, Frame, Intrinsics, depth_to_metres
+from service.imageheaders import jpeg_size, png_info
 
 __all__ = ["COLOR_ENCODINGS", "DEPTH_ENCODINGS", "MAGIC", "SUPPORTED_VERSIONS", "VERSION", "WireError",
            "WireLimits", "decode_frame", "encode_frame", "peek_header"]
@@ -49,14 +50,8 @@ _UINT64_MAX = 2**64 - 1
 _POSE_VALUES = 16
 _JPEG_QUALITY_RANGE = (0, 100)
 
-_PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
-_PNG_IHDR_END = 26  # signature 8 + length 4 + "IHDR" 4 + width 4 + height 4 + depth 1 + type 1
 _PNG_GRAY = 0
 _PNG_BIT_DEPTH_16 = 16
-_JPEG_SOI = b"\xff\xd8"
-_JPEG_STANDALONE = frozenset({0x01, *range(0xD0, 0xD8)})
-_JPEG_END_OF_HEADERS = frozenset({0xD9, 0xDA})  # EOI, SOS
-_JPEG_SOF = frozenset({*range(0xC0, 0xC4), *range(0xC5, 0xC8), *range(0xC9, 0xCC), *range(0xCD, 0xD0)})
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -240,48 +235,13 @@ def _pose(header: dict[str, Any]) -> NDArray[np.float64] | None:
 # --------------------------------------------------------------------------- images
 
 
-def _png_info(data: memoryview) -> tuple[int, int, int, int] | None:
-    """(width, height, bit depth, color type) from a PNG's IHDR, or None."""
-    if len(data) < _PNG_IHDR_END or bytes(data[:8]) != _PNG_SIGNATURE \
-            or bytes(data[12:16]) != b"IHDR":
-        return None
-    width, height = struct.unpack_from(">II", data, 16)
-    return int(width), int(height), int(data[24]), int(data[25])
-
-
-def _jpeg_size(data: memoryview) -> tuple[int, int] | None:
-    """(width, height) from a JPEG's first start-of-frame marker, or None."""
-    if bytes(data[:2]) != _JPEG_SOI:
-        return None
-    i, n = 2, len(data)
-    while i + 4 <= n:
-        if data[i] != 0xFF:
-            return None
-        marker = data[i + 1]
-        if marker == 0xFF:  # fill byte
-            i += 1
-            continue
-        if marker in _JPEG_STANDALONE:
-            i += 2
-            continue
-        if marker in _JPEG_END_OF_HEADERS:
-            return None
-        if marker in _JPEG_SOF:
-            if i + 9 > n:
-                return None
-            height, width = struct.unpack_from(">HH", data, i + 5)
-            return int(width), int(height)
-        i += 2 + int.from_bytes(data[i + 2:i + 4], "big")
-    return None
-
-
 def _check_compressed(spec: _ImageSpec, data: memoryview) -> None:
     """The embedded image's own size and type must be what the header declares, before decoding."""
     kind = "JPEG" if spec.encoding == "jpeg" else "PNG"
     if spec.encoding == "jpeg":
-        size = _jpeg_size(data)
+        size = jpeg_size(data)
     else:
-        info = _png_info(data)
+        info = png_info(data)
         size = None if info is None else info[:2]
         if info is not None and spec.encoding == "png16" and info[2:] != (_PNG_BIT_DEPTH_16, _PNG_GRAY):
             raise _bad(f"{spec.key}.data", f"a PNG of bit depth {info[2]} and color type {info[3]}",
