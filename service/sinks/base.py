@@ -141,7 +141,20 @@ class BaseSink:
             self._closed = True
             return first
 
+    def set_totals(self, totals: Mapping[str, int]) -> None:
+        raise NotImplementedError
+
     def close(self, totals: Mapping[str, int] | None = None) -> None:
+        """Record ``totals`` (if given) and close once; later calls do nothing."""
+        if self.closed:
+            return
+        if totals is not None:
+            self.set_totals(totals)
+        if self._mark_closed():
+            self._finish()
+
+    def _finish(self) -> None:
+        """The sink's own closing work, run exactly once by :meth:`close`."""
         raise NotImplementedError
 
     def __enter__(self) -> Self:

@@ -104,13 +104,7 @@ class RowFileSink(BaseSink):
             self._sessions[-1]["totals"] = checked
             self._save_sidecar()
 
-    def close(self, totals: Mapping[str, int] | None = None) -> None:
-        if self.closed:
-            return
-        if totals is not None:
-            self.set_totals(totals)
-        if not self._mark_closed():
-            return
+    def _finish(self) -> None:
         try:
             self._file.close()
         finally:

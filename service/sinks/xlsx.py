@@ -90,14 +90,8 @@ class WorkbookSink(BaseSink):
         self._check_open("set_totals")
         self._file.write(encode(totals_record(session=self.session, totals=check_totals(totals))))
 
-    def close(self, totals: Mapping[str, int] | None = None) -> None:
-        """Totals and end time to the journal, sync, stop the rebuilds, rebuild a last time."""
-        if self.closed:
-            return
-        if totals is not None:
-            self.set_totals(totals)
-        if not self._mark_closed():
-            return
+    def _finish(self) -> None:
+        """End time to the journal, sync, stop the rebuilds, rebuild a last time."""
         try:
             self._file.write(encode(end_record(session=self.session, ended_ns=time.time_ns())))
         finally:
