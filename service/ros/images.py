@@ -33,6 +33,7 @@ __all__ = [
     "camera_info_intrinsics",
     "decode",
     "image_kind",
+    "raw_pixels",
 ]
 
 #: encoding -> (numpy dtype char, channels); depth samples are raw units or metres (32FC1)
@@ -95,7 +96,9 @@ def image_kind(msg: object, msgtype: str, topic: str) -> ImageKind:
     raise ValidationError(f"{topic} encoding", repr(enc), ACCEPTED_IMAGE)
 
 
-def _raw_image(msg: object, topic: str) -> tuple[NDArray[Any], str]:
+def raw_pixels(msg: object, topic: str) -> tuple[NDArray[Any], str]:
+    """The (H, W[, C]) samples of a ``sensor_msgs/Image`` (ROS 1 or 2 field names), honouring
+    ``step`` padding and ``is_bigendian``, in native byte order; and its encoding."""
     enc = str(_field(msg, "encoding"))
     spec = DEPTH_ENCODINGS.get(enc) or COLOR_ENCODINGS.get(enc)
     if spec is None:
@@ -162,7 +165,7 @@ def decode(msg: object, msgtype: str, topic: str) -> tuple[NDArray[Any], ImageKi
         return _decompress(msg, topic)
     if msgtype != IMAGE_TYPE:
         raise ValidationError(f"{topic} type", msgtype, f"{IMAGE_TYPE} or {COMPRESSED_TYPE}")
-    arr, enc = _raw_image(msg, topic)
+    arr, enc = raw_pixels(msg, topic)
     if enc in DEPTH_ENCODINGS:
         return arr, ImageKind.DEPTH
     return _to_bgr(arr, enc), ImageKind.COLOR

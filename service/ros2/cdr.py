@@ -25,6 +25,7 @@ from rosbags.typesys.store import Typestore
 from segmentation.errors import FormatError, ValidationError
 from segmentation.frame import ChannelOrder, DepthUnit, Intrinsics, depth_to_metres
 from service.detections import Detections
+from service.ros.images import raw_pixels
 from service.ros2.keys import HUMBLE_TYPE_HASH
 
 __all__ = [
@@ -63,19 +64,20 @@ NS_PER_S = 1_000_000_000
 _CDR_HEADER = 4  # encapsulation: 0x00 0x01 (CDR little endian) or 0x00 0x00 (big), options
 _STAMP = struct.Struct("<iI")
 _STAMP_BE = struct.Struct(">iI")
-#: image encodings read as color: encoding -> (channels, channel order, conversion to 3 channels)
-_COLOR_ENCODINGS: dict[str, tuple[int, ChannelOrder, int | None]] = {
-    "rgb8": (3, ChannelOrder.RGB, None),
-    "bgr8": (3, ChannelOrder.BGR, None),
-    "rgba8": (4, ChannelOrder.RGB, cv2.COLOR_RGBA2RGB),
-    "bgra8": (4, ChannelOrder.BGR, cv2.COLOR_BGRA2BGR),
-    "mono8": (1, ChannelOrder.BGR, cv2.COLOR_GRAY2BGR),
+#: image encodings read as color: encoding -> (channel order, conversion to 3 channels); the
+#: pixels themselves are read by service.ros.images.raw_pixels
+_COLOR_ENCODINGS: dict[str, tuple[ChannelOrder, int | None]] = {
+    "rgb8": (ChannelOrder.RGB, None),
+    "bgr8": (ChannelOrder.BGR, None),
+    "rgba8": (ChannelOrder.RGB, cv2.COLOR_RGBA2RGB),
+    "bgra8": (ChannelOrder.BGR, cv2.COLOR_BGRA2BGR),
+    "mono8": (ChannelOrder.BGR, cv2.COLOR_GRAY2BGR),
 }
-#: depth encodings: encoding -> (dtype, unit)
-_DEPTH_ENCODINGS: dict[str, tuple[type[np.generic], DepthUnit]] = {
-    "16UC1": (np.uint16, DepthUnit.MM),
-    "mono16": (np.uint16, DepthUnit.MM),
-    "32FC1": (np.float32, DepthUnit.M),
+#: depth encodings: encoding -> unit of the samples
+_DEPTH_ENCODINGS: dict[str, DepthUnit] = {
+    "16UC1": DepthUnit.MM,
+    "mono16": DepthUnit.MM,
+    "32FC1": DepthUnit.M,
 }
 _IDENTITY_QUATERNION = (0.0, 0.0, 0.0, 1.0)
 _POSE_COVARIANCE_SIZE = 36
@@ -149,27 +151,13 @@ def _header(stamp_ns: int, frame_id: str, distro: Distro | str) -> Any:
 
 
 # ---------------------------------------------------------------- sensor_msgs in
-def _pixels(msg: Any, dtype: type[np.generic], channels: int) -> NDArray[Any]:
-    """The (H, W[, C]) array of an Image, honouring ``step`` padding and ``is_bigendian``."""
-    h, w, step = int(msg.height), int(msg.width), int(msg.step)
-    dt = np.dtype(dtype).newbyteorder(">" if msg.is_bigendian else "<")
-    row = w * channels * dt.itemsize
-    data = np.asarray(msg.data, dtype=np.uint8)
-    if h <= 0 or w <= 0 or step < row or data.size < step * (h - 1) + row:
-        raise ValidationError("image", f"{w}x{h} {msg.encoding} with step {step} and {data.size} bytes",
-                              f"step >= {row} and at least {step * (h - 1) + row} bytes")
-    rows = np.lib.stride_tricks.as_strided(data, shape=(h, row), strides=(step, 1))
-    arr = np.ascontiguousarray(rows).view(dt).reshape((h, w, channels) if channels > 1 else (h, w))
-    return arr.astype(np.dtype(dtype), copy=False)
-
-
 def color_from_image(msg: Any) -> tuple[NDArray[np.uint8], ChannelOrder]:
     """(H, W, 3) uint8 pixels and their channel order of an rgb8/bgr8/rgba8/bgra8/mono8 Image."""
     spec = _COLOR_ENCODINGS.get(str(msg.encoding))
     if spec is None:
         raise ValidationError("color.encoding", repr(msg.encoding), ", ".join(_COLOR_ENCODINGS))
-    channels, order, conversion = spec
-    arr = _pixels(msg, np.uint8, channels)
+    order, conversion = spec
+    arr, _ = raw_pixels(msg, "color")
     if conversion is not None:
         arr = cv2.cvtColor(arr, conversion)
     return arr, order
@@ -180,8 +168,7 @@ def depth_from_image(msg: Any) -> NDArray[np.float32]:
     spec = _DEPTH_ENCODINGS.get(str(msg.encoding))
     if spec is None:
         raise ValidationError("depth.encoding", repr(msg.encoding), ", ".join(_DEPTH_ENCODINGS))
-    dtype, unit = spec
-    return depth_to_metres(_pixels(msg, dtype, 1), unit)
+    return depth_to_metres(raw_pixels(msg, "depth")[0], spec)
 
 
 def intrinsics_from_camera_info(msg: Any, *, width: int, height: int) -> Intrinsics:
