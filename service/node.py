@@ -30,7 +30,7 @@ from service.messages import detections_to_json, error_to_json
 from service.pipeline import Pipeline, Prepared
 from service.sinks import Sink
 from service.stats import ServiceStats
-from service.wire import WireError, WireLimits, decode_frame, peek_header
+from service.wire import WireError, WireLimits, decode_message
 
 __all__ = ["DetectionService", "Sink"]
 
@@ -225,12 +225,12 @@ class DetectionService:
                     self._cond.notify_all()
 
     def _decode(self, payload: bytes, source: str) -> tuple[Frame, str]:
-        frame = decode_frame(payload, source=source, limits=self.limits)
+        frame, header = decode_message(payload, source=source, limits=self.limits)
         if source in self.settings.radial_sources:  # time-of-flight: radial distance -> z
             f = frame
             frame = Frame(f.color, to_z_depth(f.depth, f.intrinsics, DepthModel.RADIAL), f.intrinsics,
                           f.channel_order, f.timestamp_ns, f.sequence, f.source, f.pose)
-        frame_id = peek_header(payload, limits=self.limits).get("frame_id")
+        frame_id = header.get("frame_id")
         return frame, frame_id if isinstance(frame_id, str) else ""
 
     def _run(self, payload: bytes, source: str) -> tuple[Frame, Detections]:

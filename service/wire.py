@@ -28,7 +28,7 @@ from segmentation.frame import ChannelOrder, Frame, Intrinsics, depth_to_metres
 from service.imageheaders import jpeg_size, png_info
 
 __all__ = ["COLOR_ENCODINGS", "DEPTH_ENCODINGS", "MAGIC", "SUPPORTED_VERSIONS", "VERSION", "WireError",
-           "WireLimits", "decode_frame", "encode_frame", "peek_header"]
+           "WireLimits", "decode_frame", "decode_message", "encode_frame", "peek_header"]
 
 MAGIC = b"RGBD"
 VERSION = 1
@@ -312,16 +312,23 @@ def decode_frame(payload: Payload, *, source: str, limits: WireLimits | None = N
     never allocates more than the checked, declared sizes.  Raw color from an immutable
     ``bytes`` payload is used in place (read-only), otherwise copied.
     """
+    return decode_message(payload, source=source, limits=limits)[0]
+
+
+def decode_message(payload: Payload, *, source: str,
+                   limits: WireLimits | None = None) -> tuple[Frame, dict[str, Any]]:
+    """:func:`decode_frame`, and the parsed header too (``frame_id`` and other extras)."""
     lim = limits or WireLimits()
     view = _bytes_view(payload)
     header, offset = _read_header(view, lim)
     sequence = _int(header, "sequence", "sequence", minimum=0)
     try:
-        return _decode_body(view, header, offset, source=source, sequence=sequence, limits=lim,
-                            copy=not isinstance(payload, bytes))
+        frame = _decode_body(view, header, offset, source=source, sequence=sequence, limits=lim,
+                             copy=not isinstance(payload, bytes))
     except WireError as err:
         err.sequence = sequence
         raise
+    return frame, header
 
 
 def _decode_body(view: memoryview, header: dict[str, Any], offset: int, *, source: str,
