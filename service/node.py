@@ -9,6 +9,7 @@ workers at once, so each source's frames stay in order and its tracker sees them
 
 from __future__ import annotations
 
+import json
 import logging
 import threading
 import time
@@ -161,15 +162,13 @@ class DetectionService:
         query.reply(query.key_expr, _json(self.status()))
 
     def _on_objects(self, query: zenoh.Query) -> None:
-        from service.messages import detections_to_json as to_json
-
         key = str(query.key_expr)
         with self._cond:
             last = dict(self._last)
         for source, det in last.items():
             k = f"{self.prefix}/{source}/objects"
             if zenoh.KeyExpr(k).intersects(zenoh.KeyExpr(key)):
-                query.reply(k, to_json(det, received_ns=0, published_ns=time.time_ns()))
+                query.reply(k, detections_to_json(det, received_ns=0, published_ns=time.time_ns()))
 
     # ---------------------------------------------------------------- status
     def status(self) -> dict[str, Any]:
@@ -322,6 +321,4 @@ def _kind(err: Exception) -> str:
 
 
 def _json(data: dict[str, Any]) -> bytes:
-    import json
-
     return json.dumps(data, default=str, allow_nan=False).encode()
