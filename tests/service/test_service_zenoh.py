@@ -215,3 +215,20 @@ def test_replay_watch_and_status_commands(served: Served) -> None:
                         capture_output=True, text=True, timeout=60)
     assert st.returncode == 0, st.stderr
     assert served.instance in st.stdout and "synthetic" in st.stdout
+
+
+def test_objects_queryable_returns_the_latest_detections(served: Served) -> None:
+    got = Collector()
+    sub = served.session.declare_subscriber(f"{served.prefix}/objcam/detections", got)
+    try:
+        publish_frame(served.session, _frame(12, "objcam", 5), prefix=served.prefix)
+        (_, published), = got.wait(1)
+    finally:
+        sub.undeclare()  # type: ignore[no-untyped-call]
+    replies = list(served.session.get(f"{served.prefix}/objcam/objects", timeout=10))
+    oks = [r.ok for r in replies if r.ok is not None]
+    assert len(oks) == 1 and str(oks[0].key_expr) == f"{served.prefix}/objcam/objects"
+    det, _ = detections_from_json(oks[0].payload.to_bytes())
+    sent, _ = detections_from_json(published)
+    assert det.sequence == 5 and len(det) == len(sent)
+    np.testing.assert_allclose(det.distances, sent.distances)
