@@ -216,7 +216,7 @@ class Ros2Bridge:
         outputs = list(self._outputs)
 
         def check(_: zenoh.MatchingStatus | None = None) -> None:
-            if all(o.publisher.matching_status for o in outputs):
+            if all(_has_subscriber(o.publisher) for o in outputs):
                 matched.set()
 
         listeners = [o.publisher.declare_matching_listener(check) for o in outputs]
@@ -348,3 +348,10 @@ class Ros2Bridge:
                 return
             self._warned.add(key)
         log.warning("%s", message)
+
+
+def _has_subscriber(publisher: zenoh.Publisher) -> bool:
+    """Whether ``publisher`` has a matching subscriber.  ``matching_status`` is a
+    MatchingStatus object at run time (always truthy), though the stub says bool."""
+    status: Any = publisher.matching_status
+    return bool(getattr(status, "matching", status))

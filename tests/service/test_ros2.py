@@ -121,7 +121,8 @@ class Camera:
 
             li = pub.declare_matching_listener(on_status)
             try:
-                assert pub.matching_status or ev.wait(WAIT_S)
+                status: Any = pub.matching_status  # a MatchingStatus object (truthy), not a bool
+                assert status.matching or ev.wait(WAIT_S)
             finally:
                 li.undeclare()  # type: ignore[no-untyped-call]  # zenoh's stub is untyped
 
