@@ -92,10 +92,13 @@ def _grid_points(depth: NDArray[np.float32], intr: Intrinsics, step: int,
                           z[vs, us])
 
 
-def _fit_lsq(points: NDArray[np.float64]) -> tuple[NDArray[np.float64], float]:
-    centre = points.mean(axis=0)
-    _, _, vt = np.linalg.svd(points - centre, full_matrices=False)
-    n = vt[2]
+def _fit_lsq(points: NDArray[np.float64], keep: NDArray[np.bool_]) -> tuple[NDArray[np.float64], float]:
+    """Least-squares plane of ``points[keep]``: the scatter matrix's least eigenvector."""
+    sel = points.compress(keep, axis=0)
+    centre = sel.mean(axis=0)
+    scatter = sel.T @ sel - len(sel) * np.outer(centre, centre)
+    _, vecs = np.linalg.eigh(scatter)
+    n = vecs[:, 0]
     d = -float(n @ centre)
     if d < 0:
         n, d = -n, -d
@@ -127,7 +130,7 @@ def find_plane(
         inl = _score(pts, tol, n0, prior.offset)
         frac = float(inl.mean())
         if frac >= max(s.min_inlier_fraction, s.reuse_fraction * prior.inlier_fraction):
-            n, d = _fit_lsq(pts[inl])
+            n, d = _fit_lsq(pts, inl)
             frac = float(_score(pts, tol, n, d).mean())
             return Plane((float(n[0]), float(n[1]), float(n[2])), d, frac, reused=True)
     return _ransac(pts, tol, s, min_count=s.min_inlier_fraction * m)
@@ -165,7 +168,7 @@ def _ransac(pts: NDArray[np.float64], tol: NDArray[np.float32], s: PlaneSettings
         inl = _score(pts, tol, n, d)
         if inl.sum() < 3:
             return None
-        n, d = _fit_lsq(pts[inl])
+        n, d = _fit_lsq(pts, inl)
     inl = _score(pts, tol, n, d)
     if inl.sum() < min_count:
         return None
@@ -195,7 +198,7 @@ def find_backdrop(
         return None
     along = np.cross(ns, n)
     along /= max(float(np.linalg.norm(along)), _DEGENERATE)
-    proj = pts[_score(pts, tol, n, plane.offset)] @ along
+    proj = pts.compress(_score(pts, tol, n, plane.offset), axis=0) @ along
     lo, hi = np.percentile(proj, [_EXTENT_PERCENTILE, 100 - _EXTENT_PERCENTILE])
     return plane if float(hi - lo) >= min_extent_m else None
 

@@ -201,20 +201,27 @@ def _creases(z: NDArray[np.float32], valid: NDArray[np.bool_], s: RgbdSettings) 
     return np.asarray(valid & (den >= k[0] * k[1] // 2) & (zz - mean > thr))
 
 
-def _color_outliers(lab: NDArray[np.uint8], support: NDArray[np.bool_], candidates: NDArray[np.bool_],
+def _color_outliers(bgr: NDArray[np.uint8], support: NDArray[np.bool_], candidates: NDArray[np.bool_],
                     s: RgbdSettings) -> NDArray[np.bool_]:
-    """Candidate pixels whose Lab color is far (robustly) from the support surface's color."""
-    if support.sum() < 50 or not candidates.any():
+    """Candidate pixels whose Lab color is far (robustly) from the support surface's color.
+
+    Only the sampled support pixels and the candidates are converted to Lab.
+    """
+    flat_support = np.flatnonzero(support)
+    if len(flat_support) < 50 or not candidates.any():
         return np.zeros(candidates.shape, bool)
-    step = max(1, int(np.count_nonzero(support)) // _COLOR_SAMPLES)
-    sample = lab[support][::step].astype(np.float32)
+    flat_cand = np.flatnonzero(candidates)
+    step = max(1, len(flat_support) // _COLOR_SAMPLES)
+    picked = np.concatenate([flat_support[::step], flat_cand])
+    pixels = bgr.reshape(-1, 1, 3)[picked]
+    lab = np.asarray(cv2.cvtColor(pixels, cv2.COLOR_BGR2Lab), np.uint8).reshape(-1, 3).astype(np.float32)
+    n_sample = len(picked) - len(flat_cand)
+    sample, cand = lab[:n_sample], lab[n_sample:]
     med = np.median(sample, axis=0)
     mad = np.median(np.abs(sample - med), axis=0) * np.float32(_MAD_TO_SIGMA) + np.float32(_COLOR_FLOOR)
-    ys, xs = np.nonzero(candidates)
-    dist = (np.abs(lab[ys, xs].astype(np.float32) - med) / mad).max(axis=1)
+    dist = (np.abs(cand - med) / mad).max(axis=1)
     out = np.zeros(candidates.shape, bool)
-    far = dist > s.color_distance
-    out[ys[far], xs[far]] = True
+    out.reshape(-1)[flat_cand[dist > s.color_distance]] = True
     return out
 
 
@@ -236,7 +243,7 @@ def _markers_from_foreground(
     dist = np.asarray(cv2.distanceTransform(fg, cv2.DIST_L2, 5), np.float32)
     window = np.ones((s.core_window_px, s.core_window_px), np.uint8)
     local = np.asarray(cv2.dilate(dist, window), np.float32)
-    core = (dist >= np.float32(s.core_fraction) * local) & (dist >= 1.0) & ~small[comp]
+    core = (dist >= np.float32(s.core_fraction) * local) & (dist >= 1.0) & ~np.take(small, comp)
     k, markers = cv2.connectedComponents(core.astype(np.uint8), connectivity=8)
     if k <= 1:
         return np.zeros(fg.shape, np.int32), 0
@@ -300,14 +307,14 @@ def _label_lut(n: int, keep: NDArray[np.bool_]) -> NDArray[np.int32]:
     return lut
 
 
-def _color_markers(lab: NDArray[np.uint8], support: NDArray[np.bool_], holes: NDArray[np.bool_],
+def _color_markers(bgr: NDArray[np.uint8], support: NDArray[np.bool_], holes: NDArray[np.bool_],
                    fg: NDArray[np.uint8], s: RgbdSettings, min_area: int,
                    ) -> tuple[NDArray[np.int32], int, NDArray[np.bool_]]:
     """Markers where depth is missing and the color is not the support's (black, shiny objects)."""
     # specks and 1-px bands of missing depth cannot seed an object (the opening below would
     # erase them) and lie inside the watershed's band anyway: skip their color test
     blobs = cv2.morphologyEx(holes.view(np.uint8), cv2.MORPH_OPEN, _K3) > 0
-    cue = _color_outliers(lab, support, blobs, s)
+    cue = _color_outliers(bgr, support, blobs, s)
     if not cue.any():
         return np.zeros(cue.shape, np.int32), 0, cue
     cue_u8 = cv2.morphologyEx(cue.astype(np.uint8), cv2.MORPH_OPEN, _K3)
@@ -328,7 +335,7 @@ def _color_markers(lab: NDArray[np.uint8], support: NDArray[np.bool_], holes: ND
         ring = (cv2.dilate(blob, _K3, iterations=_RING) > 0) & (blob == 0) & ~cue[y0:y1, x0:x1]
         if ring.sum() == 0 or on_support[y0:y1, x0:x1][ring].mean() < s.cue_ring_support:
             big[i] = False
-    return _label_lut(nc, big)[cmarks], int(big.sum()), cue
+    return np.take(_label_lut(nc, big), cmarks), int(big.sum()), cue
 
 
 def segment_rgbd(frame: Frame, *, settings: RgbdSettings | None = None,
@@ -380,9 +387,7 @@ def segment_rgbd(frame: Frame, *, settings: RgbdSettings | None = None,
     markers, k = _markers_from_foreground(np.where(creases, np.uint8(0), fg).astype(np.uint8), s, min_area)
     small_bgr = bgr if s.depth_step == 1 else np.asarray(
         cv2.resize(bgr, (w, h), interpolation=cv2.INTER_AREA), np.uint8)
-    holes = ~valid
-    lab = np.asarray(cv2.cvtColor(small_bgr, cv2.COLOR_BGR2Lab), np.uint8)
-    cmarks, kc, cue = _color_markers(lab, support, holes, fg, s, min_area)
+    cmarks, kc, cue = _color_markers(np.ascontiguousarray(small_bgr), support, ~valid, fg, s, min_area)
     if kc:
         markers = np.where(cmarks > 0, cmarks + k, markers)
         k += kc
@@ -399,9 +404,11 @@ def segment_rgbd(frame: Frame, *, settings: RgbdSettings | None = None,
         seeds = np.asarray(cv2.resize(seeds, (bgr.shape[1], bgr.shape[0]),
                                       interpolation=cv2.INTER_NEAREST), np.int32)
     ws = np.asarray(cv2.watershed(bgr, seeds), np.int32)
-    labels = np.where(ws > 1, ws - 1, 0).astype(np.int32)
-    keep_lut = _supported(labels, k, height, s)
-    labels = keep_lut[labels]
+    # watershed labels: -1 boundary, 1 sure background, m + 1 for marker m; one lookup maps
+    # them to the kept regions 1..n (index -1 reads the table's last entry, a 0)
+    ws_lut = np.zeros(k + 3, np.int32)
+    ws_lut[2:k + 2] = _supported(ws, k, height, s)[1:]
+    labels = np.take(ws_lut, ws)
     if labels.shape != frame.shape:
         labels = np.asarray(cv2.resize(labels, (frame.shape[1], frame.shape[0]),
                                        interpolation=cv2.INTER_NEAREST), np.int32)
@@ -415,20 +422,20 @@ def segment_rgbd(frame: Frame, *, settings: RgbdSettings | None = None,
     return RgbdResult(regions if bool(keep.all()) else regions.select(keep), plane)
 
 
-def _supported(labels: NDArray[np.int32], k: int, height: NDArray[np.float32] | None,
+def _supported(ws: NDArray[np.int32], k: int, height: NDArray[np.float32] | None,
                s: RgbdSettings) -> NDArray[np.int32]:
-    """Relabel LUT keeping regions that stand on the support plane (all of them without a plane)."""
+    """Relabel LUT (over markers 0..k) keeping regions that stand on the support plane (all of
+    them without a plane); ``ws`` is the watershed's output (marker m is m + 1)."""
     if height is None:
         return np.arange(k + 1, dtype=np.int32)
-    lab_small = labels[:: s.depth_step, :: s.depth_step][: height.shape[0], : height.shape[1]]
-    hh = height[: lab_small.shape[0], : lab_small.shape[1]]
+    ws_small = ws[:: s.depth_step, :: s.depth_step][: height.shape[0], : height.shape[1]]
+    hh = height[: ws_small.shape[0], : ws_small.shape[1]]
     with np.errstate(invalid="ignore"):
-        measured = np.isfinite(hh) & (lab_small > 0)
+        measured = np.isfinite(hh) & (ws_small > 1)
         low = measured & (hh < s.max_base_height_m)
         high = measured & (hh > s.min_height_m)
-    n_meas = np.bincount(lab_small[measured], minlength=k + 1)
-    n_low = np.bincount(lab_small[low], minlength=k + 1)
-    n_high = np.bincount(lab_small[high], minlength=k + 1)
+    n_meas, n_low, n_high = (np.bincount(ws_small[m] - 1, minlength=k + 1)
+                             for m in (measured, low, high))
     keep = (n_meas == 0) | ((n_low >= np.maximum(1, s.base_fraction * n_meas))
                             & (n_high >= s.above_fraction * n_meas))
     keep[0] = False
