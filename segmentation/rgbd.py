@@ -243,7 +243,8 @@ def _markers_from_foreground(
     dist = np.asarray(cv2.distanceTransform(fg, cv2.DIST_L2, 5), np.float32)
     window = np.ones((s.core_window_px, s.core_window_px), np.uint8)
     local = np.asarray(cv2.dilate(dist, window), np.float32)
-    core = (dist >= np.float32(s.core_fraction) * local) & (dist >= 1.0) & ~np.take(small, comp)
+    in_small = np.take(small, np.asarray(comp, np.int32))
+    core = (dist >= np.float32(s.core_fraction) * local) & (dist >= 1.0) & ~in_small
     k, markers = cv2.connectedComponents(core.astype(np.uint8), connectivity=8)
     if k <= 1:
         return np.zeros(fg.shape, np.int32), 0
@@ -335,7 +336,7 @@ def _color_markers(bgr: NDArray[np.uint8], support: NDArray[np.bool_], holes: ND
         ring = (cv2.dilate(blob, _K3, iterations=_RING) > 0) & (blob == 0) & ~cue[y0:y1, x0:x1]
         if ring.sum() == 0 or on_support[y0:y1, x0:x1][ring].mean() < s.cue_ring_support:
             big[i] = False
-    return np.take(_label_lut(nc, big), cmarks), int(big.sum()), cue
+    return np.take(_label_lut(nc, big), np.asarray(cmarks, np.int32)), int(big.sum()), cue
 
 
 def segment_rgbd(frame: Frame, *, settings: RgbdSettings | None = None,
