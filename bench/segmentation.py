@@ -101,7 +101,7 @@ def time_size(w: int, h: int, scenes: int, repeat: int) -> str:
     loop_ms = (time.perf_counter() - t) * 1000.0
     if not np.allclose(np.asarray(ref), measure(f0, r0).distance_m, equal_nan=True, rtol=1e-6):
         raise SystemExit("measure() disagrees with the per-pixel reference")
-    m0 = best_ms(functools.partial(measure, f0, r0), repeat)
+    m0 = best_ms(functools.partial(measure, f0, r0), max(repeat, 20))  # short: noise-prone
     s, r, m = statistics.median(seed_ms), statistics.median(rgbd_ms), statistics.median(meas_ms)
     return (f"{w}x{h:<6} {s:8.2f} {r:8.2f} {r / s:9.2f}x {statistics.median(video_ms):13.2f} "
             f"{m:10.3f} {loop_ms:9.1f} {loop_ms / m0:11.0f}x {statistics.median(counts):7.1f}")

@@ -119,13 +119,30 @@ class Regions:
 
     @classmethod
     def from_labels(cls, labels: NDArray[np.integer[Any]], *, valid: NDArray[np.bool_] | None,
-                    margin: int, preset: str) -> Regions:
-        """Build from a label image whose labels are 1..n (0 background), computing the columns."""
+                    margin: int, preset: str, window: tuple[int, int, int, int] | None = None,
+                    ) -> Regions:
+        """Build from a label image whose labels are 1..n (0 background), computing the columns.
+
+        ``window`` (x, y, w, h), when given, promises that every label lies inside it, so only
+        the window is searched for the boxes.
+        """
         lab = np.ascontiguousarray(labels, dtype=np.int32)
-        n = int(lab.max(initial=0))
+        if window is not None:
+            wx, wy, ww, wh = window
+            if not (min(wx, wy, ww, wh) >= 0
+                    and wx + ww <= lab.shape[1] and wy + wh <= lab.shape[0]):
+                raise ValidationError("window", window, f"(x, y, w, h) inside the {lab.shape[1]}x"
+                                      f"{lab.shape[0]} label image")
+        else:
+            wx, wy, wh, ww = 0, 0, lab.shape[0], lab.shape[1]
+        inner = lab[wy:wy + wh, wx:wx + ww]
+        n = int(inner.max(initial=0))
         if n == 0:
             return cls.empty(lab.shape, preset)
-        boxes = _label_boxes(lab, n)
+        boxes = _label_boxes(inner, n)
+        boxes[:, 0] += np.int32(wx)
+        boxes[:, 1] += np.int32(wy)
+        boxes[boxes[:, 2] == 0, :2] = 0  # absent labels stay all zeros
         areas = np.zeros(n, np.int64)
         vcount = np.zeros(n, np.int64)
         ok = None if valid is None else np.asarray(valid, bool).view(np.uint8)

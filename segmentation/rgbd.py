@@ -22,6 +22,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from segmentation.colorcues import color_markers, label_lut
 from segmentation.errors import ValidationError
 from segmentation.frame import Frame, Intrinsics
 from segmentation.plane import (
@@ -40,10 +41,7 @@ __all__ = ["RgbdResult", "RgbdSettings", "segment_rgbd"]
 _K3 = np.ones((3, 3), np.uint8)
 _K5 = np.ones((5, 5), np.uint8)
 _BRIDGE = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5))  # hole gaps bridged inside objects
-_COLOR_SAMPLES = 2000  # support pixels sampled for its color model
-_MAD_TO_SIGMA = 1.4826  # median absolute deviation to standard deviation (normal data)
-_RING = 4  # pixels of the ring examined around a color-cue blob
-_COLOR_FLOOR = 2.0  # Lab units added to the spread so a flat-colored table is not oversensitive
+_WINDOW_RING_PX = 2  # sure background kept around the watershed's window (its outer ring is lost)
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -201,30 +199,6 @@ def _creases(z: NDArray[np.float32], valid: NDArray[np.bool_], s: RgbdSettings) 
     return np.asarray(valid & (den >= k[0] * k[1] // 2) & (zz - mean > thr))
 
 
-def _color_outliers(bgr: NDArray[np.uint8], support: NDArray[np.bool_], candidates: NDArray[np.bool_],
-                    s: RgbdSettings) -> NDArray[np.bool_]:
-    """Candidate pixels whose Lab color is far (robustly) from the support surface's color.
-
-    Only the sampled support pixels and the candidates are converted to Lab.
-    """
-    flat_support = np.flatnonzero(support)
-    if len(flat_support) < 50 or not candidates.any():
-        return np.zeros(candidates.shape, bool)
-    flat_cand = np.flatnonzero(candidates)
-    step = max(1, len(flat_support) // _COLOR_SAMPLES)
-    picked = np.concatenate([flat_support[::step], flat_cand])
-    pixels = bgr.reshape(-1, 1, 3)[picked]
-    lab = np.asarray(cv2.cvtColor(pixels, cv2.COLOR_BGR2Lab), np.uint8).reshape(-1, 3).astype(np.float32)
-    n_sample = len(picked) - len(flat_cand)
-    sample, cand = lab[:n_sample], lab[n_sample:]
-    med = np.median(sample, axis=0)
-    mad = np.median(np.abs(sample - med), axis=0) * np.float32(_MAD_TO_SIGMA) + np.float32(_COLOR_FLOOR)
-    dist = (np.abs(cand - med) / mad).max(axis=1)
-    out = np.zeros(candidates.shape, bool)
-    out.reshape(-1)[flat_cand[dist > s.color_distance]] = True
-    return out
-
-
 def _markers_from_foreground(
     fg: NDArray[np.uint8], s: RgbdSettings, min_area: int
 ) -> tuple[NDArray[np.int32], int]:
@@ -302,43 +276,6 @@ def _up(mask: NDArray[np.uint8], shape: tuple[int, int]) -> NDArray[np.uint8]:
     return np.asarray(cv2.resize(mask, (shape[1], shape[0]), interpolation=cv2.INTER_NEAREST))
 
 
-def _label_lut(n: int, keep: NDArray[np.bool_]) -> NDArray[np.int32]:
-    lut = np.zeros(n, np.int32)
-    lut[keep] = np.arange(1, int(keep.sum()) + 1, dtype=np.int32)
-    return lut
-
-
-def _color_markers(bgr: NDArray[np.uint8], support: NDArray[np.bool_], holes: NDArray[np.bool_],
-                   fg: NDArray[np.uint8], s: RgbdSettings, min_area: int,
-                   ) -> tuple[NDArray[np.int32], int, NDArray[np.bool_]]:
-    """Markers where depth is missing and the color is not the support's (black, shiny objects)."""
-    # specks and 1-px bands of missing depth cannot seed an object (the opening below would
-    # erase them) and lie inside the watershed's band anyway: skip their color test
-    blobs = cv2.morphologyEx(holes.view(np.uint8), cv2.MORPH_OPEN, _K3) > 0
-    cue = _color_outliers(bgr, support, blobs, s)
-    if not cue.any():
-        return np.zeros(cue.shape, np.int32), 0, cue
-    cue_u8 = cv2.morphologyEx(cue.astype(np.uint8), cv2.MORPH_OPEN, _K3)
-    cue_u8[cv2.dilate(fg, _K3, iterations=2) > 0] = 0  # beside depth foreground: not a new object
-    nc, cmarks, stats, _ = cv2.connectedComponentsWithStats(cv2.erode(cue_u8, _K3), connectivity=8)
-    big = stats[:, cv2.CC_STAT_AREA] >= max(1, min_area // 2)
-    big[0] = False
-    on_support = support | (fg > 0)
-    h, w = cue.shape
-    for i in np.flatnonzero(big):  # one pass per candidate blob, not per pixel
-        x, y, bw, bh = (int(v) for v in stats[i, :4])
-        if x == 0 or y == 0 or x + bw == w or y + bh == h:
-            big[i] = False  # at the border: most likely the world beyond the sensor's range
-            continue
-        x0, y0 = max(x - _RING, 0), max(y - _RING, 0)
-        x1, y1 = min(x + bw + _RING, w), min(y + bh + _RING, h)
-        blob = (cmarks[y0:y1, x0:x1] == i).astype(np.uint8)
-        ring = (cv2.dilate(blob, _K3, iterations=_RING) > 0) & (blob == 0) & ~cue[y0:y1, x0:x1]
-        if ring.sum() == 0 or on_support[y0:y1, x0:x1][ring].mean() < s.cue_ring_support:
-            big[i] = False
-    return np.take(_label_lut(nc, big), np.asarray(cmarks, np.int32)), int(big.sum()), cue
-
-
 def segment_rgbd(frame: Frame, *, settings: RgbdSettings | None = None,
                  prior: Plane | None = None) -> RgbdResult:
     """Segment ``frame`` with the ``rgbd`` preset; ``prior`` is the previous frame's plane.
@@ -386,9 +323,9 @@ def segment_rgbd(frame: Frame, *, settings: RgbdSettings | None = None,
     fg = np.asarray(cv2.morphologyEx((body | enclosed).astype(np.uint8), cv2.MORPH_OPEN, _K3), np.uint8)
     creases = _creases(z, valid, s)
     markers, k = _markers_from_foreground(np.where(creases, np.uint8(0), fg).astype(np.uint8), s, min_area)
-    small_bgr = bgr if s.depth_step == 1 else np.asarray(
-        cv2.resize(bgr, (w, h), interpolation=cv2.INTER_AREA), np.uint8)
-    cmarks, kc, cue = _color_markers(np.ascontiguousarray(small_bgr), support, ~valid, fg, s, min_area)
+    cmarks, kc, cue = color_markers(bgr, s.depth_step, support, ~valid, fg, min_area=min_area,
+                                    color_distance=s.color_distance,
+                                    ring_support=s.cue_ring_support)
     if kc:
         markers = np.where(cmarks > 0, cmarks + k, markers)
         k += kc
@@ -401,26 +338,52 @@ def segment_rgbd(frame: Frame, *, settings: RgbdSettings | None = None,
     wide = cv2.dilate(near_fg.astype(np.uint8), _K3, iterations=s.cue_band_px) > 0
     sure_bg = ~(near_fg | (cue & wide))
     seeds = np.where(markers > 0, markers + 1, sure_bg.astype(np.int32)).astype(np.int32)
-    if seeds.shape != bgr.shape[:2]:
-        seeds = np.asarray(cv2.resize(seeds, (bgr.shape[1], bgr.shape[0]),
-                                      interpolation=cv2.INTER_NEAREST), np.int32)
-    ws = np.asarray(cv2.watershed(bgr, seeds), np.int32)
+    (ys, xs), (wys, wxs) = _watershed_window(seeds, s.depth_step, bgr.shape[:2])
+    win = seeds[ys, xs]
+    if s.depth_step > 1:  # each depth-analysis pixel seeds its step x step block
+        win = np.asarray(cv2.resize(win, (win.shape[1] * s.depth_step, win.shape[0] * s.depth_step),
+                                    interpolation=cv2.INTER_NEAREST), np.int32)
+    win = np.ascontiguousarray(win[: wys.stop - wys.start, : wxs.stop - wxs.start])
+    ws = np.asarray(cv2.watershed(np.ascontiguousarray(bgr[wys, wxs]), win), np.int32)
     # watershed labels: -1 boundary, 1 sure background, m + 1 for marker m; one lookup maps
     # them to the kept regions 1..n (index -1 reads the table's last entry, a 0)
     ws_lut = np.zeros(k + 3, np.int32)
-    ws_lut[2:k + 2] = _supported(ws, k, height, s)[1:]
-    labels = np.take(ws_lut, ws)
+    ws_lut[2:k + 2] = _supported(ws, k, None if height is None else height[ys, xs], s)[1:]
+    labels = np.zeros((bgr.shape[0], bgr.shape[1]), np.int32)
+    labels[wys, wxs] = np.take(ws_lut, ws)
+    window: tuple[int, int, int, int] | None = (
+        wxs.start, wys.start, wxs.stop - wxs.start, wys.stop - wys.start)
     if labels.shape != frame.shape:
+        window = None
         labels = np.asarray(cv2.resize(labels, (frame.shape[1], frame.shape[0]),
                                        interpolation=cv2.INTER_NEAREST), np.int32)
     full_h, full_w = frame.shape
-    regions = Regions.from_labels(labels, valid=frame.valid_depth(),
+    regions = Regions.from_labels(labels, valid=frame.valid_depth(), window=window,
                                   margin=round(s.margin_fraction * full_w), preset="rgbd")
     total = float(full_h * full_w)
     keep = ((regions.areas >= s.min_area_fraction * total)
             & (regions.areas <= s.max_area_fraction * total)
             & (regions.valid_depth >= s.min_valid_fraction))
     return RgbdResult(regions if bool(keep.all()) else regions.select(keep), plane)
+
+
+def _watershed_window(seeds: NDArray[np.int32], step: int, shape: tuple[int, int],
+                      ) -> tuple[tuple[slice, slice], tuple[slice, slice]]:
+    """The window of the watershed: every marker and undecided pixel, ringed by sure background.
+
+    Outside it all is sure background, which the watershed would leave as it is; skipping it
+    makes the cost follow the objects, not the frame.  The ring is at least ``_WINDOW_RING_PX``
+    wide at working resolution, because ``cv2.watershed`` marks its image's outer ring as
+    boundary.  Returns (rows, cols) at depth-analysis and at working resolution.
+    """
+    h, w = seeds.shape
+    x, y, bw, bh = cv2.boundingRect((seeds != 1).astype(np.uint8))
+    ring = -(-_WINDOW_RING_PX // step)
+    y0, y1 = max(y - ring, 0), min(y + bh + ring, h)
+    x0, x1 = max(x - ring, 0), min(x + bw + ring, w)
+    small = (slice(y0, y1), slice(x0, x1))
+    work = (slice(y0 * step, min(y1 * step, shape[0])), slice(x0 * step, min(x1 * step, shape[1])))
+    return small, work
 
 
 def _supported(ws: NDArray[np.int32], k: int, height: NDArray[np.float32] | None,
@@ -440,4 +403,4 @@ def _supported(ws: NDArray[np.int32], k: int, height: NDArray[np.float32] | None
     keep = (n_meas == 0) | ((n_low >= np.maximum(1, s.base_fraction * n_meas))
                             & (n_high >= s.above_fraction * n_meas))
     keep[0] = False
-    return _label_lut(k + 1, keep)
+    return label_lut(k + 1, keep)

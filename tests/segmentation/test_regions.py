@@ -41,6 +41,21 @@ def test_from_labels_columns() -> None:
         r.select(np.array([True]))
 
 
+def test_from_labels_window_gives_the_same_columns() -> None:
+    rng = np.random.default_rng(3)
+    lab = np.zeros((60, 80), np.int32)
+    lab[10:20, 30:45] = 1
+    lab[25:50, 20:28] = 3  # label 2 absent: its box stays zeros
+    valid = rng.random(lab.shape) > 0.2
+    full = Regions.from_labels(lab, valid=valid, margin=2, preset="t")
+    win = Regions.from_labels(lab, valid=valid, margin=2, preset="t", window=(18, 8, 30, 44))
+    assert win.boxes.tolist() == full.boxes.tolist() == [[30, 10, 15, 10], [0, 0, 0, 0], [20, 25, 8, 25]]
+    for name in ("squares", "areas", "valid_depth"):
+        np.testing.assert_array_equal(getattr(win, name), getattr(full, name))
+    with pytest.raises(ValidationError, match=r"window.*inside the 80x60 label image"):
+        Regions.from_labels(lab, valid=None, margin=0, preset="t", window=(70, 0, 20, 10))
+
+
 def test_regions_validation_and_read_only() -> None:
     r = Regions.empty((4, 4))
     assert len(r) == 0

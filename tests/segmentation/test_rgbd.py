@@ -10,8 +10,9 @@ from segmentation.errors import ValidationError
 from segmentation.frame import Frame, Intrinsics
 from segmentation.measure import measure
 from segmentation.plane import PlaneSettings
-from segmentation.rgbd import RgbdSettings, segment_rgbd
+from segmentation.rgbd import RgbdSettings, _watershed_window, segment_rgbd
 from segmentation.segment import Segmenter, SegmentSettings, segment
+from segmentation.synthetic import SceneConfig, generate_scene
 from tests.conftest import box_iou
 from tests.segmentation.desk_labels import DESK_OBJECTS
 
@@ -148,3 +149,25 @@ def test_settings_validation() -> None:
         SegmentSettings(preset="fancy")  # type: ignore[arg-type]
     with pytest.raises(ValidationError, match="preset: got 'fancy'"):
         segment(_table_scene(), preset="fancy")
+
+
+@pytest.mark.parametrize("step", [1, 2])
+def test_watershed_window_gives_the_whole_frame_result(step: int) -> None:
+    """The watershed run on the window only labels every pixel as the whole-frame run does."""
+    frame = generate_scene(SceneConfig(width=320, height=240, n_objects=(3, 3)), seed=5)[0]
+    bgr = np.ascontiguousarray(frame.bgr())
+    h, w = 240 // step, 320 // step
+    seeds = np.ones((h, w), np.int32)
+    seeds[60 // step:90 // step, 150 // step:200 // step] = 0  # undecided band ...
+    seeds[70 // step:80 // step, 160 // step:175 // step] = 2  # ... around two markers
+    seeds[70 // step:80 // step, 180 // step:190 // step] = 3
+    up = np.asarray(cv2.resize(seeds, (320, 240), interpolation=cv2.INTER_NEAREST), np.int32)
+    whole = cv2.watershed(bgr, up.copy())
+    (ys, xs), (wys, wxs) = _watershed_window(seeds, step, (240, 320))
+    assert (ys.start, xs.start) == (60 // step - -(-2 // step), 150 // step - -(-2 // step))
+    part = cv2.watershed(np.ascontiguousarray(bgr[wys, wxs]), np.ascontiguousarray(up[wys, wxs]))
+    inside = np.zeros_like(whole)
+    inside[wys, wxs] = part
+    np.testing.assert_array_equal(np.where(inside > 1, inside, 0), np.where(whole > 1, whole, 0))
+    assert (whole[~np.isin(np.arange(240), np.arange(wys.start, wys.stop))] <= 1).all()
+
