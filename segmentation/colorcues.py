@@ -69,10 +69,12 @@ def block_colors(bgr: NDArray[np.uint8], flat: NDArray[np.intp], grid_w: int,
     h, w = bgr.shape[:2]
     ys, xs = np.divmod(flat, grid_w)
     ys, xs = ys * step, xs * step
+    pixels = bgr.reshape(-1, 3)
     total = np.zeros((len(flat), 3), np.int32)
     for dy in range(step):
+        row = np.minimum(ys + dy, h - 1) * w
         for dx in range(step):
-            total += bgr[np.minimum(ys + dy, h - 1), np.minimum(xs + dx, w - 1)]
+            total += np.take(pixels, row + np.minimum(xs + dx, w - 1), axis=0)
     n = step * step
     return ((total + n // 2) // n).astype(np.uint8).reshape(-1, 1, 3)
 
