@@ -211,6 +211,10 @@ def depth_to_metres(raw: NDArray[Any], unit: DepthUnit | str | float) -> DepthIm
             ) from err
     if arr.dtype.kind not in "uif":
         raise ValidationError("depth", describe(arr), "uint16, uint32, int or float values")
+    if arr.dtype.kind == "u":  # the sensor case: no negatives, no NaN or inf; one pass
+        out = np.multiply(arr, np.float32(scale), dtype=np.float32)
+        np.copyto(out, np.float32(np.nan), where=arr == 0)
+        return out
     out = arr.astype(np.float32) * np.float32(scale)
     out[~(out > 0)] = np.nan  # zero, negative-as-invalid and NaN are all "no reading"
     out[np.isinf(out)] = np.nan
@@ -261,9 +265,11 @@ class Frame:
             raise ValidationError(
                 "intrinsics", f"size {self.intrinsics.width}x{self.intrinsics.height}",
                 f"the image size {w}x{h}")
-        with np.errstate(invalid="ignore"):
-            bad = np.isinf(depth) | (depth < 0)
-        if bad.any():
+        # NaN-ignoring extremes: one cheap pass; the count only on the error path
+        if depth.size and (np.fmin.reduce(depth, axis=None) < 0
+                           or np.fmax.reduce(depth, axis=None) == np.inf):
+            with np.errstate(invalid="ignore"):
+                bad = np.isinf(depth) | (depth < 0)
             raise ValidationError("depth", f"{int(bad.sum())} negative or infinite values",
                                   "metres >= 0, with 0 or NaN for no reading")
         try:
