@@ -212,7 +212,7 @@ def depth_to_metres(raw: NDArray[Any], unit: DepthUnit | str | float) -> DepthIm
     if arr.dtype.kind not in "uif":
         raise ValidationError("depth", describe(arr), "uint16, uint32, int or float values")
     if arr.dtype.kind == "u":  # the sensor case: no negatives, no NaN or inf; one pass
-        out = np.multiply(arr, np.float32(scale), dtype=np.float32)
+        out: DepthImage = np.multiply(arr, np.float32(scale), dtype=np.float32)
         np.copyto(out, np.float32(np.nan), where=arr == 0)
         return out
     out = arr.astype(np.float32) * np.float32(scale)
