@@ -4,10 +4,15 @@ Starts ``rgbd-detect serve`` as a separate process on 127.0.0.1 (multicast off),
 generated 640x480 frames with 4-8 objects at a target rate from this process and measures:
 sustained throughput (frames answered per second), latency from publish to detections
 received (p50, p99), the service's RSS (start, end), the same pipeline called in-process
-without Zenoh (transport overhead = median latency / median in-process time), then
-1280x720 and 1920x1080, and 4 sources at once::
+without Zenoh, then 1280x720 and 1920x1080, and 4 sources at once::
 
     python bench/service.py [--seconds 10] [--fps 30] [--frames-rss 10000]
+
+Transport overhead = median latency over Zenoh / median time of the same pipeline called
+in-process on the same frames at the same rate ("in-proc ms").  The rate matters: a
+pipeline called back to back runs with hot caches and is faster than one woken 30 times a
+second, as a service is; that back-to-back time is printed too ("hot ms"), as is the
+pipeline time the service itself reported under load ("svc ms").
 """
 
 from __future__ import annotations
@@ -65,13 +70,16 @@ def run_load(session: object, frames: dict[str, list[Frame]], fps: float, second
     lat: list[float] = []
     lock = threading.Lock()
 
+    svc: list[float] = []
+
     def on_sample(sample: object) -> None:
+        now = time.perf_counter_ns()  # received; parsing it is the client's own cost
         det, _ = detections_from_json(sample.payload.to_bytes())  # type: ignore[attr-defined]
-        now = time.perf_counter_ns()
         with lock:
             t = sent.get((det.source, det.sequence))
             if t is not None:
                 lat.append((now - t) / 1e6)
+                svc.append(det.timings_ms.get("total", float("nan")))
 
     sub = session.declare_subscriber(f"{PREFIX}/**/detections", on_sample)  # type: ignore[attr-defined]
     n = int(seconds * fps)
@@ -93,17 +101,25 @@ def run_load(session: object, frames: dict[str, list[Frame]], fps: float, second
     answered = len(lat)
     arr = np.asarray(lat) if lat else np.asarray([np.nan])
     return {"sent": n * len(frames), "answered": answered, "fps": answered / elapsed,
-            "p50": float(np.percentile(arr, 50)), "p99": float(np.percentile(arr, 99))}
+            "p50": float(np.percentile(arr, 50)), "p99": float(np.percentile(arr, 99)),
+            "svc": float(np.nanmedian(svc)) if svc else float("nan")}
 
 
-def in_process_ms(frames: list[Frame]) -> float:
+def in_process_ms(frames: list[Frame], *, fps: float | None, n: int) -> float:
+    """Median ms of the pipeline on ``n`` frames cycled from ``frames``, called at ``fps``
+    (None: back to back), numbered like the load so the tracker sees the same sequence."""
     p = Pipeline()
     p(frames[0])
     times = []
-    for f in frames * 3:
+    t0 = time.perf_counter()
+    for k in range(n):
+        f = frames[k % len(frames)]
+        frame = Frame(f.color, f.depth, f.intrinsics, f.channel_order, k, k, f.source)
         t = time.perf_counter()
-        p(f)
+        p(frame)
         times.append((time.perf_counter() - t) * 1000)
+        if fps is not None and (delay := t0 + (k + 1) / fps - time.perf_counter()) > 0:
+            time.sleep(delay)
     return float(np.median(times))
 
 
@@ -124,14 +140,16 @@ def main() -> None:
             rss0 = rss_mb(proc.pid)
             print(f"service RSS after start: {rss0:.0f} MB")
             print(f"{'case':<26} {'sent':>6} {'answered':>8} {'frames/s':>8} {'p50 ms':>7} "
-                  f"{'p99 ms':>7} {'in-proc ms':>10} {'overhead':>8}")
+                  f"{'p99 ms':>7} {'in-proc ms':>10} {'overhead':>8} {'hot ms':>7} {'svc ms':>7}")
             for w, h in ((640, 480), (1280, 720), (1920, 1080)):
                 fr = scenes(w, h, ["cam0"])
                 r = run_load(s, fr, args.fps, args.seconds)
-                ip = in_process_ms(fr["cam0"])
+                n = int(min(args.seconds * args.fps, 240))
+                ip = in_process_ms(fr["cam0"], fps=args.fps, n=n)
+                hot = in_process_ms(fr["cam0"], fps=None, n=n)
                 print(f"{f'{w}x{h} 1 source @{args.fps:.0f}':<26} {r['sent']:>6} {r['answered']:>8} "
                       f"{r['fps']:>8.1f} {r['p50']:>7.1f} {r['p99']:>7.1f} {ip:>10.1f} "
-                      f"{r['p50'] / ip:>7.2f}x", flush=True)
+                      f"{r['p50'] / ip:>7.2f}x {hot:>7.1f} {r['svc']:>7.1f}", flush=True)
             fr = scenes(640, 480, [f"cam{i}" for i in range(4)])
             r = run_load(s, fr, args.fps / 4, args.seconds)
             print(f"{f'640x480 4 sources @{args.fps / 4:.1f}':<26} {r['sent']:>6} {r['answered']:>8} "
