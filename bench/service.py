@@ -42,6 +42,7 @@ from service.wire import encode_frame
 
 PREFIX = "bench"
 N_SCENES = 8  # distinct frames cycled through
+WARMUP_S = 1.5  # seconds of load at each new frame size before measuring (not counted)
 
 
 def rss_mb(pid: int) -> float:
@@ -143,6 +144,7 @@ def main() -> None:
                   f"{'p99 ms':>7} {'in-proc ms':>10} {'overhead':>8} {'hot ms':>7} {'svc ms':>7}")
             for w, h in ((640, 480), (1280, 720), (1920, 1080)):
                 fr = scenes(w, h, ["cam0"])
+                run_load(s, fr, args.fps, WARMUP_S)  # first frames of a size: buffers, caches
                 r = run_load(s, fr, args.fps, args.seconds)
                 n = int(min(args.seconds * args.fps, 240))
                 ip = in_process_ms(fr["cam0"], fps=args.fps, n=n)
