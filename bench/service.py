@@ -12,7 +12,8 @@ Transport overhead = median latency over Zenoh / median time of the same pipelin
 in-process on the same frames at the same rate ("in-proc ms").  The rate matters: a
 pipeline called back to back runs with hot caches and is faster than one woken 30 times a
 second, as a service is; that back-to-back time is printed too ("hot ms"), as is the
-pipeline time the service itself reported under load ("svc ms").
+pipeline time the service itself reported under load ("svc ms").  Load and in-process runs
+alternate in a few rounds per case, so a slow spell of this shared machine falls on both.
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ import subprocess
 import sys
 import threading
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -43,6 +45,7 @@ from service.wire import encode_frame
 PREFIX = "bench"
 N_SCENES = 8  # distinct frames cycled through
 WARMUP_S = 1.5  # seconds of load at each new frame size before measuring (not counted)
+ROUNDS = 4  # load and in-process runs alternate this many times per case
 
 
 def rss_mb(pid: int) -> float:
@@ -65,7 +68,30 @@ def scenes(w: int, h: int, sources: list[str]) -> dict[str, list[Frame]]:
             for s in sources}
 
 
-def run_load(session: object, frames: dict[str, list[Frame]], fps: float, seconds: float) -> dict[str, float]:
+@dataclass
+class Load:
+    """What one or more rounds of load gave: latencies and service pipeline times (ms)."""
+
+    sent: int = 0
+    elapsed_s: float = 0.0
+    latency_ms: list[float] = field(default_factory=list)
+    service_ms: list[float] = field(default_factory=list)
+
+    def add(self, other: Load) -> None:
+        self.sent += other.sent
+        self.elapsed_s += other.elapsed_s
+        self.latency_ms += other.latency_ms
+        self.service_ms += other.service_ms
+
+    def summary(self) -> dict[str, float]:
+        arr = np.asarray(self.latency_ms) if self.latency_ms else np.asarray([np.nan])
+        return {"sent": self.sent, "answered": len(self.latency_ms),
+                "fps": len(self.latency_ms) / self.elapsed_s,
+                "p50": float(np.percentile(arr, 50)), "p99": float(np.percentile(arr, 99)),
+                "svc": float(np.nanmedian(self.service_ms)) if self.service_ms else float("nan")}
+
+
+def run_load(session: object, frames: dict[str, list[Frame]], fps: float, seconds: float) -> Load:
     """Publish every source at ``fps`` for ``seconds``; latency by (source, sequence)."""
     sent: dict[tuple[str, int], int] = {}
     lat: list[float] = []
@@ -98,30 +124,41 @@ def run_load(session: object, frames: dict[str, list[Frame]], fps: float, second
             time.sleep(delay)
     time.sleep(1.0)
     sub.undeclare()
-    elapsed = time.perf_counter() - t0 - 1.0
-    answered = len(lat)
-    arr = np.asarray(lat) if lat else np.asarray([np.nan])
-    return {"sent": n * len(frames), "answered": answered, "fps": answered / elapsed,
-            "p50": float(np.percentile(arr, 50)), "p99": float(np.percentile(arr, 99)),
-            "svc": float(np.nanmedian(svc)) if svc else float("nan")}
+    return Load(n * len(frames), time.perf_counter() - t0 - 1.0, lat, svc)
 
 
-def in_process_ms(frames: list[Frame], *, fps: float | None, n: int) -> float:
-    """Median ms of the pipeline on ``n`` frames cycled from ``frames``, called at ``fps``
-    (None: back to back), numbered like the load so the tracker sees the same sequence."""
-    p = Pipeline()
-    p(frames[0])
+def in_process_ms(pipeline: Pipeline, frames: list[Frame], *, fps: float | None, k0: int,
+                  n: int) -> list[float]:
+    """Times (ms) of ``pipeline`` on frames ``k0 .. k0 + n - 1`` cycled from ``frames``, called
+    at ``fps`` (None: back to back), numbered so its tracker sees one growing sequence."""
     times = []
     t0 = time.perf_counter()
-    for k in range(n):
+    for i, k in enumerate(range(k0, k0 + n)):
         f = frames[k % len(frames)]
         frame = Frame(f.color, f.depth, f.intrinsics, f.channel_order, k, k, f.source)
         t = time.perf_counter()
-        p(frame)
+        pipeline(frame)
         times.append((time.perf_counter() - t) * 1000)
-        if fps is not None and (delay := t0 + (k + 1) / fps - time.perf_counter()) > 0:
+        if fps is not None and (delay := t0 + (i + 1) / fps - time.perf_counter()) > 0:
             time.sleep(delay)
-    return float(np.median(times))
+    return times
+
+
+def measure_case(session: object, frames: list[Frame], fps: float,
+                 seconds: float) -> tuple[dict[str, float], float, float]:
+    """Load over Zenoh and the in-process pipeline, alternating in ``ROUNDS`` rounds so a slow
+    spell of the machine falls on both; returns the load summary and the paced and
+    back-to-back in-process medians (ms)."""
+    pipeline = Pipeline()
+    n = max(1, int(seconds * fps / ROUNDS))
+    in_process_ms(pipeline, frames, fps=None, k0=0, n=len(frames))  # model and buffers warm
+    load, paced, hot, k = Load(), [], [], len(frames)
+    for _ in range(ROUNDS):
+        load.add(run_load(session, {"cam0": frames}, fps, seconds / ROUNDS))
+        paced += in_process_ms(pipeline, frames, fps=fps, k0=k, n=n)
+        hot += in_process_ms(pipeline, frames, fps=None, k0=k + n, n=n)
+        k += 2 * n
+    return load.summary(), float(np.median(paced)), float(np.median(hot))
 
 
 def main() -> None:
@@ -145,20 +182,17 @@ def main() -> None:
             for w, h in ((640, 480), (1280, 720), (1920, 1080)):
                 fr = scenes(w, h, ["cam0"])
                 run_load(s, fr, args.fps, WARMUP_S)  # first frames of a size: buffers, caches
-                r = run_load(s, fr, args.fps, args.seconds)
-                n = int(min(args.seconds * args.fps, 240))
-                ip = in_process_ms(fr["cam0"], fps=args.fps, n=n)
-                hot = in_process_ms(fr["cam0"], fps=None, n=n)
+                r, ip, hot = measure_case(s, fr["cam0"], args.fps, args.seconds)
                 print(f"{f'{w}x{h} 1 source @{args.fps:.0f}':<26} {r['sent']:>6} {r['answered']:>8} "
                       f"{r['fps']:>8.1f} {r['p50']:>7.1f} {r['p99']:>7.1f} {ip:>10.1f} "
                       f"{r['p50'] / ip:>7.2f}x {hot:>7.1f} {r['svc']:>7.1f}", flush=True)
             fr = scenes(640, 480, [f"cam{i}" for i in range(4)])
-            r = run_load(s, fr, args.fps / 4, args.seconds)
+            r = run_load(s, fr, args.fps / 4, args.seconds).summary()
             print(f"{f'640x480 4 sources @{args.fps / 4:.1f}':<26} {r['sent']:>6} {r['answered']:>8} "
                   f"{r['fps']:>8.1f} {r['p50']:>7.1f} {r['p99']:>7.1f}", flush=True)
             rss1 = rss_mb(proc.pid)
             fr = scenes(640, 480, ["rss"])
-            r = run_load(s, fr, args.fps, args.frames_rss / args.fps)
+            r = run_load(s, fr, args.fps, args.frames_rss / args.fps).summary()
             rss2 = rss_mb(proc.pid)
             print(f"RSS: start {rss0:.0f} MB, after the cases {rss1:.0f} MB, after "
                   f"{r['sent']} more frames {rss2:.0f} MB (growth {rss2 - rss1:+.0f} MB)")
