@@ -154,10 +154,22 @@ def _connected(session: Any) -> bool:
     return any(True for _ in session.info.peers_zid())
 
 
+def _moved(truth: GroundTruth, j: int | None, first_seen: dict[int, np.ndarray]) -> float:
+    """Metres truth object ``j`` has moved (world frame) since it was first seen; NaN for none."""
+    if j is None:
+        return math.nan
+    return float(np.linalg.norm(truth.center_world[j] - first_seen[int(truth.ids[j])]))
+
+
 def _report(out: Path, demo: DemoSettings, frames: dict[int, tuple[Frame, GroundTruth]],
             received: dict[int, Detections], totals: dict[str, int], elapsed: float) -> int:
     score = SegmentationScore()
     rows: list[dict[str, Any]] = []
+    first_seen: dict[int, np.ndarray] = {}  # truth object id -> world position when first seen
+    for seq in sorted(frames):
+        t = frames[seq][1]
+        for k, oid in enumerate(t.ids.tolist()):
+            first_seen.setdefault(int(oid), np.asarray(t.center_world[k], np.float64))
     for seq in sorted(received):
         frame, truth = frames[seq]
         det = received[seq]
@@ -179,7 +191,7 @@ def _report(out: Path, demo: DemoSettings, frames: dict[int, tuple[Frame, Ground
                 "state": det.states[i],
                 "truth_class": truth.classes[j] if j is not None else "(none)",
                 "truth_distance_m": float(truth.surface_distance[j]) if j is not None else math.nan,
-                "truth_moving": bool(truth.moving[j]) if j is not None else False,
+                "truth_moved_m": _moved(truth, j, first_seen),
             })
     if received:
         last = frames[max(received)][0]
@@ -193,11 +205,15 @@ def _report(out: Path, demo: DemoSettings, frames: dict[int, tuple[Frame, Ground
     atomic_write_text(out / "summary.json", json.dumps(summary, indent=2) + "\n")
     print(f"\nlast answered frame: {len(rows)} objects")
     print(f"{'id':>3}  {'class':<13} {'score':>5} {'distance':>10} {'state':<8} "
-          f"{'truth class':<13} {'truth dist':>10}  moving")
+          f"{'truth class':<13} {'truth dist':>10} {'truth moved':>11}")
     for r in rows:
+        moved = r["truth_moved_m"]
         print(f"{r['id']:>3}  {r['class']:<13} {r['score']:>5.2f} {_fmt(r['distance_m']):>10} "
-              f"{r['state']:<8} {r['truth_class']:<13} {_fmt(r['truth_distance_m']):>10}  "
-              f"{'yes' if r['truth_moving'] else 'no'}")
+              f"{r['state']:<8} {r['truth_class']:<13} {_fmt(r['truth_distance_m']):>10} "
+              f"{'' if math.isnan(moved) else f'{moved * 100:.1f} cm':>11}")
+    print("(truth moved: since the object was first seen.  The tracker calls it dynamic once it is "
+          "more than 5 cm from where it settled for 3 frames in a row, so a slow mover just past "
+          "5 cm may still read static)")
     print(f"\n{len(frames)} frames published over Zenoh (loopback, multicast off), "
           f"{len(received)} answered, {totals['dropped']} dropped, {totals['rejected']} rejected, "
           f"in {elapsed:.1f} s; objects found (box IoU >= 0.5) {s['recall']:.1%}, "

@@ -30,6 +30,11 @@ def test_demo_writes_frames_summary_and_config(tmp_path: Path,
     assert len(last) >= 4
     errors = [abs(r["distance_m"] - r["truth_distance_m"]) for r in last if r["truth_class"] != "(none)"]
     assert errors and max(errors) < 0.03
+    assert "truth moved" in printed
+    for r in last:  # how far each object truly moved; one that has not is never "dynamic"
+        if r["truth_class"] != "(none)":
+            assert r["truth_moved_m"] >= 0.0
+            assert r["truth_moved_m"] > 0.01 or r["state"] != "dynamic", r
     config = tomllib.loads((out / "config.toml").read_text())
     assert config["demo"]["frames"] == 4
     assert config["service"]["pipeline"]["segment"]["preset"] == "rgbd"
