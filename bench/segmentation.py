@@ -3,7 +3,7 @@
 Prints ms per frame of each preset, of the measurement step and of the original
 per-pixel Python distance loop (the reference), with the ratios:
 
-    python bench/segmentation.py [--scenes 8] [--repeat 3]
+    python bench/segmentation.py [--scenes 8] [--repeat 5]
 
 Goals (issue 2): rgbd at 640x480 no slower than 1.5x seed; measurement >= 1000x faster
 than the per-pixel loop.  Frames are generated tabletop scenes with 4-8 objects.
@@ -110,7 +110,7 @@ def time_size(w: int, h: int, scenes: int, repeat: int) -> str:
 def main() -> None:
     ap = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
     ap.add_argument("--scenes", type=int, default=8, help="generated scenes per size")
-    ap.add_argument("--repeat", type=int, default=3, help="timing repeats (best is kept)")
+    ap.add_argument("--repeat", type=int, default=5, help="timing repeats (best is kept)")
     args = ap.parse_args()
     print(f"{'size':>10} {'seed ms':>8} {'rgbd ms':>8} {'rgbd/seed':>9} {'rgbd video ms':>13} "
           f"{'measure ms':>10} {'loop ms':>9} {'loop/measure':>12} {'regions':>7}")

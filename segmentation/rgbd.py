@@ -16,27 +16,19 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
 from numpy.typing import NDArray
 
 from segmentation.colorcues import color_markers, label_lut
-from segmentation.errors import ValidationError
 from segmentation.frame import Frame, Intrinsics
-from segmentation.plane import (
-    Plane,
-    PlaneSettings,
-    find_backdrop,
-    find_plane,
-    height_map,
-    plane_tolerance,
-)
+from segmentation.plane import Plane, find_backdrop, find_plane, height_map, plane_tolerance
 from segmentation.regions import Regions
-from segmentation.seed import ORIGINAL_MARGIN_FRACTION
+from segmentation.rgbdsettings import RgbdSettings
 
-__all__ = ["RgbdResult", "RgbdSettings", "segment_rgbd"]
+__all__ = ["Backdrop", "RgbdResult", "RgbdSettings", "segment_rgbd"]
 
 _K3 = np.ones((3, 3), np.uint8)
 _K5 = np.ones((5, 5), np.uint8)
@@ -44,112 +36,23 @@ _BRIDGE = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5))  # hole gaps brid
 _WINDOW_RING_PX = 2  # sure background kept around the watershed's window (its outer ring is lost)
 
 
-@dataclass(frozen=True, slots=True, kw_only=True)
-class RgbdSettings:
-    """Settings of the ``rgbd`` preset (defaults suit Kinect-class sensors at 0.4-5 m)."""
+@dataclass(frozen=True, slots=True)
+class Backdrop:
+    """The wall decision of a frame: the wall behind the table (None: there is none) and the
+    frames since it was searched for (0: searched on this frame)."""
 
-    min_depth_m: float = 0.4
-    """Nearer readings are ignored; sensors return garbage below their near range."""
-    max_depth_m: float = 5.0
-    """Farther readings are ignored; noise grows with the square of depth."""
-    min_height_m: float = 0.006
-    """Foreground starts this high above the plane (plus noise); lower finds flat objects and
-    more noise."""
-    max_height_m: float = 0.6
-    """Points higher above the plane are background (walls, people); raise for tall objects."""
-    edge_jump_m: float = 0.025
-    """A depth step larger than this (plus noise) between neighbours separates surfaces."""
-    core_fraction: float = 0.45
-    """Markers are the parts of a foreground blob deeper than this fraction of its peak
-    distance-to-edge; higher splits touching objects more eagerly and over-splits elongated ones."""
-    crease_m: float = 0.004
-    """A pixel this much (plus noise) farther than its neighbourhood mean is a concave crease
-    between touching objects; lower splits more (and noisy surfaces), 0 disables."""
-    crease_window_px: int = 7
-    """Neighbourhood of the crease test (depth-analysis pixels)."""
-    core_window_px: int = 27
-    """Neighbourhood (depth-analysis pixels) of the local distance peak; larger merges small
-    objects into big neighbours, smaller over-splits big ones."""
-    strong_core_fraction: float = 0.5
-    """A core's peak must reach this fraction of the largest distance around it; lower splits
-    more (dents of irregular blobs become objects), higher merges touching objects."""
-    color_distance: float = 4.0
-    """Missing-depth pixels this many robust deviations from the support color are object
-    cues; lower catches faint objects and more shadows."""
-    cue_ring_support: float = 0.5
-    """A color-cue blob must be ringed by support or foreground this much (it lies on the table);
-    lower accepts blobs at the edge of the view, and far background."""
-    min_area_fraction: float = 3e-4
-    """Regions smaller than this fraction of the image are dropped (noise vs small objects)."""
-    max_area_fraction: float = 0.25
-    """Regions larger than this fraction are background surfaces, not objects."""
-    min_valid_fraction: float = 0.1
-    """Regions with less valid depth than this cannot be measured and are dropped."""
-    margin_fraction: float = ORIGINAL_MARGIN_FRACTION
-    """Crop-square margin as a fraction of image width (the original's 75 px at 1920)."""
-    work_width: int = 640
-    depth_step: int = 2
-    """Depth analysis (plane, foreground, markers) uses every n-th pixel; the watershed refines
-    boundaries at full working resolution. 1 is exact and slower."""
-    max_base_height_m: float = 0.08
-    """Objects must reach down to this height above the plane somewhere (they stand on it);
-    raise it to keep stacked or overhanging objects, lower it to reject more background."""
-    base_fraction: float = 0.02
-    """Fraction of a region's measured pixels that must lie below ``max_base_height_m``."""
-    unknown_band_px: int = 3
-    """Width (depth-analysis pixels) of the band around the depth foreground that the color
-    watershed decides; wider recovers more of an object's low edge, and leaks more on texture."""
-    cue_band_px: int = 6
-    """How far (depth-analysis pixels) beyond the band missing-depth, non-support-colored pixels
-    stay undecided for the color watershed; wider recovers dark object sides, costs time."""
-    above_fraction: float = 0.3
-    """Fraction of a region's measured pixels that must stand above the plane; higher rejects
-    more table-coloured spill, lower keeps objects whose depth is mostly missing."""
-    """Frames wider than this are segmented downscaled to it; smaller is faster, coarser."""
-    support_min_up: float = 0.25
-    """A plane whose normal points up the image (-y) at least this much is a support (table,
-    floor) that objects stand on; a steeper one is a backdrop (wall) that they stand before.
-    Assumes the camera is not rolled more than about 75 degrees."""
-    backdrop_min_points: int = 40
-    """A wall behind the table needs this many sampled points above the table; fewer finds
-    small walls and risks removing a large box face."""
-    backdrop_min_extent_m: float = 0.6
-    """...and must span this wide (m); objects are smaller than this."""
-    backdrop_max_cos: float = 0.35
-    """...and stand within about 70 degrees of perpendicular to the table."""
-    plane: PlaneSettings = field(default_factory=PlaneSettings)
-    """The support-plane search."""
-
-    def __post_init__(self) -> None:
-        if not 0 <= self.min_depth_m < self.max_depth_m:
-            raise ValidationError("min_depth_m/max_depth_m", (self.min_depth_m, self.max_depth_m),
-                                  "0 <= min_depth_m < max_depth_m")
-        if not 0 < self.min_height_m < self.max_height_m:
-            raise ValidationError("min_height_m/max_height_m", (self.min_height_m, self.max_height_m),
-                                  "0 < min_height_m < max_height_m")
-        if not 0 < self.core_fraction < 1:
-            raise ValidationError("core_fraction", self.core_fraction, "0 < f < 1")
-        if not 0 <= self.min_area_fraction < self.max_area_fraction <= 1:
-            raise ValidationError("min_area_fraction/max_area_fraction",
-                                  (self.min_area_fraction, self.max_area_fraction),
-                                  "0 <= min < max <= 1")
-        if not 0 <= self.min_valid_fraction <= 1:
-            raise ValidationError("min_valid_fraction", self.min_valid_fraction, "0 <= f <= 1")
-        if self.edge_jump_m <= 0 or self.color_distance <= 0:
-            raise ValidationError("edge_jump_m/color_distance", (self.edge_jump_m, self.color_distance),
-                                  "both > 0")
-        if self.depth_step not in (1, 2, 3, 4):
-            raise ValidationError("depth_step", self.depth_step, "1, 2, 3 or 4")
-        if self.work_width < 64:
-            raise ValidationError("work_width", self.work_width, "an integer >= 64")
+    wall: Plane | None
+    age: int = 0
 
 
 @dataclass(frozen=True, slots=True)
 class RgbdResult:
-    """The regions and the support plane used (None when no plane was in view)."""
+    """The regions, the support plane used (None when no plane was in view) and the wall
+    decision (None when there was no support plane to stand a wall on)."""
 
     regions: Regions
     plane: Plane | None
+    backdrop: Backdrop | None = None
 
 
 def _depth_edges(z: NDArray[np.float32], valid: NDArray[np.bool_], s: RgbdSettings) -> NDArray[np.bool_]:
@@ -277,8 +180,10 @@ def _up(mask: NDArray[np.uint8], shape: tuple[int, int]) -> NDArray[np.uint8]:
 
 
 def segment_rgbd(frame: Frame, *, settings: RgbdSettings | None = None,
-                 prior: Plane | None = None) -> RgbdResult:
-    """Segment ``frame`` with the ``rgbd`` preset; ``prior`` is the previous frame's plane.
+                 prior: Plane | None = None, prior_backdrop: Backdrop | None = None) -> RgbdResult:
+    """Segment ``frame`` with the ``rgbd`` preset; ``prior`` is the previous frame's plane and
+    ``prior_backdrop`` its wall decision (reused while the plane is, see
+    ``RgbdSettings.backdrop_reuse_frames``).
 
     Depth analysis (plane, foreground, markers) runs on every ``depth_step``-th pixel;
     the watershed runs on the color image at up to ``work_width``.
@@ -287,6 +192,7 @@ def segment_rgbd(frame: Frame, *, settings: RgbdSettings | None = None,
     bgr, z_work, intr_work = _working(frame, s)
     z, intr = _subsample(z_work, intr_work, s.depth_step)
     h, w = z.shape
+    backdrop: Backdrop | None = None
     with np.errstate(invalid="ignore"):
         valid = (z >= s.min_depth_m) & (z <= s.max_depth_m)
     plane = find_plane(z, intr, valid, settings=s.plane, prior=prior)
@@ -305,9 +211,8 @@ def segment_rgbd(frame: Frame, *, settings: RgbdSettings | None = None,
         if not is_support:
             height = None  # a backdrop (wall): objects need not stand on it
         else:  # a wall behind the table: its inliers are background too
-            wall = find_backdrop(z, intr, above, plane, settings=s.plane,
-                                 min_points=s.backdrop_min_points, min_extent_m=s.backdrop_min_extent_m,
-                                 max_cos=s.backdrop_max_cos)
+            backdrop = _backdrop(z, intr, above, plane, prior_backdrop, s)
+            wall = backdrop.wall
             if wall is not None:
                 with np.errstate(invalid="ignore"):
                     on_wall = valid & (np.abs(height_map(z, intr, wall)) < tol)
@@ -330,7 +235,7 @@ def segment_rgbd(frame: Frame, *, settings: RgbdSettings | None = None,
         markers = np.where(cmarks > 0, cmarks + k, markers)
         k += kc
     if k == 0:
-        return RgbdResult(Regions.empty(frame.shape, "rgbd"), plane)
+        return RgbdResult(Regions.empty(frame.shape, "rgbd"), plane, backdrop)
     near_fg = cv2.dilate((fg | (markers > 0)).astype(np.uint8), _K3,
                          iterations=s.unknown_band_px) > 0
     # unknown (for the color watershed): a band around the depth foreground and color blobs, and
@@ -364,7 +269,19 @@ def segment_rgbd(frame: Frame, *, settings: RgbdSettings | None = None,
     keep = ((regions.areas >= s.min_area_fraction * total)
             & (regions.areas <= s.max_area_fraction * total)
             & (regions.valid_depth >= s.min_valid_fraction))
-    return RgbdResult(regions if bool(keep.all()) else regions.select(keep), plane)
+    return RgbdResult(regions if bool(keep.all()) else regions.select(keep), plane, backdrop)
+
+
+def _backdrop(z: NDArray[np.float32], intr: Intrinsics, above: NDArray[np.bool_], plane: Plane,
+              prior: Backdrop | None, s: RgbdSettings) -> Backdrop:
+    """The wall behind the table: the previous frame's decision while the camera holds still
+    (the support plane was reused) and it is younger than ``backdrop_reuse_frames``, else a
+    new search."""
+    if plane.reused and prior is not None and prior.age < s.backdrop_reuse_frames:
+        return Backdrop(prior.wall, prior.age + 1)
+    wall = find_backdrop(z, intr, above, plane, settings=s.plane, min_points=s.backdrop_min_points,
+                         min_extent_m=s.backdrop_min_extent_m, max_cos=s.backdrop_max_cos)
+    return Backdrop(wall)
 
 
 def _watershed_window(seeds: NDArray[np.int32], step: int, shape: tuple[int, int],

@@ -1,7 +1,8 @@
 """One entry point for both presets, and a stateful segmenter for video.
 
-``segment(frame)`` is stateless.  ``Segmenter`` keeps the support plane of the previous
-frame of each source so a video pays for the plane search only when the view changes.
+``segment(frame)`` is stateless.  ``Segmenter`` keeps the support plane (and the wall
+decision) of the previous frame of each source so a video pays for the plane and wall
+searches only when the view changes.
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ from segmentation.errors import ValidationError
 from segmentation.frame import Frame
 from segmentation.plane import Plane
 from segmentation.regions import Regions
-from segmentation.rgbd import RgbdSettings, segment_rgbd
+from segmentation.rgbd import Backdrop, RgbdSettings, segment_rgbd
 from segmentation.seed import SeedSettings, seed_watershed
 
 __all__ = ["Preset", "SegmentSettings", "Segmenter", "segment"]
@@ -58,33 +59,42 @@ def segment(frame: Frame, *, preset: Preset | str | None = None,
 
 
 class Segmenter:
-    """Segments frames of many sources, reusing each source's support plane between frames."""
+    """Segments frames of many sources, reusing each source's support plane (and wall decision)
+    between frames."""
 
     def __init__(self, settings: SegmentSettings | None = None) -> None:
         self.settings = settings or SegmentSettings()
         self._planes: dict[str, Plane | None] = {}
+        self._backdrops: dict[str, Backdrop | None] = {}
         self.plane_searches = 0
         self.plane_reuses = 0
+        self.backdrop_searches = 0
 
     def plane(self, source: str) -> Plane | None:
         """The last support plane seen for ``source``."""
         return self._planes.get(source)
 
     def reset(self, source: str | None = None) -> None:
-        """Forget the plane of ``source`` (or of every source)."""
+        """Forget the plane and wall of ``source`` (or of every source)."""
         if source is None:
             self._planes.clear()
+            self._backdrops.clear()
         else:
             self._planes.pop(source, None)
+            self._backdrops.pop(source, None)
 
     def __call__(self, frame: Frame) -> Regions:
         s = self.settings
         if s.preset is Preset.SEED:
             return segment(frame, settings=s)
-        result = segment_rgbd(frame, settings=s.rgbd, prior=self._planes.get(frame.source))
+        result = segment_rgbd(frame, settings=s.rgbd, prior=self._planes.get(frame.source),
+                              prior_backdrop=self._backdrops.get(frame.source))
         if result.plane is not None and result.plane.reused:
             self.plane_reuses += 1
         else:
             self.plane_searches += 1
+        if result.backdrop is not None and result.backdrop.age == 0:
+            self.backdrop_searches += 1
         self._planes[frame.source] = result.plane
+        self._backdrops[frame.source] = result.backdrop
         return result.regions

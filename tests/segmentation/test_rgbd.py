@@ -12,7 +12,7 @@ from segmentation.measure import measure
 from segmentation.plane import PlaneSettings
 from segmentation.rgbd import RgbdSettings, _watershed_window, segment_rgbd
 from segmentation.segment import Segmenter, SegmentSettings, segment
-from segmentation.synthetic import SceneConfig, generate_scene
+from segmentation.synthetic import SceneConfig, generate_scene, generate_sequence
 from tests.conftest import box_iou
 from tests.segmentation.desk_labels import DESK_OBJECTS
 
@@ -113,9 +113,26 @@ def test_segmenter_reuses_the_plane_between_frames() -> None:
         regions = seg(_table_scene(offset_x=3 * k))
         assert len(regions) == 2
     assert seg.plane_searches == 1 and seg.plane_reuses == 3
+    assert seg.backdrop_searches == 1  # the camera held still: the wall decision is reused
     assert seg.plane("table") is not None and seg.plane("table").reused  # type: ignore[union-attr]
     seg.reset("table")
     assert seg.plane("table") is None
+
+
+@pytest.mark.parametrize("reuse_frames", [15, 2, 0])
+def test_segmenter_reuses_the_wall_decision_while_the_camera_holds_still(reuse_frames: int) -> None:
+    cfg = SceneConfig(width=320, height=240, n_objects=(3, 5), n_frames=6, back_wall_probability=1.0)
+    frames = [f for f, _ in generate_sequence(cfg, seed=1)]
+    settings = SegmentSettings(rgbd=RgbdSettings(backdrop_reuse_frames=reuse_frames))
+    first = segment_rgbd(frames[0], settings=settings.rgbd)
+    assert first.backdrop is not None and first.backdrop.wall is not None  # a wall behind the table
+    seg = Segmenter(settings)
+    for f in frames:
+        reused = seg(f)
+        fresh = segment(f, settings=settings)  # searches the wall again
+        np.testing.assert_array_equal(reused.boxes, fresh.boxes)
+    assert seg.plane_reuses == 5
+    assert seg.backdrop_searches == {15: 1, 2: 2, 0: 6}[reuse_frames]
 
 
 def test_inputs_are_not_mutated(desk_frames: dict[int, Frame]) -> None:
@@ -143,6 +160,8 @@ def test_settings_validation() -> None:
         RgbdSettings(min_depth_m=3.0, max_depth_m=1.0)
     with pytest.raises(ValidationError, match="core_fraction: got 1.2"):
         RgbdSettings(core_fraction=1.2)
+    with pytest.raises(ValidationError, match="backdrop_reuse_frames: got -1"):
+        RgbdSettings(backdrop_reuse_frames=-1)
     with pytest.raises(ValidationError, match="plane.iterations: got 0"):
         PlaneSettings(iterations=0)
     with pytest.raises(ValidationError, match="preset: got 'fancy'"):
