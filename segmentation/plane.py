@@ -7,6 +7,7 @@ frame is reused while it still fits, so a video costs one scoring pass a frame.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -23,6 +24,7 @@ _REFINE_ROUNDS = 2  # least-squares refinements of the RANSAC winner
 _EXTENT_PERCENTILE = 5.0  # a backdrop's extent is measured between these percentiles
 _BACKDROP_DENSER = 3  # the backdrop search samples this much denser (walls may be thin strips)
 _MAX_BEHIND = 0.05  # a backdrop has at most this fraction of the points above the table behind it
+_COVERAGE_BIN_M = 0.05  # a backdrop's coverage is counted in bins this wide along it
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -155,6 +157,9 @@ def _ransac(pts: NDArray[np.float64], tol: NDArray[np.float32], s: PlaneSettings
         return None
     normals = normals[good] / norms[good, None]
     offsets = -np.einsum("ij,ij->i", normals, p0[good])
+    flip = offsets < 0  # the camera side positive, so "behind" means the same for every hypothesis
+    normals[flip] *= -1.0
+    offsets[flip] *= -1.0
     sub = rng.permutation(m)[: s.score_points] if m > s.score_points else np.arange(m)
     signed = pts[sub] @ normals.T + offsets[None, :]  # (m', k)
     counts = (np.abs(signed) < tol[sub, None]).sum(axis=0)
@@ -178,6 +183,7 @@ def _ransac(pts: NDArray[np.float64], tol: NDArray[np.float32], s: PlaneSettings
 def find_backdrop(
     depth: NDArray[np.float32], intr: Intrinsics, mask: NDArray[np.bool_], support: Plane, *,
     settings: PlaneSettings | None = None, min_points: int, min_extent_m: float, max_cos: float,
+    min_coverage: float = 0.0,
 ) -> Plane | None:
     """A wall-like plane among ``mask`` pixels: nearly perpendicular to ``support``, with at
     least ``min_points`` sampled inliers spanning ``min_extent_m`` along the support."""
@@ -200,7 +206,14 @@ def find_backdrop(
     along /= max(float(np.linalg.norm(along)), _DEGENERATE)
     proj = pts.compress(_score(pts, tol, n, plane.offset), axis=0) @ along
     lo, hi = np.percentile(proj, [_EXTENT_PERCENTILE, 100 - _EXTENT_PERCENTILE])
-    return plane if float(hi - lo) >= min_extent_m else None
+    if float(hi - lo) < min_extent_m:
+        return None
+    # a wall is one surface: its inliers fill its extent; objects that happen to stand in a
+    # row leave gaps between them
+    inside = proj[(proj >= lo) & (proj <= hi)]
+    n_bins = max(1, math.ceil(float(hi - lo) / _COVERAGE_BIN_M))
+    filled = np.unique(np.minimum(((inside - lo) / _COVERAGE_BIN_M).astype(np.int64), n_bins - 1))
+    return plane if len(filled) >= min_coverage * n_bins else None
 
 
 def height_map(depth: NDArray[np.float32], intr: Intrinsics, plane: Plane) -> NDArray[np.float32]:

@@ -280,7 +280,8 @@ def _backdrop(z: NDArray[np.float32], intr: Intrinsics, above: NDArray[np.bool_]
     if plane.reused and prior is not None and prior.age < s.backdrop_reuse_frames:
         return Backdrop(prior.wall, prior.age + 1)
     wall = find_backdrop(z, intr, above, plane, settings=s.plane, min_points=s.backdrop_min_points,
-                         min_extent_m=s.backdrop_min_extent_m, max_cos=s.backdrop_max_cos)
+                         min_extent_m=s.backdrop_min_extent_m, max_cos=s.backdrop_max_cos,
+                         min_coverage=s.backdrop_min_coverage)
     return Backdrop(wall)
 
 

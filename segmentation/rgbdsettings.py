@@ -84,6 +84,9 @@ class RgbdSettings:
     """...and must span this wide (m); objects are smaller than this."""
     backdrop_max_cos: float = 0.35
     """...and stand within about 70 degrees of perpendicular to the table."""
+    backdrop_min_coverage: float = 0.8
+    """...and its points must fill this share of its extent (in 5 cm bins); lower accepts
+    walls seen through gaps, and objects standing in a row as a wall."""
     backdrop_reuse_frames: int = 15
     """While the support plane is reused (the camera holds still), the last wall decision (a
     wall, or none) is reused for up to this many frames; 0 searches every frame, more saves
@@ -104,6 +107,8 @@ class RgbdSettings:
             raise ValidationError("min_area_fraction/max_area_fraction",
                                   (self.min_area_fraction, self.max_area_fraction),
                                   "0 <= min < max <= 1")
+        if not 0 <= self.backdrop_min_coverage <= 1:
+            raise ValidationError("backdrop_min_coverage", self.backdrop_min_coverage, "0 <= f <= 1")
         if self.backdrop_reuse_frames < 0:
             raise ValidationError("backdrop_reuse_frames", self.backdrop_reuse_frames, "an integer >= 0")
         if not 0 <= self.min_valid_fraction <= 1:

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from segmentation.errors import ValidationError
+from segmentation.evaluate import score_frame
 from segmentation.frame import Frame, Intrinsics
 from segmentation.measure import measure
 from segmentation.plane import PlaneSettings
@@ -65,6 +66,18 @@ def test_objects_in_front_of_a_wall(curved: bool) -> None:
     assert len(boxes) == 2, boxes
     assert box_iou(boxes[0], (40, 60, 80, 120)) > 0.8
     assert box_iou(boxes[1], (180, 80, 80, 120)) > 0.8
+
+
+@pytest.mark.parametrize(("seed", "wall"), [(80, True), (9, False), (13, False), (16, False)])
+def test_a_strip_of_wall_is_background_and_objects_in_a_row_are_not_a_wall(seed: int, wall: bool) -> None:
+    """Scene 80 shows a 9 cm strip of the wall behind the table across the top of the image;
+    in scenes 9, 13 and 16 cans and fruit stand in a row, their fronts in one vertical plane
+    (but with gaps between them)."""
+    frame, truth = generate_scene(SceneConfig(n_objects=(1, 8)), seed=seed)
+    result = segment_rgbd(frame)
+    assert result.backdrop is not None and (result.backdrop.wall is not None) == wall
+    s = score_frame(result.regions.labels, len(result.regions), truth.labels, len(truth.ids))
+    assert len(s.matched_truth) == len(truth.ids) == len(result.regions)  # all found, nothing else
 
 
 def _table_scene(offset_x: int = 0) -> Frame:
@@ -160,6 +173,8 @@ def test_settings_validation() -> None:
         RgbdSettings(min_depth_m=3.0, max_depth_m=1.0)
     with pytest.raises(ValidationError, match="core_fraction: got 1.2"):
         RgbdSettings(core_fraction=1.2)
+    with pytest.raises(ValidationError, match="backdrop_min_coverage: got 1.5"):
+        RgbdSettings(backdrop_min_coverage=1.5)
     with pytest.raises(ValidationError, match="backdrop_reuse_frames: got -1"):
         RgbdSettings(backdrop_reuse_frames=-1)
     with pytest.raises(ValidationError, match="plane.iterations: got 0"):
