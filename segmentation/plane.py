@@ -35,6 +35,9 @@ class PlaneSettings:
     """Grid stride (pixels at working resolution) of the points RANSAC sees; smaller is slower."""
     iterations: int = 64
     """RANSAC hypotheses; more finds small planes more reliably and costs linearly."""
+    backdrop_iterations: int = 32
+    """Hypotheses of the wall search (two points each, so fewer are needed); more finds thin
+    strips of wall more reliably and costs linearly."""
     tolerance_m: float = 0.008
     """Inlier distance at zero range; plus the sensor-noise term below."""
     noise_k: float = 0.0045
@@ -52,8 +55,9 @@ class PlaneSettings:
     def __post_init__(self) -> None:
         if self.sample_step < 1:
             raise ValidationError("plane.sample_step", self.sample_step, "an integer >= 1")
-        if self.iterations < 1:
-            raise ValidationError("plane.iterations", self.iterations, "an integer >= 1")
+        if self.iterations < 1 or self.backdrop_iterations < 1:
+            raise ValidationError("plane.iterations", (self.iterations, self.backdrop_iterations),
+                                  "iterations and backdrop_iterations integers >= 1")
         if self.tolerance_m <= 0 or self.noise_k < 0:
             raise ValidationError("plane.tolerance_m", (self.tolerance_m, self.noise_k),
                                   "tolerance_m > 0 and noise_k >= 0")
@@ -148,7 +152,7 @@ def _ransac(pts: NDArray[np.float64], tol: NDArray[np.float32], s: PlaneSettings
     """
     m = len(pts)
     rng = np.random.default_rng(s.seed)
-    idx = rng.integers(0, m, size=(s.iterations, 3))
+    idx = rng.integers(0, m, size=(s.iterations if upright is None else s.backdrop_iterations, 3))
     p0, p1, p2 = pts[idx[:, 0]], pts[idx[:, 1]], pts[idx[:, 2]]
     normals = np.cross(p1 - p0, p2 - p0) if upright is None else np.cross(p1 - p0, upright[None, :])
     norms = np.linalg.norm(normals, axis=1)

@@ -23,6 +23,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from segmentation.colorcues import color_markers, label_lut
+from segmentation.fragments import merge_fragments
 from segmentation.frame import Frame, Intrinsics
 from segmentation.plane import Plane, find_backdrop, find_plane, height_map, plane_tolerance
 from segmentation.regions import Regions
@@ -33,6 +34,7 @@ __all__ = ["Backdrop", "RgbdResult", "RgbdSettings", "segment_rgbd"]
 _K3 = np.ones((3, 3), np.uint8)
 _K5 = np.ones((5, 5), np.uint8)
 _BRIDGE = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5))  # hole gaps bridged inside objects
+_U8_LABELS = 255  # marker counts up to this are histogrammed as 8-bit images
 _WINDOW_RING_PX = 2  # sure background kept around the watershed's window (its outer ring is lost)
 
 
@@ -249,13 +251,16 @@ def segment_rgbd(frame: Frame, *, settings: RgbdSettings | None = None,
         win = np.asarray(cv2.resize(win, (win.shape[1] * s.depth_step, win.shape[0] * s.depth_step),
                                     interpolation=cv2.INTER_NEAREST), np.int32)
     win = np.ascontiguousarray(win[: wys.stop - wys.start, : wxs.stop - wxs.start])
-    ws = np.asarray(cv2.watershed(np.ascontiguousarray(bgr[wys, wxs]), win), np.int32)
+    bgr_win = np.ascontiguousarray(bgr[wys, wxs])
+    ws = np.asarray(cv2.watershed(bgr_win, win), np.int32)
     # watershed labels: -1 boundary, 1 sure background, m + 1 for marker m; one lookup maps
     # them to the kept regions 1..n (index -1 reads the table's last entry, a 0)
     ws_lut = np.zeros(k + 3, np.int32)
     ws_lut[2:k + 2] = _supported(ws, k, None if height is None else height[ys, xs], s)[1:]
     labels = np.zeros((bgr.shape[0], bgr.shape[1]), np.int32)
-    labels[wys, wxs] = np.take(ws_lut, ws)
+    labels[wys, wxs] = merge_fragments(
+        np.take(ws_lut, ws), ws, bgr_win, max_area_ratio=s.merge_max_area_ratio,
+        min_shared=s.merge_min_shared, max_lab_distance=s.merge_max_lab, n=int(ws_lut.max()))
     window: tuple[int, int, int, int] | None = (
         wxs.start, wys.start, wxs.stop - wxs.start, wys.stop - wys.start)
     if labels.shape != frame.shape:
@@ -316,8 +321,14 @@ def _supported(ws: NDArray[np.int32], k: int, height: NDArray[np.float32] | None
         measured = np.isfinite(hh) & (ws_small > 1)
         low = measured & (hh < s.max_base_height_m)
         high = measured & (hh > s.min_height_m)
-    n_meas, n_low, n_high = (np.bincount(ws_small[m] - 1, minlength=k + 1)
-                             for m in (measured, low, high))
+    if k + 2 <= _U8_LABELS:  # masked histograms of 8-bit labels: several times faster
+        lab8 = np.ascontiguousarray(np.maximum(ws_small - 1, 0), np.uint8)  # marker m -> m
+        n_meas, n_low, n_high = (
+            np.asarray(cv2.calcHist([lab8], [0], m.view(np.uint8), [k + 1], [0, k + 1]), np.float64)
+            .ravel().astype(np.int64) for m in (measured, low, high))
+    else:
+        n_meas, n_low, n_high = (np.bincount(ws_small[m] - 1, minlength=k + 1)
+                                 for m in (measured, low, high))
     keep = (n_meas == 0) | ((n_low >= np.maximum(1, s.base_fraction * n_meas))
                             & (n_high >= s.above_fraction * n_meas))
     keep[0] = False

@@ -87,6 +87,16 @@ class RgbdSettings:
     backdrop_min_coverage: float = 0.8
     """...and its points must fill this share of its extent (in 5 cm bins); lower accepts
     walls seen through gaps, and objects standing in a row as a wall."""
+    merge_max_area_ratio: float = 0.0
+    """A region at most this share of the size of a neighbour that surrounds it (and has its
+    colour) is a fragment of it and merged into it.  0 (the default) never merges; 0.25
+    halves false positives on generated scenes (pieces of dark, hole-riddled objects) for
+    ~0.5 ms a frame at 640x480; higher also merges small objects into big neighbours of
+    their colour."""
+    merge_min_shared: float = 0.35
+    """...surrounded by that neighbour on at least this share of its outline."""
+    merge_max_lab: float = 12.0
+    """...and within this Lab distance of the neighbour's colour where they meet."""
     backdrop_reuse_frames: int = 15
     """While the support plane is reused (the camera holds still), the last wall decision (a
     wall, or none) is reused for up to this many frames; 0 searches every frame, more saves
@@ -109,6 +119,10 @@ class RgbdSettings:
                                   "0 <= min < max <= 1")
         if not 0 <= self.backdrop_min_coverage <= 1:
             raise ValidationError("backdrop_min_coverage", self.backdrop_min_coverage, "0 <= f <= 1")
+        if self.merge_max_area_ratio < 0 or not 0 <= self.merge_min_shared <= 1 or self.merge_max_lab < 0:
+            raise ValidationError("merge_max_area_ratio/merge_min_shared/merge_max_lab",
+                                  (self.merge_max_area_ratio, self.merge_min_shared, self.merge_max_lab),
+                                  "ratio >= 0, 0 <= shared <= 1, Lab distance >= 0")
         if self.backdrop_reuse_frames < 0:
             raise ValidationError("backdrop_reuse_frames", self.backdrop_reuse_frames, "an integer >= 0")
         if not 0 <= self.min_valid_fraction <= 1:
