@@ -12,7 +12,9 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["block_colors", "color_markers", "color_outliers", "label_lut"]
+from segmentation.regions import label_lut
+
+__all__ = ["block_colors", "color_markers", "color_outliers"]
 
 _K3 = np.ones((3, 3), np.uint8)
 _COLOR_SAMPLES = 2000  # support pixels sampled for its color model
@@ -20,12 +22,6 @@ _MAD_TO_SIGMA = 1.4826  # median absolute deviation to standard deviation (norma
 _RING = 4  # pixels of the ring examined around a color-cue blob
 _COLOR_FLOOR = 2.0  # Lab units added to the spread so a flat-colored table is not oversensitive
 _MIN_SUPPORT = 50  # support pixels needed for a color model
-
-
-def label_lut(n: int, keep: NDArray[np.bool_]) -> NDArray[np.int32]:
-    lut = np.zeros(n, np.int32)
-    lut[keep] = np.arange(1, int(keep.sum()) + 1, dtype=np.int32)
-    return lut
 
 
 def color_markers(bgr: NDArray[np.uint8], step: int, support: NDArray[np.bool_],

@@ -9,18 +9,17 @@ first) and the watershed line between them is closed.
 
 from __future__ import annotations
 
-from typing import Any
-
 import cv2
 import numpy as np
 from numpy.typing import NDArray
 from scipy import ndimage
 
+from segmentation.regions import label_counts, label_lut
+
 __all__ = ["merge_fragments"]
 
 _K3 = np.ones((3, 3), np.uint8)
 _RING_PX = 3  # outline examined around a candidate fragment (beyond the 1-px watershed line)
-_U8_LABELS = 255  # label counts below this are histogrammed as 8-bit images
 _GRID = 2  # region sizes and boxes are taken on every second pixel (only ratios depend on them)
 _LAB_SCALE = np.array([100.0 / 255.0, 1.0, 1.0])  # 8-bit Lab to L in 0-100, a and b as they are
 
@@ -38,13 +37,8 @@ def merge_fragments(labels: NDArray[np.int32], watershed: NDArray[np.int32], bgr
     if n < 2 or max_area_ratio <= 0:
         return labels
     # sizes and boxes on every second pixel: only ratios and search windows depend on them
-    if n < _U8_LABELS:  # a histogram of 8-bit labels is several times faster than bincount
-        grid: NDArray[np.integer[Any]] = labels[::_GRID, ::_GRID].astype(np.uint8)
-        hist = cv2.calcHist([grid], [0], None, [n + 1], [0, n + 1])
-        areas = np.asarray(hist, np.float64).ravel().astype(np.int64)
-    else:
-        grid = np.ascontiguousarray(labels[::_GRID, ::_GRID])
-        areas = np.bincount(grid.ravel(), minlength=n + 1)
+    grid = np.ascontiguousarray(labels[::_GRID, ::_GRID])
+    areas = label_counts(grid, n + 1)
     areas[0] = 0
     candidates = [i for i in (np.argsort(areas[1:], kind="stable") + 1).tolist()
                   if 0 < areas[i] <= max_area_ratio * int(areas.max())]
@@ -90,12 +84,10 @@ def merge_fragments(labels: NDArray[np.int32], watershed: NDArray[np.int32], bgr
                              slice(min(sj[1].start, sl[1].start), max(sj[1].stop, sl[1].stop)))
     if out is labels:
         return labels
-    lut = np.zeros(n + 1, np.int32)
     alive = np.ones(n + 1, bool)
     alive[0] = False
     alive[merged] = False
-    lut[alive] = np.arange(1, int(alive.sum()) + 1, dtype=np.int32)
-    return np.take(lut, out)
+    return np.take(label_lut(n + 1, alive), out)
 
 
 def _lab_distance(bgr: NDArray[np.uint8], a: NDArray[np.bool_], b: NDArray[np.bool_]) -> float:

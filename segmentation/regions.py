@@ -15,7 +15,7 @@ from scipy import ndimage
 
 from segmentation.errors import ValidationError, describe
 
-__all__ = ["Regions", "crop_square", "square_from_box"]
+__all__ = ["Regions", "crop_square", "label_counts", "label_lut", "square_from_box"]
 
 IntArray = NDArray[np.int32]
 
@@ -161,14 +161,38 @@ class Regions:
         keep = np.asarray(keep, dtype=bool)
         if keep.shape != (len(self),):
             raise ValidationError("keep", describe(keep), f"a boolean array of shape ({len(self)},)")
-        lut = np.zeros(len(self) + 1, np.int32)
-        lut[1:][keep] = np.arange(1, int(keep.sum()) + 1, dtype=np.int32)
+        lut = label_lut(len(self) + 1, np.concatenate([[False], keep]))
         return Regions(lut[self.labels], self.boxes[keep].copy(), self.squares[keep].copy(),
                        self.areas[keep].copy(), self.valid_depth[keep].copy(), self.preset)
 
     def crops(self, image: NDArray[np.uint8], *, size: int | None = None) -> list[NDArray[np.uint8]]:
         """The crop square of every region cut from ``image`` (padded at borders)."""
         return [crop_square(image, sq, size=size) for sq in self.squares]
+
+
+_U8_LABELS = 255  # up to this many labels are counted as an 8-bit image: several times faster
+
+
+def label_lut(n: int, keep: NDArray[np.bool_]) -> NDArray[np.int32]:
+    """Lookup table over labels 0..n-1 renumbering the ``keep`` ones 1..m (the rest to 0)."""
+    lut = np.zeros(n, np.int32)
+    lut[keep] = np.arange(1, int(keep.sum()) + 1, dtype=np.int32)
+    return lut
+
+
+def label_counts(labels: NDArray[np.integer[Any]], n: int,
+                 mask: NDArray[np.bool_] | None = None) -> NDArray[np.int64]:
+    """Pixels of each label 0..n-1 in ``labels`` (inside ``mask`` if given); labels outside
+    0..n-1 are not counted."""
+    if n <= _U8_LABELS:  # OpenCV's histogram of an 8-bit image, masked
+        # out-of-range labels become 255, which lies outside the histogram's 0..n-1
+        lab8 = np.ascontiguousarray(np.clip(labels, -1, _U8_LABELS)).astype(np.uint8)
+        m = None if mask is None else np.ascontiguousarray(mask).view(np.uint8)
+        hist = cv2.calcHist([lab8], [0], m, [n], [0, n])
+        return np.asarray(hist, np.float64).ravel().astype(np.int64)
+    sel = np.asarray(labels).ravel() if mask is None else np.asarray(labels)[mask]
+    sel = sel[(sel >= 0) & (sel < n)]
+    return np.bincount(sel, minlength=n)[:n].astype(np.int64)
 
 
 def _label_boxes(lab: IntArray, n: int) -> IntArray:

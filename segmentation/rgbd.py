@@ -22,11 +22,11 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from segmentation.colorcues import color_markers, label_lut
+from segmentation.colorcues import color_markers
 from segmentation.fragments import merge_fragments
 from segmentation.frame import Frame, Intrinsics
 from segmentation.plane import Plane, find_backdrop, find_plane, height_map, plane_tolerance
-from segmentation.regions import Regions
+from segmentation.regions import Regions, label_counts, label_lut
 from segmentation.rgbdsettings import RgbdSettings
 
 __all__ = ["Backdrop", "RgbdResult", "RgbdSettings", "segment_rgbd"]
@@ -34,7 +34,6 @@ __all__ = ["Backdrop", "RgbdResult", "RgbdSettings", "segment_rgbd"]
 _K3 = np.ones((3, 3), np.uint8)
 _K5 = np.ones((5, 5), np.uint8)
 _BRIDGE = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5))  # hole gaps bridged inside objects
-_U8_LABELS = 255  # marker counts up to this are histogrammed as 8-bit images
 _WINDOW_RING_PX = 2  # sure background kept around the watershed's window (its outer ring is lost)
 
 
@@ -135,9 +134,7 @@ def _markers_from_foreground(
     np.minimum.at(around, cm[con], local[con])
     strong = core_peak >= np.float32(s.strong_core_fraction) * around
     strong[0] = False
-    lut = np.zeros(k, np.int32)
-    lut[strong] = np.arange(1, int(strong.sum()) + 1, dtype=np.int32)
-    return lut[cm], int(strong.sum())
+    return label_lut(k, strong)[cm], int(strong.sum())
 
 
 def _fallback_foreground(valid: NDArray[np.bool_], edges: NDArray[np.bool_],
@@ -321,14 +318,8 @@ def _supported(ws: NDArray[np.int32], k: int, height: NDArray[np.float32] | None
         measured = np.isfinite(hh) & (ws_small > 1)
         low = measured & (hh < s.max_base_height_m)
         high = measured & (hh > s.min_height_m)
-    if k + 2 <= _U8_LABELS:  # masked histograms of 8-bit labels: several times faster
-        lab8 = np.ascontiguousarray(np.maximum(ws_small - 1, 0), np.uint8)  # marker m -> m
-        n_meas, n_low, n_high = (
-            np.asarray(cv2.calcHist([lab8], [0], m.view(np.uint8), [k + 1], [0, k + 1]), np.float64)
-            .ravel().astype(np.int64) for m in (measured, low, high))
-    else:
-        n_meas, n_low, n_high = (np.bincount(ws_small[m] - 1, minlength=k + 1)
-                                 for m in (measured, low, high))
+    marker = ws_small - 1  # the watershed's m + 1 is marker m; boundaries and background < 1
+    n_meas, n_low, n_high = (label_counts(marker, k + 1, m) for m in (measured, low, high))
     keep = (n_meas == 0) | ((n_low >= np.maximum(1, s.base_fraction * n_meas))
                             & (n_high >= s.above_fraction * n_meas))
     keep[0] = False

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from segmentation.errors import ValidationError
-from segmentation.regions import Regions, crop_square, square_from_box
+from segmentation.regions import Regions, crop_square, label_counts, label_lut, square_from_box
 
 
 def test_square_from_box_larger_side_and_margin() -> None:
@@ -67,3 +67,12 @@ def test_regions_validation_and_read_only() -> None:
                 np.zeros(0, np.int64), np.zeros(0, np.float32))
     with pytest.raises(ValueError, match="read-only"):
         r.labels[0, 0] = 1
+
+
+@pytest.mark.parametrize("n", [3, 300])  # the 8-bit histogram and the bincount path
+def test_label_counts_and_lut(n: int) -> None:
+    labels = np.array([[-1, 0, 1, 2], [3, 300, 2, 2]], np.int32)
+    mask = np.array([[1, 1, 1, 1], [1, 1, 0, 1]], bool)
+    assert label_counts(labels, n)[:3].tolist() == [1, 1, 3]  # -1, 3 and 300 are outside 0..2
+    assert label_counts(labels, n, mask)[:3].tolist() == [1, 1, 2]
+    assert label_lut(4, np.array([False, True, False, True])).tolist() == [0, 1, 0, 2]
