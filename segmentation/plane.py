@@ -143,7 +143,8 @@ def find_plane(
 
 
 def _ransac(pts: NDArray[np.float64], tol: NDArray[np.float32], s: PlaneSettings, *,
-            min_count: float, upright: NDArray[np.float64] | None = None) -> Plane | None:
+            min_count: float, upright: NDArray[np.float64] | None = None,
+            iterations: int | None = None) -> Plane | None:
     """Best plane of ``pts`` by RANSAC (hypotheses scored at once), refined by least squares.
 
     With ``upright`` (a unit normal of the support), hypotheses are planes containing that
@@ -152,7 +153,7 @@ def _ransac(pts: NDArray[np.float64], tol: NDArray[np.float32], s: PlaneSettings
     """
     m = len(pts)
     rng = np.random.default_rng(s.seed)
-    idx = rng.integers(0, m, size=(s.iterations if upright is None else s.backdrop_iterations, 3))
+    idx = rng.integers(0, m, size=(iterations or s.iterations, 3))
     p0, p1, p2 = pts[idx[:, 0]], pts[idx[:, 1]], pts[idx[:, 2]]
     normals = np.cross(p1 - p0, p2 - p0) if upright is None else np.cross(p1 - p0, upright[None, :])
     norms = np.linalg.norm(normals, axis=1)
@@ -197,7 +198,8 @@ def find_backdrop(
         return None
     tol = plane_tolerance(pts[:, 2], s)
     ns = np.asarray(support.normal)
-    plane = _ransac(pts, tol, s, min_count=float(min_points), upright=ns)
+    plane = _ransac(pts, tol, s, min_count=float(min_points), upright=ns,
+                    iterations=s.backdrop_iterations)
     if plane is None:
         return None
     n = np.asarray(plane.normal)
