@@ -55,9 +55,9 @@ class PlaneSettings:
     def __post_init__(self) -> None:
         if self.sample_step < 1:
             raise ValidationError("plane.sample_step", self.sample_step, "an integer >= 1")
-        if self.iterations < 1 or self.backdrop_iterations < 1:
-            raise ValidationError("plane.iterations", (self.iterations, self.backdrop_iterations),
-                                  "iterations and backdrop_iterations integers >= 1")
+        for name in ("iterations", "backdrop_iterations"):
+            if getattr(self, name) < 1:
+                raise ValidationError(f"plane.{name}", getattr(self, name), "an integer >= 1")
         if self.tolerance_m <= 0 or self.noise_k < 0:
             raise ValidationError("plane.tolerance_m", (self.tolerance_m, self.noise_k),
                                   "tolerance_m > 0 and noise_k >= 0")

@@ -119,10 +119,12 @@ class RgbdSettings:
                                   "0 <= min < max <= 1")
         if not 0 <= self.backdrop_min_coverage <= 1:
             raise ValidationError("backdrop_min_coverage", self.backdrop_min_coverage, "0 <= f <= 1")
-        if self.merge_max_area_ratio < 0 or not 0 <= self.merge_min_shared <= 1 or self.merge_max_lab < 0:
-            raise ValidationError("merge_max_area_ratio/merge_min_shared/merge_max_lab",
-                                  (self.merge_max_area_ratio, self.merge_min_shared, self.merge_max_lab),
-                                  "ratio >= 0, 0 <= shared <= 1, Lab distance >= 0")
+        for name, ok, accepted in (
+                ("merge_max_area_ratio", self.merge_max_area_ratio >= 0, "a ratio >= 0 (0: off)"),
+                ("merge_min_shared", 0 <= self.merge_min_shared <= 1, "0 <= f <= 1"),
+                ("merge_max_lab", self.merge_max_lab >= 0, "a Lab distance >= 0")):
+            if not ok:
+                raise ValidationError(name, getattr(self, name), accepted)
         if self.backdrop_reuse_frames < 0:
             raise ValidationError("backdrop_reuse_frames", self.backdrop_reuse_frames, "an integer >= 0")
         if not 0 <= self.min_valid_fraction <= 1:

@@ -173,14 +173,18 @@ def test_settings_validation() -> None:
         RgbdSettings(min_depth_m=3.0, max_depth_m=1.0)
     with pytest.raises(ValidationError, match="core_fraction: got 1.2"):
         RgbdSettings(core_fraction=1.2)
-    with pytest.raises(ValidationError, match="merge_max_area_ratio/merge_min_shared/merge_max_lab"):
+    with pytest.raises(ValidationError, match=r"merge_min_shared: got 2.0; accepted: 0 <= f <= 1"):
         RgbdSettings(merge_min_shared=2.0)
+    with pytest.raises(ValidationError, match="merge_max_lab: got -1"):
+        RgbdSettings(merge_max_lab=-1.0)
     with pytest.raises(ValidationError, match="backdrop_min_coverage: got 1.5"):
         RgbdSettings(backdrop_min_coverage=1.5)
     with pytest.raises(ValidationError, match="backdrop_reuse_frames: got -1"):
         RgbdSettings(backdrop_reuse_frames=-1)
-    with pytest.raises(ValidationError, match=r"plane.iterations: got \(0, 32\)"):
+    with pytest.raises(ValidationError, match="plane.iterations: got 0"):
         PlaneSettings(iterations=0)
+    with pytest.raises(ValidationError, match="plane.backdrop_iterations: got 0"):
+        PlaneSettings(backdrop_iterations=0)
     with pytest.raises(ValidationError, match="preset: got 'fancy'"):
         SegmentSettings(preset="fancy")  # type: ignore[arg-type]
     with pytest.raises(ValidationError, match="preset: got 'fancy'"):
