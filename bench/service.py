@@ -12,8 +12,10 @@ Transport overhead = median latency over Zenoh / median time of the same pipelin
 in-process on the same frames at the same rate ("in-proc ms").  The rate matters: a
 pipeline called back to back runs with hot caches and is faster than one woken 30 times a
 second, as a service is; that back-to-back time is printed too ("hot ms"), as is the
-pipeline time the service itself reported under load ("svc ms").  Load and in-process runs
-alternate in a few rounds per case, so a slow spell of this shared machine falls on both.
+pipeline time the service itself reported under load ("svc ms"), and the service's minor
+page faults per frame ("faults": fresh pages from the kernel, see service/allocator.py).
+Load and in-process runs alternate in a few rounds per case, so a slow spell of this
+shared machine falls on both.
 """
 
 from __future__ import annotations
@@ -36,8 +38,9 @@ sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__)
 
 from segmentation.frame import Frame
 from segmentation.synthetic import SceneConfig, generate_scene
+from service.allocator import keep_freed_blocks
 from service.client import open_session
-from service.config import ZenohSettings
+from service.config import ServiceSettings, ZenohSettings
 from service.messages import detections_from_json
 from service.pipeline import Pipeline
 from service.wire import encode_frame
@@ -46,6 +49,11 @@ PREFIX = "bench"
 N_SCENES = 8  # distinct frames cycled through
 WARMUP_S = 1.5  # seconds of load at each new frame size before measuring (not counted)
 ROUNDS = 4  # load and in-process runs alternate this many times per case
+
+
+def minor_faults(pid: int) -> int:
+    """Minor page faults of ``pid`` so far (fresh pages from the kernel)."""
+    return int(Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[7])
 
 
 def rss_mb(pid: int) -> float:
@@ -144,21 +152,23 @@ def in_process_ms(pipeline: Pipeline, frames: list[Frame], *, fps: float | None,
     return times
 
 
-def measure_case(session: object, frames: list[Frame], fps: float,
-                 seconds: float) -> tuple[dict[str, float], float, float]:
+def measure_case(session: object, frames: list[Frame], fps: float, seconds: float,
+                 pid: int) -> tuple[dict[str, float], float, float, float]:
     """Load over Zenoh and the in-process pipeline, alternating in ``ROUNDS`` rounds so a slow
-    spell of the machine falls on both; returns the load summary and the paced and
-    back-to-back in-process medians (ms)."""
+    spell of the machine falls on both; returns the load summary, the paced and
+    back-to-back in-process medians (ms) and the service's minor page faults per frame."""
     pipeline = Pipeline()
     n = max(1, int(seconds * fps / ROUNDS))
     in_process_ms(pipeline, frames, fps=None, k0=0, n=len(frames))  # model and buffers warm
-    load, paced, hot, k = Load(), [], [], len(frames)
+    load, paced, hot, k, faults = Load(), [], [], len(frames), 0
     for _ in range(ROUNDS):
+        f0 = minor_faults(pid)
         load.add(run_load(session, {"cam0": frames}, fps, seconds / ROUNDS))
+        faults += minor_faults(pid) - f0
         paced += in_process_ms(pipeline, frames, fps=fps, k0=k, n=n)
         hot += in_process_ms(pipeline, frames, fps=None, k0=k + n, n=n)
         k += 2 * n
-    return load.summary(), float(np.median(paced)), float(np.median(hot))
+    return load.summary(), float(np.median(paced)), float(np.median(hot)), faults / max(1, load.sent)
 
 
 def main() -> None:
@@ -168,6 +178,7 @@ def main() -> None:
     ap.add_argument("--frames-rss", type=int, default=2000,
                     help="frames for the RSS growth check (the goal is 10000)")
     args = ap.parse_args()
+    keep_freed_blocks(ServiceSettings().keep_freed_mb)  # the in-process baseline gets what serve gets
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     proc = subprocess.Popen([sys.executable, "-m", "service", "serve", "--listen", endpoint,
                              "--no-multicast", "--prefix", PREFIX], cwd=ROOT,
@@ -178,14 +189,15 @@ def main() -> None:
             rss0 = rss_mb(proc.pid)
             print(f"service RSS after start: {rss0:.0f} MB")
             print(f"{'case':<26} {'sent':>6} {'answered':>8} {'frames/s':>8} {'p50 ms':>7} "
-                  f"{'p99 ms':>7} {'in-proc ms':>10} {'overhead':>8} {'hot ms':>7} {'svc ms':>7}")
+                  f"{'p99 ms':>7} {'in-proc ms':>10} {'overhead':>8} {'hot ms':>7} {'svc ms':>7} "
+                  f"{'faults':>6}")
             for w, h in ((640, 480), (1280, 720), (1920, 1080)):
                 fr = scenes(w, h, ["cam0"])
                 run_load(s, fr, args.fps, WARMUP_S)  # first frames of a size: buffers, caches
-                r, ip, hot = measure_case(s, fr["cam0"], args.fps, args.seconds)
+                r, ip, hot, pf = measure_case(s, fr["cam0"], args.fps, args.seconds, proc.pid)
                 print(f"{f'{w}x{h} 1 source @{args.fps:.0f}':<26} {r['sent']:>6} {r['answered']:>8} "
                       f"{r['fps']:>8.1f} {r['p50']:>7.1f} {r['p99']:>7.1f} {ip:>10.1f} "
-                      f"{r['p50'] / ip:>7.2f}x {hot:>7.1f} {r['svc']:>7.1f}", flush=True)
+                      f"{r['p50'] / ip:>7.2f}x {hot:>7.1f} {r['svc']:>7.1f} {pf:>6.0f}", flush=True)
             fr = scenes(640, 480, [f"cam{i}" for i in range(4)])
             r = run_load(s, fr, args.fps / 4, args.seconds).summary()
             print(f"{f'640x480 4 sources @{args.fps / 4:.1f}':<26} {r['sent']:>6} {r['answered']:>8} "

@@ -18,6 +18,7 @@ import zenoh
 
 from segmentation.errors import ConfigError
 from segmentation.settings import from_mapping, load_toml
+from service.allocator import MAX_KEEP_MB
 from service.pipeline import PipelineSettings
 from service.sinks import SinkSettings
 
@@ -60,6 +61,10 @@ class ServiceSettings:
     radial_sources: tuple[str, ...] = ()
     """Sources whose depth is radial distance along each ray (time-of-flight sensors); it is
     converted to z-depth on the way in. Others are taken as z-depth."""
+    keep_freed_mb: int = 32
+    """``serve`` keeps freed blocks up to this size (MB, glibc) for reuse instead of fresh
+    kernel pages each frame: 1-1.5 ms less a 640x480 frame, freed memory stays resident;
+    0 keeps the C library's defaults (see service/allocator.py)."""
     log_path: str = ""
     """Experiment log (.xlsx, .csv or .jsonl) written by ``serve``; empty = none."""
     zenoh: ZenohSettings = field(default_factory=ZenohSettings)
@@ -73,6 +78,9 @@ class ServiceSettings:
                               "'rgbd' or 'lab/rgbd' without wildcards or outer slashes")
         if self.workers < 1:
             raise ConfigError(f"service.workers: got {self.workers}; accepted: an integer >= 1")
+        if isinstance(self.keep_freed_mb, bool) or not 0 <= self.keep_freed_mb <= MAX_KEEP_MB:
+            raise ConfigError(f"service.keep_freed_mb: got {self.keep_freed_mb!r}; accepted: an "
+                              f"integer 0 to {MAX_KEEP_MB} (0 = the C library's defaults)")
         if not 1 <= self.annotated_quality <= 100:
             raise ConfigError(f"service.annotated_quality: got {self.annotated_quality}; "
                               "accepted: 1 to 100")

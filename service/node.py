@@ -178,16 +178,16 @@ class DetectionService:
 
     # ---------------------------------------------------------------- workers
     # Two stages per frame: "prepare" (decode, segment, measure, crop) and "finish"
-    # (classify, track, publish, sinks).  A source may prepare frame k+1 while frame k is
-    # finishing, so one camera keeps both cores busy; finishes stay in frame order.
+    # (classify, track, publish, sinks).  The worker that prepared a frame finishes it
+    # itself (no hand-off, its caches stay warm), and as soon as a frame is prepared the
+    # source's next frame may be prepared by another worker: one camera keeps both cores
+    # busy when it needs them.  A frame prepared while its predecessor is still finishing is
+    # parked and finished next by that same worker, so finishes stay in frame order.
+    # Invariant (under the lock): a source in ``_prepared`` is also in ``_finishing``.
     def _next_job(self) -> tuple[str, Any] | None:
-        """Under the lock: a query, a finish whose turn it is, or the oldest frame to prepare."""
+        """Under the lock: a query, or the oldest frame whose source is free to prepare."""
         if self._queries:
             return ("query", self._queries.popleft())
-        for src in list(self._prepared):
-            if src not in self._finishing:
-                self._finishing.add(src)
-                return ("finish", (src, self._prepared.pop(src)))
         ready = [(p.received_ns, src) for src, p in self._pending.items()
                  if src not in self._preparing and src not in self._prepared]
         if not ready:
@@ -208,20 +208,45 @@ class DetectionService:
             kind, item = job
             if kind == "query":
                 self._answer_query(*item)
-                continue
-            src = item[0]
-            try:
-                if kind == "prepare":
-                    ready = self._prepare(src, item[1])
-                    with self._cond:
-                        if ready is not None:
-                            self._prepared[src] = ready
-                else:
-                    self._finish(src, *item[1])
-            finally:
+            else:
+                self._prepare_then_finish(*item)
+
+    def _prepare_then_finish(self, source: str, pending: _Pending) -> None:
+        ready = None
+        try:
+            ready = self._prepare(source, pending)
+        finally:
+            with self._cond:
+                self._preparing.discard(source)
+                if ready is not None:
+                    if source in self._finishing:  # its predecessor's worker finishes it next
+                        self._prepared[source] = ready
+                        ready = None
+                    else:
+                        self._finishing.add(source)
+                if source in self._pending:  # the next frame may be prepared meanwhile
+                    self._cond.notify()
+        if ready is not None:
+            self._finish_in_order(source, ready)
+
+    def _finish_in_order(self, source: str, ready: tuple[Prepared, str, _Pending]) -> None:
+        """Finish ``ready``, then each frame of ``source`` prepared meanwhile, in order."""
+        item: tuple[Prepared, str, _Pending] | None = ready
+        try:
+            while item is not None:
+                self._finish(source, *item)
                 with self._cond:
-                    (self._preparing if kind == "prepare" else self._finishing).discard(src)
-                    self._cond.notify_all()
+                    item = self._prepared.pop(source, None)
+                    if item is None:
+                        self._finishing.discard(source)
+                    elif source in self._pending:  # no longer held back by the parked frame
+                        self._cond.notify()
+        finally:
+            if item is not None:  # only on an exception escaping _finish
+                with self._cond:
+                    self._prepared.pop(source, None)
+                    self._finishing.discard(source)
+                    self._cond.notify()
 
     def _decode(self, payload: bytes, source: str) -> tuple[Frame, str]:
         frame, header = decode_message(payload, source=source, limits=self.limits)

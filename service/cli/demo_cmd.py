@@ -82,6 +82,7 @@ def _fmt(v: float, unit: str = "m") -> str:
 
 
 def run(args: argparse.Namespace) -> int:
+    from service.allocator import keep_freed_blocks
     from service.client import open_session, publish_frame, subscribe_detections, wait_for
     from service.config import ServiceSettings, ZenohSettings
     from service.node import DetectionService
@@ -114,6 +115,7 @@ def run(args: argparse.Namespace) -> int:
 
     frames: dict[int, tuple[Frame, GroundTruth]] = {}
     t0 = time.perf_counter()
+    keep_freed_blocks(svc_settings.keep_freed_mb)  # this process is the demo's service
     pipeline = Pipeline(svc_settings.pipeline)
     sink = open_sink(out / "run.xlsx", run_info={"config": to_mapping(svc_settings),
                                                   "model": pipeline.model_card})

@@ -118,6 +118,7 @@ def _service_settings(args: argparse.Namespace) -> Any:
 
 def run_serve(args: argparse.Namespace) -> int:
     from segmentation.settings import save_toml, to_mapping
+    from service.allocator import keep_freed_blocks
     from service.node import DetectionService
     from service.pipeline import Pipeline
     from service.sinks import open_sink, totals_from_stats
@@ -128,6 +129,7 @@ def run_serve(args: argparse.Namespace) -> int:
     logging.getLogger("rgbd_detect.service").info("effective config: %s", json.dumps(effective))
     if args.save_config:
         save_toml(args.save_config, effective)
+    keep_freed_blocks(settings.keep_freed_mb)
     pipeline = Pipeline(settings.pipeline)
     sink = None
     if settings.log_path:

@@ -62,12 +62,12 @@ class Served:
         return self.proc.wait(timeout=30)
 
 
-def start_service(prefix: str, *, instance: str, extra: list[str] | None = None) -> tuple[
-        subprocess.Popen[str], str]:
+def start_service(prefix: str, *, instance: str, extra: list[str] | None = None,
+                  service_toml: str = "") -> tuple[subprocess.Popen[str], str]:
     port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
     cfg = Path(os.environ.get("TMPDIR", "/tmp")) / f"rgbd-svc-{instance}.toml"
-    cfg.write_text(f'[service]\ninstance = "{instance}"\n')
+    cfg.write_text(f'[service]\ninstance = "{instance}"\n{service_toml}')
     cmd = [sys.executable, "-m", "service", "serve", "--listen", endpoint, "--no-multicast",
            "--prefix", prefix, "--config", str(cfg), *(extra or [])]
     proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,

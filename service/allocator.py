@@ -1,0 +1,57 @@
+"""Keep freed frame-sized blocks in the process instead of handing them back to the kernel.
+
+Each frame allocates the same large buffers again: the payload copy out of Zenoh, the
+depth image in metres, and the segmentation's temporaries (6 MB a 640x480 frame).  glibc's
+malloc serves blocks above a dynamic threshold with fresh ``mmap`` pages and trims freed
+heap tops, and in worker threads (own arenas) it does both on every frame: measured, 1,500
+minor page faults a frame and 1-1.5 ms of a 17 ms pipeline, against none for the same
+pipeline called in the main thread.  Fixing the two thresholds once makes every thread
+reuse its blocks.  The cost is memory: freed blocks stay resident (the working set of the
+largest frames, bounded, not growing).
+
+Only glibc has ``mallopt``; elsewhere :func:`keep_freed_blocks` does nothing and says so.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import ctypes.util
+import logging
+
+__all__ = ["MAX_KEEP_MB", "keep_freed_blocks"]
+
+log = logging.getLogger("rgbd_detect.service")
+
+_M_TRIM_THRESHOLD = -1  # glibc <malloc.h>
+_M_MMAP_THRESHOLD = -3
+#: glibc caps the mmap threshold at HEAP_MAX_SIZE / 2 (64-bit)
+MAX_KEEP_MB = 32
+_TRIM_FACTOR = 8  # heap top kept before trimming, in units of the largest kept block
+
+
+def keep_freed_blocks(keep_mb: int) -> bool:
+    """Serve blocks up to ``keep_mb`` MB from the heap and keep freed ones for reuse.
+
+    Process-wide: programs that own the process (``serve``, ``demo``, the bench) call it
+    once at start; a library embedding the service decides for itself.  Returns whether it
+    took effect (False with ``keep_mb == 0``, or off glibc).
+    """
+    if isinstance(keep_mb, bool) or not isinstance(keep_mb, int) or not 0 <= keep_mb <= MAX_KEEP_MB:
+        raise ValueError(f"keep_mb: got {keep_mb!r}; accepted: an integer 0 to {MAX_KEEP_MB} "
+                         "(0 = the C library's defaults)")
+    if keep_mb == 0:
+        return False
+    name = ctypes.util.find_library("c")
+    try:
+        libc = ctypes.CDLL(name)
+        mallopt = libc.mallopt
+    except (OSError, AttributeError, TypeError):
+        log.info("allocator: no mallopt in %s; leaving the C library's defaults", name)
+        return False
+    mallopt.argtypes = (ctypes.c_int, ctypes.c_int)
+    mallopt.restype = ctypes.c_int
+    size = keep_mb << 20
+    ok = bool(mallopt(_M_MMAP_THRESHOLD, size)) and bool(mallopt(_M_TRIM_THRESHOLD, _TRIM_FACTOR * size))
+    if not ok:
+        log.warning("allocator: mallopt refused a %d MB threshold; defaults kept", keep_mb)
+    return ok

@@ -1,0 +1,78 @@
+"""Freed frame-sized blocks are kept for reuse (glibc), measured in a real service's page faults."""
+
+from __future__ import annotations
+
+import platform
+import signal
+import threading
+import uuid
+from pathlib import Path
+
+import pytest
+
+from segmentation.errors import ConfigError
+from segmentation.frame import Frame
+from segmentation.synthetic import SceneConfig, generate_scene
+from service.allocator import MAX_KEEP_MB, keep_freed_blocks
+from service.client import open_session, publish_frame, subscribe_detections
+from service.config import ServiceSettings, ZenohSettings
+from tests.service.conftest import start_service, wait_alive
+
+_FRAMES = 40
+
+
+def _service_faults_per_frame(keep_mb: int, frames: list[Frame]) -> float:
+    """Minor page faults per frame of a real ``serve`` process answering ``frames``."""
+    prefix, instance = f"a{uuid.uuid4().hex[:8]}", f"alloc-{keep_mb}"
+    proc, endpoint = start_service(prefix, instance=instance,
+                                   service_toml=f"keep_freed_mb = {keep_mb}\n")
+    got = threading.Semaphore(0)
+    try:
+        with open_session(ZenohSettings(mode="peer", connect=(endpoint,), multicast=False)) as s:
+            wait_alive(s, prefix, instance, proc)
+            sub = subscribe_detections(s, lambda _d, _e: got.release(), prefix=prefix)
+            try:
+                counted = 0
+                for k in range(_FRAMES + 10):  # one at a time; the first 10 warm up
+                    if k == 10:
+                        f0 = _minor_faults(proc.pid)
+                    f = frames[k % len(frames)]
+                    publish_frame(s, Frame(f.color, f.depth, f.intrinsics, f.channel_order, k, k,
+                                           "cam"), prefix=prefix)
+                    assert got.acquire(timeout=30), f"no answer to frame {k}"
+                    counted += k >= 10
+                return (_minor_faults(proc.pid) - f0) / counted
+            finally:
+                sub.undeclare()
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        proc.wait(timeout=30)
+
+
+def _minor_faults(pid: int) -> int:
+    return int(Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[7])
+
+
+@pytest.mark.skipif(platform.system() != "Linux" or platform.libc_ver()[0] != "glibc",
+                    reason="mallopt is glibc's")
+def test_kept_blocks_spare_the_service_fresh_pages_every_frame() -> None:
+    frames = [generate_scene(SceneConfig(n_objects=(4, 8)), seed=200 + i)[0] for i in range(4)]
+    default = _service_faults_per_frame(0, frames)
+    kept = _service_faults_per_frame(MAX_KEEP_MB, frames)
+    # measured: ~1,500 fresh pages (6 MB) a 640x480 frame with glibc's defaults, ~0 kept
+    assert default > 300, default
+    assert kept < default / 10, (kept, default)
+
+
+def test_zero_keeps_the_defaults_and_bad_values_are_named() -> None:
+    assert keep_freed_blocks(0) is False
+    with pytest.raises(ValueError, match=r"keep_mb: got 33; accepted: an integer 0 to 32"):
+        keep_freed_blocks(33)
+    with pytest.raises(ValueError, match=r"keep_mb: got True"):
+        keep_freed_blocks(True)
+
+
+def test_service_setting_is_validated() -> None:
+    assert ServiceSettings().keep_freed_mb == MAX_KEEP_MB
+    with pytest.raises(ConfigError, match=r"service.keep_freed_mb: got -1; accepted: an integer 0 to 32"):
+        ServiceSettings(keep_freed_mb=-1)

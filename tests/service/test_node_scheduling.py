@@ -1,0 +1,125 @@
+"""How the service's workers share frames: one in-process Zenoh session (no endpoints,
+multicast off) carries the frames to the service and its detections back."""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+
+import pytest
+import zenoh
+
+from segmentation.frame import Frame
+from segmentation.synthetic import SceneConfig, generate_scene
+from service.client import open_session, publish_frame, subscribe_detections
+from service.config import ServiceSettings, ZenohSettings
+from service.detections import Detections
+from service.node import DetectionService
+from service.pipeline import Pipeline, PipelineSettings, Prepared
+
+PREFIX = "sched"
+
+
+@dataclass
+class Recorded:
+    """When and on which thread each frame's halves ran (perf_counter seconds)."""
+
+    prepare: dict[int, tuple[int, float, float]] = field(default_factory=dict)
+    finish: dict[int, tuple[int, float, float]] = field(default_factory=dict)
+
+
+class RecordingPipeline(Pipeline):
+    """The real pipeline (no model), each half stretched to a set duration and recorded."""
+
+    def __init__(self, *, prepare_s: float, finish_s: float) -> None:
+        super().__init__(PipelineSettings(classify=False, track=False))
+        self.prepare_s, self.finish_s, self.rec = prepare_s, finish_s, Recorded()
+
+    def prepare(self, frame: Frame) -> Prepared:
+        t0 = time.perf_counter()
+        out = super().prepare(frame)
+        time.sleep(max(0.0, self.prepare_s - (time.perf_counter() - t0)))
+        self.rec.prepare[frame.sequence] = (threading.get_ident(), t0, time.perf_counter())
+        return out
+
+    def finish(self, prepared: Prepared) -> Detections:
+        t0 = time.perf_counter()
+        out = super().finish(prepared)
+        time.sleep(max(0.0, self.finish_s - (time.perf_counter() - t0)))
+        self.rec.finish[prepared.frame.sequence] = (threading.get_ident(), t0, time.perf_counter())
+        return out
+
+
+@pytest.fixture(scope="module")
+def session() -> Iterator[zenoh.Session]:
+    with open_session(ZenohSettings(mode="peer", multicast=False)) as s:
+        yield s
+
+
+@pytest.fixture(scope="module")
+def scene() -> Frame:
+    return generate_scene(SceneConfig(n_objects=(2, 2)), seed=3)[0]
+
+
+def _numbered(f: Frame, k: int) -> Frame:
+    return Frame(f.color, f.depth, f.intrinsics, f.channel_order, k, k, "cam")
+
+
+def _run(session: zenoh.Session, pipeline: RecordingPipeline, frames: list[Frame], *,
+         gap_s: float) -> tuple[list[int], DetectionService]:
+    got: list[int] = []
+    cond = threading.Condition()
+
+    def on_det(det: Detections, _extras: object) -> None:
+        with cond:
+            got.append(det.sequence)
+            cond.notify_all()
+
+    settings = ServiceSettings(prefix=PREFIX, workers=2)
+    sub = subscribe_detections(session, on_det, prefix=PREFIX, source="cam")
+    try:
+        with DetectionService(settings, pipeline=pipeline, session=session) as svc:
+            for f in frames:
+                publish_frame(session, f, prefix=PREFIX)
+                if gap_s < 0:  # one at a time: wait for this frame's answer
+                    with cond:
+                        assert cond.wait_for(lambda f=f: f.sequence in got, timeout=30)
+                else:
+                    time.sleep(gap_s)  # the publish rate under test
+            with cond:  # the last frame is never dropped: nothing newer replaces it
+                assert cond.wait_for(lambda: frames[-1].sequence in got, timeout=30)
+    finally:
+        sub.undeclare()
+    return got, svc
+
+
+def test_an_idle_service_finishes_each_frame_on_the_thread_that_prepared_it(
+        session: zenoh.Session, scene: Frame) -> None:
+    pipeline = RecordingPipeline(prepare_s=0.0, finish_s=0.0)
+    frames = [_numbered(scene, k) for k in range(6)]
+    got, _ = _run(session, pipeline, frames, gap_s=-1)
+    assert got == list(range(6))
+    for k in got:  # no hand-off between the halves: the same thread, caches warm
+        assert pipeline.rec.prepare[k][0] == pipeline.rec.finish[k][0]
+
+
+def test_a_busy_source_overlaps_prepare_with_the_previous_finish_in_order(
+        session: zenoh.Session, scene: Frame) -> None:
+    # finish takes longer than the frame interval, prepare less: the next frame's prepare
+    # must run on the other worker while this one finishes
+    pipeline = RecordingPipeline(prepare_s=0.03, finish_s=0.06)
+    frames = [_numbered(scene, k) for k in range(12)]
+    got, svc = _run(session, pipeline, frames, gap_s=0.035)
+    assert got == sorted(got) and len(set(got)) == len(got)  # in frame order, each once
+    rec = pipeline.rec
+    overlapped = [k for k in got if k - 1 in rec.finish and k in rec.prepare
+                  and rec.prepare[k][1] < rec.finish[k - 1][2]]
+    assert overlapped, "no frame was prepared while its predecessor finished"
+    for k in got[1:]:  # finishes in order: each starts after the previous answered one ended
+        prev = max(j for j in got if j < k)
+        assert rec.finish[k][1] >= rec.finish[prev][2]
+    totals = svc.stats.totals()
+    assert totals["frames_in"] == len(frames)
+    assert totals["frames_out"] + totals["dropped"] == len(frames)
