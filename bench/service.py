@@ -48,7 +48,7 @@ from service.wire import encode_frame
 PREFIX = "bench"
 N_SCENES = 8  # distinct frames cycled through
 WARMUP_S = 1.5  # seconds of load at each new frame size before measuring (not counted)
-ROUNDS = 4  # load and in-process runs alternate this many times per case
+ROUNDS = 8  # load and in-process runs alternate this many times per case (1 s each at the defaults)
 
 
 def minor_faults(pid: int) -> int:

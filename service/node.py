@@ -242,9 +242,10 @@ class DetectionService:
                     elif source in self._pending:  # no longer held back by the parked frame
                         self._cond.notify()
         finally:
-            if item is not None:  # only on an exception escaping _finish
+            if item is not None:  # only when something escaped _finish (it catches Exception)
                 with self._cond:
-                    self._prepared.pop(source, None)
+                    if self._prepared.pop(source, None) is not None:
+                        self.stats.dropped(source)  # parked behind it: counted, not lost silently
                     self._finishing.discard(source)
                     self._cond.notify()
 
