@@ -59,9 +59,10 @@ def test_kept_blocks_spare_the_service_fresh_pages_every_frame() -> None:
     frames = [generate_scene(SceneConfig(n_objects=(4, 8)), seed=200 + i)[0] for i in range(4)]
     default = _service_faults_per_frame(0, frames)
     kept = _service_faults_per_frame(MAX_KEEP_MB, frames)
-    # measured: ~1,500 fresh pages (6 MB) a 640x480 frame with glibc's defaults, ~0 kept
-    assert default > 300, default
-    assert kept < default / 10, (kept, default)
+    # measured on glibc 2.36: ~1,500 fresh pages (6 MB) a 640x480 frame with its defaults,
+    # ~1 kept; a C library that faults less by itself must still not beat the kept setting
+    assert kept < 30, f"{kept:.0f} fresh pages a frame kept (defaults: {default:.0f})"
+    assert kept <= default, (kept, default)
 
 
 def test_zero_keeps_the_defaults_and_bad_values_are_named() -> None:
