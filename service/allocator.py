@@ -51,7 +51,9 @@ def keep_freed_blocks(keep_mb: int) -> bool:
     mallopt.argtypes = (ctypes.c_int, ctypes.c_int)
     mallopt.restype = ctypes.c_int
     size = keep_mb << 20
-    ok = bool(mallopt(_M_MMAP_THRESHOLD, size)) and bool(mallopt(_M_TRIM_THRESHOLD, _TRIM_FACTOR * size))
-    if not ok:
-        log.warning("allocator: mallopt refused a %d MB threshold; defaults kept", keep_mb)
-    return ok
+    mmap_ok = bool(mallopt(_M_MMAP_THRESHOLD, size))
+    trim_ok = bool(mallopt(_M_TRIM_THRESHOLD, _TRIM_FACTOR * size))
+    if not (mmap_ok and trim_ok):  # only both together keep the blocks (measured)
+        log.warning("allocator: mallopt refused the %s threshold for %d MB; freed blocks may still "
+                    "go back to the kernel", "mmap" if not mmap_ok else "trim", keep_mb)
+    return mmap_ok and trim_ok

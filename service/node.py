@@ -224,8 +224,8 @@ class DetectionService:
                         ready = None
                     else:
                         self._finishing.add(source)
-                if source in self._pending:  # the next frame may be prepared meanwhile
-                    self._cond.notify()
+                if source in self._pending and source not in self._prepared:
+                    self._cond.notify()  # the next frame may be prepared meanwhile
         if ready is not None:
             self._finish_in_order(source, ready)
 
