@@ -177,7 +177,13 @@ def main() -> None:
     ap.add_argument("--fps", type=float, default=30.0, help="publish rate per source")
     ap.add_argument("--frames-rss", type=int, default=2000,
                     help="frames for the RSS growth check (the goal is 10000)")
+    ap.add_argument("--sizes", default="640x480,1280x720,1920x1080",
+                    help="frame sizes WxH of the one-source cases, comma-separated")
     args = ap.parse_args()
+    try:
+        sizes = [(int(w), int(h)) for w, h in (wh.split("x") for wh in args.sizes.split(","))]
+    except ValueError:
+        ap.error(f"--sizes: got {args.sizes!r}; accepted: WxH[,WxH...], e.g. 640x480,1280x720")
     keep_freed_blocks(ServiceSettings().keep_freed_mb)  # the in-process baseline gets what serve gets
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     proc = subprocess.Popen([sys.executable, "-m", "service", "serve", "--listen", endpoint,
@@ -191,7 +197,7 @@ def main() -> None:
             print(f"{'case':<26} {'sent':>6} {'answered':>8} {'frames/s':>8} {'p50 ms':>7} "
                   f"{'p99 ms':>7} {'in-proc ms':>10} {'overhead':>8} {'hot ms':>7} {'svc ms':>7} "
                   f"{'faults':>6}")
-            for w, h in ((640, 480), (1280, 720), (1920, 1080)):
+            for w, h in sizes:
                 fr = scenes(w, h, ["cam0"])
                 run_load(s, fr, args.fps, WARMUP_S)  # first frames of a size: buffers, caches
                 r, ip, hot, pf = measure_case(s, fr["cam0"], args.fps, args.seconds, proc.pid)
