@@ -21,12 +21,26 @@ from models.metadata import INPUT_NAME, UNKNOWN, ModelError, ModelMetadata
 from models.preprocess import preprocess
 from segmentation.regions import Regions
 
-__all__ = ["DEFAULT_MODEL", "TABLETOP_MODEL", "Classification", "Classifier", "ClassifierSettings"]
+__all__ = ["DEFAULT_MODEL", "SHIPPED_MODELS", "TABLETOP_MODEL", "Classification", "Classifier",
+           "ClassifierSettings", "model_path"]
 
 #: the model shipped with the package (trained on the fruits photos, see its MODEL_CARD.md)
 DEFAULT_MODEL = Path(__file__).resolve().parent / "default" / "model.onnx"
 #: the demo's model: the generated tabletop scenes' objects, as the segmentation crops them
 TABLETOP_MODEL = Path(__file__).resolve().parent / "tabletop" / "model.onnx"
+#: the shipped models by name: ``--model NAME`` and ``model = "NAME"`` in a config load them
+SHIPPED_MODELS: dict[str, Path] = {"default": DEFAULT_MODEL, "tabletop": TABLETOP_MODEL}
+
+
+def model_path(spec: str | os.PathLike[str] | None) -> Path:
+    """The ONNX file ``spec`` names: a shipped model's name (:data:`SHIPPED_MODELS`), a path,
+    or None / "" for the shipped default.  A file literally called like a shipped model is
+    reached as ``./NAME``."""
+    if spec is None or str(spec) == "":
+        return DEFAULT_MODEL
+    if isinstance(spec, str) and spec in SHIPPED_MODELS:
+        return SHIPPED_MODELS[spec]
+    return Path(spec)
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -34,7 +48,7 @@ class ClassifierSettings:
     """How the service runs the classifier."""
 
     model: str = ""
-    """Path of the ONNX file; empty means the shipped default model."""
+    """An ONNX file, or a shipped model's name ("default", "tabletop"); empty means "default"."""
     predict_percent: float = 0.4
     """Minimum best-class probability to answer a class (else "unknown"); higher gives fewer but
     surer labels."""
@@ -96,7 +110,7 @@ class Classifier:
         self.settings = ClassifierSettings(
             model=str(path or ""), predict_percent=predict_percent, batch_size=batch_size,
             intra_op_threads=intra_op_threads, inter_op_threads=inter_op_threads)
-        self.path = Path(path) if path else DEFAULT_MODEL
+        self.path = model_path(path)
         self._session, self.metadata = _open(self.path, self.settings)
 
     @classmethod
@@ -171,7 +185,8 @@ def _open(path: Path, settings: ClassifierSettings) -> tuple[Any, ModelMetadata]
     import onnxruntime as ort
 
     if not path.is_file():
-        raise ModelError(f"model file {path}: not found")
+        raise ModelError(f"model file {path}: not found; accepted: an ONNX file or a shipped "
+                         f"model's name ({', '.join(SHIPPED_MODELS)})")
     opts = ort.SessionOptions()
     opts.intra_op_num_threads = settings.intra_op_threads
     opts.inter_op_num_threads = settings.inter_op_threads

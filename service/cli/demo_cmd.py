@@ -65,9 +65,9 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
                    help="frames to generate (default 30)")
     p.add_argument("--width", type=int, default=_DEFAULTS.width, choices=[320, 640, 1280, 1920],
                    help="image width (default 640)")
-    p.add_argument("--model", type=Path, default=None,
-                   help="classifier ONNX file (default: models/tabletop, trained on crops of "
-                   "generated scenes; see its MODEL_CARD.md)")
+    p.add_argument("--model", default="tabletop",
+                   help="classifier: an ONNX file or a shipped model's name (default: tabletop, "
+                   "trained on crops of generated scenes; see models/tabletop/MODEL_CARD.md)")
     p.set_defaults(handler=run)
 
 
@@ -94,12 +94,12 @@ def run(args: argparse.Namespace) -> int:
     (out / "frames").mkdir(parents=True, exist_ok=True)
     scene = SceneConfig(width=demo.width, height=demo.width * 3 // 4, n_frames=demo.frames,
                         n_objects=(4, 6), moving_fraction=0.4)
-    from models.classifier import TABLETOP_MODEL, ClassifierSettings
+    from models.classifier import ClassifierSettings
     from service.pipeline import Pipeline, PipelineSettings
     from service.sinks import open_sink, totals_from_stats
 
     endpoint = f"tcp/127.0.0.1:{_free_port()}"
-    model = str(args.model) if args.model else str(TABLETOP_MODEL)
+    model = str(args.model)
     svc_settings = ServiceSettings(
         prefix="rgbd", instance="demo",
         zenoh=ZenohSettings(mode="peer", listen=(endpoint,), multicast=False),

@@ -23,7 +23,9 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
                    help="experiment log (.xlsx, .csv or .jsonl); the effective config is saved "
                    "beside it as OUT.xlsx.config.toml")
     p.add_argument("--config", type=Path, default=None, help="service TOML file ([pipeline] is used)")
-    p.add_argument("--model", default=None, help="classifier ONNX file (default: shipped model)")
+    p.add_argument("--model", default=None,
+                   help="classifier: an ONNX file or a shipped model's name, default (fruit outline "
+                   "photos; the default) or tabletop (the generated scenes' objects)")
     p.add_argument("--preset", choices=["rgbd", "seed"], default=None)
     p.add_argument("--tracker", choices=["track", "seed"], default=None,
                    help="tracker mode: track (3D tracking) or seed (the original 5 cm rule)")

@@ -50,7 +50,9 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
                        description="Subscribe to <prefix>/**/frame, publish detections; "
                        "SIGINT/SIGTERM finish the frame in flight, flush sinks and exit 0.")
     p.add_argument("--config", type=Path, default=None, help="service TOML file")
-    p.add_argument("--model", default=None, help="classifier ONNX file (default: shipped model)")
+    p.add_argument("--model", default=None,
+                   help="classifier: an ONNX file or a shipped model's name, default (fruit outline "
+                   "photos; the default) or tabletop (the generated scenes' objects)")
     p.add_argument("--preset", choices=["rgbd", "seed"], default=None, help="segmentation preset")
     p.add_argument("--predict-percent", type=float, default=None,
                    help="confidence below which the class is 'unknown' (default 0.4)")

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from models.classifier import DEFAULT_MODEL, Classifier, ClassifierSettings
+from models.classifier import DEFAULT_MODEL, TABLETOP_MODEL, Classifier, ClassifierSettings, model_path
 from models.metadata import FORMAT_KEY, UNKNOWN, ModelError, ModelMetadata
 from models.preprocess import as_bgr, preprocess
 from segmentation.errors import RgbdDetectError, ValidationError
@@ -115,6 +115,19 @@ def test_default_model_classifies_batches_and_thresholds() -> None:
     assert empty.probabilities.shape == (0, len(clf.classes))
     one_at_a_time = np.concatenate([clf.predict_proba([c]) for c in crops])
     np.testing.assert_allclose(one_at_a_time, res.probabilities, atol=1e-5)
+
+
+def test_shipped_models_by_name(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    assert model_path(None) == model_path("") == DEFAULT_MODEL
+    table = Classifier.from_settings(ClassifierSettings(model="tabletop"))
+    assert table.path == TABLETOP_MODEL and {"box", "can"} <= set(table.classes)
+    assert Classifier("default").path == DEFAULT_MODEL and "box" not in Classifier("default").classes
+    with pytest.raises(ModelError, match=r"tabletp: not found; accepted: an ONNX file or a "
+                                         r"shipped model's name \(default, tabletop\)"):
+        Classifier("tabletp")
+    monkeypatch.chdir(tmp_path)  # a file called like a shipped model is reached as ./NAME
+    (tmp_path / "tabletop").write_bytes(TABLETOP_MODEL.read_bytes())
+    assert model_path("./tabletop") == Path("tabletop") and model_path(Path("tabletop")) == Path("tabletop")
 
 
 def test_classify_regions_cuts_the_squares() -> None:

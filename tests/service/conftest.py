@@ -97,7 +97,8 @@ def wait_alive(session: zenoh.Session, prefix: str, instance: str, proc: subproc
 def served() -> Iterator[Served]:
     prefix = f"t{uuid.uuid4().hex[:8]}"
     instance = "svc-a"
-    proc, endpoint = start_service(prefix, instance=instance)
+    # the shipped model that knows the generated scenes' objects, so classes can be checked
+    proc, endpoint = start_service(prefix, instance=instance, extra=["--model", "tabletop"])
     with open_session(ZenohSettings(mode="peer", connect=(endpoint,), multicast=False)) as session:
         s = Served(proc, endpoint, prefix, instance, session)
         try:

@@ -6,6 +6,7 @@ import json
 import signal
 import struct
 import uuid
+from collections import Counter
 from pathlib import Path
 
 import numpy as np
@@ -28,16 +29,20 @@ def _frame(seed: int, source: str, sequence: int) -> Frame:
                  source, f.pose)
 
 
+def _classes_right(det_classes: tuple[str, ...], truth: tuple[str, ...]) -> int:
+    """How many of the truth's classes the detections name (as multisets)."""
+    return sum((Counter(det_classes) & Counter(truth)).values())
+
+
 def test_two_sources_get_their_own_detections(served: Served) -> None:
     got = Collector()
     sub = served.session.declare_subscriber(f"{served.prefix}/**/detections", got)
     try:
         sources = ["robot1/head_cam", "robot2"]
-        truth_counts = {}
+        truth = {src: generate_scene(CFG, seed=10 + j)[1].classes for j, src in enumerate(sources)}
         for k in range(3):
             for j, src in enumerate(sources):
                 f = _frame(10 + j, src, k)
-                truth_counts[src] = len(generate_scene(CFG, seed=10 + j)[1].ids)
                 publish_frame(served.session, f, prefix=served.prefix)
                 got.wait(2 * k + j + 1)  # one at a time: nothing is dropped as stale
         samples = got.wait(6)
@@ -48,7 +53,8 @@ def test_two_sources_get_their_own_detections(served: Served) -> None:
         det, extras = detections_from_json(payload)
         assert key == f"{served.prefix}/{det.source}/detections"
         assert det.source in sources
-        assert abs(len(det) - truth_counts[det.source]) <= 1
+        assert abs(len(det) - len(truth[det.source])) <= 1
+        assert _classes_right(det.class_names, truth[det.source]) >= len(truth[det.source]) - 1
         assert ((det.distances > 0.3) & (det.distances < 3.0)).all()
         assert extras["published_ns"] >= extras["received_ns"] > 0
     by_source = {s: sorted(detections_from_json(p)[0].sequence for k, p in samples
@@ -60,7 +66,8 @@ def test_detect_request_reply(served: Served) -> None:
     f = _frame(21, "query_cam", 7)
     det, _ = detect(served.session, f, prefix=served.prefix, timeout=20)
     assert det.source == "query_cam" and det.sequence == 7
-    assert len(det) == len(generate_scene(CFG, seed=21)[1].ids)
+    truth = generate_scene(CFG, seed=21)[1].classes
+    assert len(det) == len(truth) and _classes_right(det.class_names, truth) >= len(truth) - 1
     replies = list(served.session.get(f"{served.prefix}/detect?source=x", payload=b"garbage!",
                                       timeout=20))
     errs = [error_from_json(r.err.payload.to_bytes()) for r in replies if r.err is not None]
