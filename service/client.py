@@ -18,7 +18,7 @@ import zenoh
 
 from segmentation.errors import RgbdDetectError
 from segmentation.frame import Frame
-from service.config import ZenohSettings, zenoh_config
+from service.config import ZenohSettings, open_zenoh_session
 from service.detections import Detections
 from service.messages import detections_from_json, error_from_json
 from service.wire import encode_frame
@@ -32,8 +32,9 @@ class ServiceError(RgbdDetectError):
 
 
 def open_session(settings: ZenohSettings | None = None) -> zenoh.Session:
-    """A zenoh session (use it as a context manager so it is always closed)."""
-    return zenoh.open(zenoh_config(settings or ZenohSettings()))
+    """A zenoh session (use it as a context manager so it is always closed); raises
+    :class:`~service.config.SessionError` when zenoh cannot open it."""
+    return open_zenoh_session(settings or ZenohSettings())
 
 
 def publish_frame(session: zenoh.Session, frame: Frame, *, prefix: str = "rgbd",

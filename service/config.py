@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import socket
 import uuid
 from dataclasses import dataclass, field
@@ -16,13 +17,26 @@ from typing import Any, Literal
 
 import zenoh
 
-from segmentation.errors import ConfigError
+from segmentation.errors import ConfigError, RgbdDetectError
 from segmentation.settings import from_mapping, load_toml
 from service.allocator import MAX_KEEP_MB
 from service.pipeline import PipelineSettings
 from service.sinks import SinkSettings
 
-__all__ = ["ServiceSettings", "ZenohSettings", "load_service_settings", "zenoh_config"]
+__all__ = ["ServiceSettings", "SessionError", "ZenohSettings", "load_service_settings",
+           "open_zenoh_session", "zenoh_config"]
+
+
+class SessionError(RgbdDetectError):
+    """A Zenoh session could not be opened: nothing to connect to, a port taken or invalid."""
+
+
+# zenoh's messages end with the Rust source location (" at /root/.cargo/.../lib.rs:62.")
+_RUST_LOCATION = re.compile(r"\s+at\s+/\S+?\.rs:\d+\.?")
+
+
+def _zenoh_message(err: Exception) -> str:
+    return _RUST_LOCATION.sub("", str(err)).strip()
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -127,7 +141,7 @@ def zenoh_config(z: ZenohSettings) -> zenoh.Config:
         try:
             conf = zenoh.Config.from_file(str(p))
         except zenoh.ZError as err:
-            raise ConfigError(f"zenoh.config_file {p}: {err}") from err
+            raise ConfigError(f"zenoh.config_file {p}: {_zenoh_message(err)}") from err
     else:
         conf = zenoh.Config()
     try:
@@ -140,5 +154,22 @@ def zenoh_config(z: ZenohSettings) -> zenoh.Config:
         if not z.multicast:
             conf.insert_json5("scouting/multicast/enabled", "false")
     except zenoh.ZError as err:
-        raise ConfigError(f"zenoh: {err}") from err
+        raise ConfigError(f"zenoh: {_zenoh_message(err)}") from err
     return conf
+
+
+def open_zenoh_session(z: ZenohSettings) -> zenoh.Session:
+    """Open a session for ``z``; :class:`SessionError` (naming the endpoints) if zenoh refuses.
+
+    Use the session as a context manager, or close it in ``finally``.
+    """
+    conf = zenoh_config(z)
+    try:
+        return zenoh.open(conf)
+    except zenoh.ZError as err:
+        where = ", ".join(f"{k} {' '.join(v) if v else '-'}" for k, v in
+                          (("connect", z.connect), ("listen", z.listen)))
+        mode = z.mode or "peer"
+        source = f", config file {z.config_file}" if z.config_file else ""
+        raise SessionError(f"zenoh: could not open a {mode} session ({where}{source}): "
+                           f"{_zenoh_message(err)}") from err

@@ -25,7 +25,7 @@ from segmentation.errors import RgbdDetectError
 from segmentation.frame import Frame
 from segmentation.registration import DepthModel, to_z_depth
 from segmentation.settings import to_mapping
-from service.config import ServiceSettings, zenoh_config
+from service.config import ServiceSettings, open_zenoh_session
 from service.detections import Detections
 from service.messages import detections_to_json, error_to_json
 from service.pipeline import Pipeline, Prepared
@@ -85,7 +85,7 @@ class DetectionService:
 
     def start(self) -> DetectionService:
         if self._session is None:
-            self._session = zenoh.open(zenoh_config(self.settings.zenoh))
+            self._session = open_zenoh_session(self.settings.zenoh)
         s, p, inst = self._session, self.prefix, self.settings.instance
         self._declared = [
             s.declare_subscriber(f"{p}/**/frame", self._on_frame),

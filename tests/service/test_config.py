@@ -1,0 +1,99 @@
+"""Service settings: TOML tables and overrides, the zenoh config layering, session errors."""
+
+from __future__ import annotations
+
+import json
+import socket
+import time
+from pathlib import Path
+
+import pytest
+
+from segmentation.errors import ConfigError
+from service.cli import main
+from service.config import (
+    SessionError,
+    ZenohSettings,
+    load_service_settings,
+    open_zenoh_session,
+    zenoh_config,
+)
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def test_toml_tables_and_overrides(tmp_path: Path) -> None:
+    toml = tmp_path / "svc.toml"
+    toml.write_text('[service]\nprefix = "lab/rgbd"\nworkers = 1\n'
+                    '[zenoh]\nmode = "client"\nconnect = ["tcp/10.0.0.1:7447"]\n'
+                    '[pipeline.classifier]\nmodel = "tabletop"\npredict_percent = 0.6\n')
+    s = load_service_settings(toml, {"zenoh": {"multicast": False}, "workers": 2})
+    assert (s.prefix, s.workers) == ("lab/rgbd", 2)  # the override wins over the file
+    assert s.zenoh == ZenohSettings(mode="client", connect=("tcp/10.0.0.1:7447",), multicast=False)
+    assert s.pipeline.classifier.model == "tabletop" and s.pipeline.classifier.predict_percent == 0.6
+    assert s.instance  # generated when empty
+
+
+@pytest.mark.parametrize(("text", "match"), [
+    ("[service]\nworkers = 0\n", r"service.workers: got 0; accepted: an integer >= 1"),
+    ('[service]\nprefix = "rgbd/*"\n', r"service.prefix: got 'rgbd/\*'; accepted: key chunks"),
+    ("[service]\nwrokers = 2\n", r"service.wrokers: unknown setting; accepted: \["),
+    ("[service]\n[camera]\nfps = 3\n", r"unknown table \[camera\]; accepted: \[service\]"),
+])
+def test_bad_settings_name_the_field(tmp_path: Path, text: str, match: str) -> None:
+    toml = tmp_path / "bad.toml"
+    toml.write_text(text)
+    with pytest.raises(ConfigError, match=match):
+        load_service_settings(toml)
+
+
+def test_zenoh_file_is_passed_through_with_flags_on_top(tmp_path: Path) -> None:
+    f = tmp_path / "z.json5"
+    f.write_text('{ mode: "router", listen: { endpoints: ["tcp/127.0.0.1:7000"] },\n'
+                 '  // a comment, as JSON5 allows\n  scouting: { multicast: { enabled: true } } }')
+    conf = zenoh_config(ZenohSettings(config_file=str(f), mode="peer", multicast=False))
+    assert json.loads(conf.get_json("mode")) == "peer"  # the flag on top of the file
+    assert json.loads(conf.get_json("listen/endpoints")) == ["tcp/127.0.0.1:7000"]  # the file's
+    assert json.loads(conf.get_json("scouting/multicast/enabled")) is False
+
+
+def test_bad_zenoh_files_are_config_errors(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match=r"zenoh.config_file: .*nothing.json5 not found"):
+        zenoh_config(ZenohSettings(config_file=str(tmp_path / "nothing.json5")))
+    f = tmp_path / "broken.json5"
+    f.write_text('{ mode: "peer", oops')
+    with pytest.raises(ConfigError, match=r"zenoh.config_file .*broken.json5: ") as info:
+        zenoh_config(ZenohSettings(config_file=str(f)))
+    assert ".rs:" not in str(info.value)  # zenoh's Rust source location is cut off
+
+
+def test_sessions_zenoh_refuses_are_session_errors() -> None:
+    port = _free_port()  # closed again: nothing listens there
+    t0 = time.monotonic()
+    with pytest.raises(SessionError, match=rf"could not open a client session \(connect "
+                                           rf"tcp/127.0.0.1:{port}, listen -\): Unable to connect"):
+        open_zenoh_session(ZenohSettings(mode="client", connect=(f"tcp/127.0.0.1:{port}",),
+                                         multicast=False))
+    assert time.monotonic() - t0 < 30
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        busy = taken.getsockname()[1]
+        with pytest.raises(SessionError, match=r"listen tcp/127.0.0.1:\d+\): .*Address already in "
+                                               r"use") as info:
+            open_zenoh_session(ZenohSettings(listen=(f"tcp/127.0.0.1:{busy}",), multicast=False))
+    assert ".rs:" not in str(info.value)
+
+
+def test_serve_exits_1_with_the_message_when_the_session_cannot_open(
+        capsys: pytest.CaptureFixture[str]) -> None:
+    code = main(["serve", "--listen", "tcp/127.0.0.1:99999", "--no-multicast"])
+    err = capsys.readouterr().err
+    assert code == 1
+    assert ("rgbd-detect serve: error: zenoh: could not open a peer session (connect -, listen "
+            "tcp/127.0.0.1:99999): invalid port value") in err
+    assert "Traceback" not in err
