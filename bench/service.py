@@ -4,9 +4,11 @@ Starts ``rgbd-detect serve`` as a separate process on 127.0.0.1 (multicast off),
 generated 640x480 frames with 4-8 objects at a target rate from this process and measures:
 sustained throughput (frames answered per second), latency from publish to detections
 received (p50, p99), the service's RSS (start, end), the same pipeline called in-process
-without Zenoh, then 1280x720 and 1920x1080, and 4 sources at once::
+without Zenoh, then 1280x720 and 1920x1080, and 4 sources at once (at a quarter of the rate
+each: staggered over the frame period as free-running cameras are, then in step, all four
+frames at the same instant, the worst case for two cores)::
 
-    python bench/service.py [--seconds 10] [--fps 30] [--frames-rss 10000]
+    python bench/service.py [--seconds 10] [--fps 30] [--frames-rss 10000] [--sizes 640x480]
 
 Transport overhead = median latency over Zenoh / median time of the same pipeline called
 in-process on the same frames at the same rate ("in-proc ms").  The rate matters: a
@@ -99,8 +101,12 @@ class Load:
                 "svc": float(np.nanmedian(self.service_ms)) if self.service_ms else float("nan")}
 
 
-def run_load(session: object, frames: dict[str, list[Frame]], fps: float, seconds: float) -> Load:
-    """Publish every source at ``fps`` for ``seconds``; latency by (source, sequence)."""
+def run_load(session: object, frames: dict[str, list[Frame]], fps: float, seconds: float, *,
+             staggered: bool = False) -> Load:
+    """Publish every source at ``fps`` for ``seconds``; latency by (source, sequence).
+
+    Sources publish in step (all at the same instant: the worst case for a 2-core service) or,
+    ``staggered``, spread evenly over the frame period, as free-running cameras tend to be."""
     sent: dict[tuple[str, int], int] = {}
     lat: list[float] = []
     lock = threading.Lock()
@@ -118,17 +124,19 @@ def run_load(session: object, frames: dict[str, list[Frame]], fps: float, second
 
     sub = session.declare_subscriber(f"{PREFIX}/**/detections", on_sample)  # type: ignore[attr-defined]
     n = int(seconds * fps)
+    slots = [(k, j, s) for k in range(n) for j, s in enumerate(frames)]
     t0 = time.perf_counter()
-    for k in range(n):
-        for s, fs in frames.items():
-            f = fs[k % len(fs)]
-            frame = Frame(f.color, f.depth, f.intrinsics, f.channel_order, k, k, s)
-            payload = encode_frame(frame)  # the client's encoding is not the service's latency
-            with lock:
-                sent[(s, k)] = time.perf_counter_ns()
-            session.put(f"{PREFIX}/{s}/frame", payload)  # type: ignore[attr-defined]
-        delay = t0 + (k + 1) / fps - time.perf_counter()
-        if delay > 0:
+    for k, j, s in slots:
+        if staggered and (delay := t0 + (k + j / len(frames)) / fps - time.perf_counter()) > 0:
+            time.sleep(delay)
+        fs = frames[s]
+        f = fs[k % len(fs)]
+        frame = Frame(f.color, f.depth, f.intrinsics, f.channel_order, k, k, s)
+        payload = encode_frame(frame)  # the client's encoding is not the service's latency
+        with lock:
+            sent[(s, k)] = time.perf_counter_ns()
+        session.put(f"{PREFIX}/{s}/frame", payload)  # type: ignore[attr-defined]
+        if j == len(frames) - 1 and (delay := t0 + (k + 1) / fps - time.perf_counter()) > 0:
             time.sleep(delay)
     time.sleep(1.0)
     sub.undeclare()
@@ -205,9 +213,11 @@ def main() -> None:
                       f"{r['fps']:>8.1f} {r['p50']:>7.1f} {r['p99']:>7.1f} {ip:>10.1f} "
                       f"{r['p50'] / ip:>7.2f}x {hot:>7.1f} {r['svc']:>7.1f} {pf:>6.0f}", flush=True)
             fr = scenes(640, 480, [f"cam{i}" for i in range(4)])
-            r = run_load(s, fr, args.fps / 4, args.seconds).summary()
-            print(f"{f'640x480 4 sources @{args.fps / 4:.1f}':<26} {r['sent']:>6} {r['answered']:>8} "
-                  f"{r['fps']:>8.1f} {r['p50']:>7.1f} {r['p99']:>7.1f}", flush=True)
+            for staggered, how in ((True, "staggered"), (False, "in step")):
+                r = run_load(s, fr, args.fps / 4, args.seconds, staggered=staggered).summary()
+                print(f"{f'640x480 4 @{args.fps / 4:.1f} {how}':<26} {r['sent']:>6} "
+                      f"{r['answered']:>8} {r['fps']:>8.1f} {r['p50']:>7.1f} {r['p99']:>7.1f}",
+                      flush=True)
             rss1 = rss_mb(proc.pid)
             fr = scenes(640, 480, ["rss"])
             r = run_load(s, fr, args.fps, args.frames_rss / args.fps).summary()
