@@ -10,6 +10,7 @@ from __future__ import annotations
 __all__ = [
     "ConfigError",
     "FormatError",
+    "OutputError",
     "RgbdDetectError",
     "SegmentationError",
     "ValidationError",
@@ -37,6 +38,11 @@ class FormatError(RgbdDetectError):
 
 class ConfigError(RgbdDetectError):
     """A configuration file or option is invalid."""
+
+
+class OutputError(RgbdDetectError, OSError):
+    """An output file or folder could not be written (still an ``OSError`` for callers that
+    retry on those)."""
 
 
 class SegmentationError(RgbdDetectError):

@@ -53,7 +53,7 @@ from segmentation.loaders import (
     format_error,
     load_frame,
 )
-from segmentation.settings import atomic_write_bytes
+from segmentation.settings import atomic_write_bytes, make_dirs
 
 __all__ = [
     "RECORDING_FORMAT",
@@ -175,7 +175,7 @@ def _prepare_folder(root: Path, overwrite: bool) -> None:
             raise ValidationError("path", f"{root} (not empty)",
                                   "a new or empty folder, or overwrite=True")
         (root / META_NAME).unlink(missing_ok=True)  # no longer a recording until rewritten
-    root.mkdir(parents=True, exist_ok=True)
+    make_dirs(root)
 
 
 def _check_consistent(i: int, frame: object, first: Frame | None, last_ts: int) -> Frame:

@@ -19,10 +19,10 @@ from typing import Any, TypeVar
 
 import tomli_w
 
-from segmentation.errors import ConfigError
+from segmentation.errors import ConfigError, OutputError
 
-__all__ = ["atomic_write_bytes", "atomic_write_text", "from_mapping", "load_toml", "save_toml",
-           "to_mapping"]
+__all__ = ["atomic_write_bytes", "atomic_write_text", "from_mapping", "load_toml", "make_dirs",
+           "save_toml", "to_mapping"]
 
 T = TypeVar("T")
 
@@ -138,11 +138,27 @@ def load_toml(path: str | os.PathLike[str]) -> dict[str, Any]:
         raise ConfigError(f"config file {p}: not valid TOML ({err})") from err
 
 
+def make_dirs(path: str | os.PathLike[str]) -> Path:
+    """Create the folder ``path`` (and its parents) if needed; :class:`OutputError` if not
+    possible.  Returns it as a Path."""
+    p = Path(path)
+    try:
+        p.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        files = [a for a in (p, *p.parents) if a.exists() and not a.is_dir()]
+        why = f"{files[0]} is a file" if files else err.strerror or str(err)
+        raise OutputError(f"{p}: cannot create the folder ({why})") from err
+    return p
+
+
 def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> None:
     """Write ``data`` to ``path`` atomically (temp file in the same folder, fsync, os.replace)."""
     p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
+    make_dirs(p.parent)
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
+    except OSError as err:
+        raise OutputError(f"{p}: cannot write ({err.strerror or err})") from err
     try:
         # mkstemp makes 0600 files; keep an existing file's mode, else the usual 0644
         os.fchmod(fd, p.stat().st_mode & _MODE_BITS if p.exists() else _NEW_FILE_MODE)
@@ -151,6 +167,9 @@ def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> None:
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, p)
+    except OSError as err:
+        Path(tmp).unlink(missing_ok=True)
+        raise OutputError(f"{p}: cannot write ({err.strerror or err})") from err
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise

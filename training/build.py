@@ -27,7 +27,7 @@ from tqdm import tqdm
 
 from segmentation.regions import crop_square, square_from_box
 from segmentation.seed import SeedSettings, seed_watershed
-from segmentation.settings import save_toml, to_mapping
+from segmentation.settings import make_dirs, save_toml, to_mapping
 from training.augment import offline_variants
 from training.config import BuildConfig, DatasetError
 from training.data import list_class_images, read_image
@@ -129,7 +129,7 @@ def build_dataset(raw_dirs: Sequence[str | Path], out_dir: str | Path, *,
         raise DatasetError(f"reject list {reject_path}: not found")
     rejects = read_reject_list(reject_path)
     rng = np.random.default_rng(seed)
-    out.parent.mkdir(parents=True, exist_ok=True)
+    make_dirs(out.parent)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.build-", dir=out.parent))
     try:
         rows, sheet = _build_into(tmp, items, raws, cfg, rejects, rng, progress)

@@ -29,7 +29,13 @@ from torch.nn import functional as F  # noqa: N812
 from tqdm import tqdm
 
 from models.nets import ClassifierNet, build, count_parameters
-from segmentation.settings import atomic_write_bytes, atomic_write_text, save_toml, to_mapping
+from segmentation.settings import (
+    atomic_write_bytes,
+    atomic_write_text,
+    make_dirs,
+    save_toml,
+    to_mapping,
+)
 from training.checkpoint import (
     export_checkpoint,
     load_checkpoint,
@@ -150,7 +156,7 @@ def train(data_dir: str | Path, run_dir: str | Path, cfg: TrainConfig | None = N
     if state is not None and state["fingerprint"] != data.fingerprint:
         raise DatasetError(f"data folder {data_dir} changed since the run in {run} started "
                            "(fingerprint differs); start a new run")
-    run.mkdir(parents=True, exist_ok=True)
+    make_dirs(run)
     config_map = to_mapping(cfg)
     save_toml(run / "config.toml", {"train": config_map, "data": {
         "dir": str(data_dir), "fingerprint": data.fingerprint, "classes": list(data.classes)}})

@@ -23,6 +23,7 @@ from segmentation.calibration.mono import CameraCalibration
 from segmentation.calibration.pose import BoardPose
 from segmentation.calibration.stereo import StereoCalibration
 from segmentation.frame import Intrinsics
+from segmentation.settings import atomic_write_bytes
 
 __all__ = ["error_chart", "pose_preview", "rectified_preview", "undistort_preview", "write_png"]
 
@@ -165,9 +166,8 @@ def pose_preview(gray: NDArray[np.uint8], pose: BoardPose, intrinsics: Intrinsic
 def write_png(path: str | Path, image: NDArray[np.uint8]) -> Path:
     """Write ``image`` as PNG (the folder is created)."""
     p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
     ok, buf = cv2.imencode(".png", image)
     if not ok:
         raise CalibrationError(f"plot {p}", "an image OpenCV cannot encode", "an 8-bit BGR image")
-    p.write_bytes(buf.tobytes())
+    atomic_write_bytes(p, buf.tobytes())
     return p

@@ -9,6 +9,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from segmentation.settings import make_dirs
 from segmentation.synthetic.config import SceneConfig
 from segmentation.synthetic.sequence import generate_sequence
 
@@ -55,8 +56,7 @@ def overlay_labels(color: NDArray[np.uint8], labels: NDArray[np.int32]) -> NDArr
 def dump_preview(out_dir: str | Path, *, seed: int, config: SceneConfig | None = None,
                  every: int = 1) -> list[Path]:
     """Write color / depth / labels PNGs and truth JSON of every ``every``-th frame."""
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    out = make_dirs(out_dir)
     written: list[Path] = []
     for frame, truth in generate_sequence(config, seed=seed):
         if truth.frame_index % max(every, 1):

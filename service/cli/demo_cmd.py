@@ -30,7 +30,13 @@ from segmentation.annotate import annotate, colorize_depth
 from segmentation.errors import ConfigError
 from segmentation.evaluate import SegmentationScore, score_frame
 from segmentation.frame import Frame
-from segmentation.settings import atomic_write_bytes, atomic_write_text, save_toml, to_mapping
+from segmentation.settings import (
+    atomic_write_bytes,
+    atomic_write_text,
+    make_dirs,
+    save_toml,
+    to_mapping,
+)
 from segmentation.synthetic import GroundTruth, SceneConfig, generate_sequence
 from service.detections import Detections
 
@@ -91,7 +97,7 @@ def run(args: argparse.Namespace) -> int:
     if demo.frames < 1:
         raise ConfigError(f"--frames: got {demo.frames}; accepted: an integer >= 1")
     out = args.out or Path("runs") / time.strftime("demo-%Y%m%d-%H%M%S")
-    (out / "frames").mkdir(parents=True, exist_ok=True)
+    make_dirs(out / "frames")
     scene = SceneConfig(width=demo.width, height=demo.width * 3 // 4, n_frames=demo.frames,
                         n_objects=(4, 6), moving_fraction=0.4)
     from models.classifier import ClassifierSettings
