@@ -41,7 +41,7 @@ sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__)
 from segmentation.frame import Frame
 from segmentation.synthetic import SceneConfig, generate_scene
 from service.allocator import keep_freed_blocks
-from service.client import open_session
+from service.client import open_session, status
 from service.config import ServiceSettings, ZenohSettings
 from service.messages import detections_from_json
 from service.pipeline import Pipeline
@@ -160,7 +160,7 @@ def in_process_ms(pipeline: Pipeline, frames: list[Frame], *, fps: float | None,
     return times
 
 
-def measure_case(session: object, frames: list[Frame], fps: float, seconds: float,
+def measure_case(session: object, source: str, frames: list[Frame], fps: float, seconds: float,
                  pid: int) -> tuple[dict[str, float], float, float, float]:
     """Load over Zenoh and the in-process pipeline, alternating in ``ROUNDS`` rounds so a slow
     spell of the machine falls on both; returns the load summary, the paced and
@@ -171,12 +171,21 @@ def measure_case(session: object, frames: list[Frame], fps: float, seconds: floa
     load, paced, hot, k, faults = Load(), [], [], len(frames), 0
     for _ in range(ROUNDS):
         f0 = minor_faults(pid)
-        load.add(run_load(session, {"cam0": frames}, fps, seconds / ROUNDS))
+        load.add(run_load(session, {source: frames}, fps, seconds / ROUNDS))
         faults += minor_faults(pid) - f0
         paced += in_process_ms(pipeline, frames, fps=fps, k0=k, n=n)
         hot += in_process_ms(pipeline, frames, fps=None, k0=k + n, n=n)
         k += 2 * n
     return load.summary(), float(np.median(paced)), float(np.median(hot)), faults / max(1, load.sent)
+
+
+def print_service_counts(session: object) -> None:
+    """The service's own counts per source (warm-up included): a frame sent but not answered
+    is either dropped by the service (a newer one replaced it) or lost on the way."""
+    for st in status(session, prefix=PREFIX):  # type: ignore[arg-type]
+        print("service counts (in / out / dropped / rejected): " + ", ".join(
+            f"{src} {c['frames_in']}/{c['frames_out']}/{c['dropped']}/{c['rejected']}"
+            for src, c in st["sources"].items()))
 
 
 def main() -> None:
@@ -206,14 +215,15 @@ def main() -> None:
                   f"{'p99 ms':>7} {'in-proc ms':>10} {'overhead':>8} {'hot ms':>7} {'svc ms':>7} "
                   f"{'faults':>6}")
             for w, h in sizes:
-                fr = scenes(w, h, ["cam0"])
+                src = f"cam{w}x{h}"
+                fr = scenes(w, h, [src])
                 run_load(s, fr, args.fps, WARMUP_S)  # first frames of a size: buffers, caches
-                r, ip, hot, pf = measure_case(s, fr["cam0"], args.fps, args.seconds, proc.pid)
+                r, ip, hot, pf = measure_case(s, src, fr[src], args.fps, args.seconds, proc.pid)
                 print(f"{f'{w}x{h} 1 source @{args.fps:.0f}':<26} {r['sent']:>6} {r['answered']:>8} "
                       f"{r['fps']:>8.1f} {r['p50']:>7.1f} {r['p99']:>7.1f} {ip:>10.1f} "
                       f"{r['p50'] / ip:>7.2f}x {hot:>7.1f} {r['svc']:>7.1f} {pf:>6.0f}", flush=True)
-            fr = scenes(640, 480, [f"cam{i}" for i in range(4)])
             for staggered, how in ((True, "staggered"), (False, "in step")):
+                fr = scenes(640, 480, [f"{how.replace(' ', '')}{i}" for i in range(4)])
                 r = run_load(s, fr, args.fps / 4, args.seconds, staggered=staggered).summary()
                 print(f"{f'640x480 4 @{args.fps / 4:.1f} {how}':<26} {r['sent']:>6} "
                       f"{r['answered']:>8} {r['fps']:>8.1f} {r['p50']:>7.1f} {r['p99']:>7.1f}",
@@ -224,6 +234,7 @@ def main() -> None:
             rss2 = rss_mb(proc.pid)
             print(f"RSS: start {rss0:.0f} MB, after the cases {rss1:.0f} MB, after "
                   f"{r['sent']} more frames {rss2:.0f} MB (growth {rss2 - rss1:+.0f} MB)")
+            print_service_counts(s)
     finally:
         proc.send_signal(signal.SIGTERM)
         proc.wait(timeout=30)
