@@ -79,6 +79,13 @@ class ServiceSettings:
     """``serve`` keeps freed blocks up to this size (MB, glibc) for reuse instead of fresh
     kernel pages each frame: 1-1.5 ms less a 640x480 frame, freed memory stays resident;
     0 keeps the C library's defaults (see service/allocator.py)."""
+    max_sources: int = 64
+    """Sources the service keeps state for at a time (tracker, counters, latest objects); a
+    new one beyond it is refused unless the longest-idle source has been silent
+    ``source_idle_s``.  Higher serves more cameras per instance, bounds memory less."""
+    source_idle_s: float = 300.0
+    """Silence after which a source's slot may go to a new source (its track state is then
+    forgotten); shorter admits churning source names sooner, forgets pauses sooner."""
     log_path: str = ""
     """Experiment log (.xlsx, .csv or .jsonl) written by ``serve``; empty = none."""
     zenoh: ZenohSettings = field(default_factory=ZenohSettings)
@@ -95,6 +102,12 @@ class ServiceSettings:
         if isinstance(self.keep_freed_mb, bool) or not 0 <= self.keep_freed_mb <= MAX_KEEP_MB:
             raise ConfigError(f"service.keep_freed_mb: got {self.keep_freed_mb!r}; accepted: an "
                               f"integer 0 to {MAX_KEEP_MB} (0 = the C library's defaults)")
+        if self.max_sources < 1:
+            raise ConfigError(f"service.max_sources: got {self.max_sources}; accepted: an "
+                              "integer >= 1")
+        if not self.source_idle_s >= 1.0:
+            raise ConfigError(f"service.source_idle_s: got {self.source_idle_s}; accepted: "
+                              "seconds >= 1")
         if not 1 <= self.annotated_quality <= 100:
             raise ConfigError(f"service.annotated_quality: got {self.annotated_quality}; "
                               "accepted: 1 to 100")

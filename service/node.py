@@ -30,6 +30,7 @@ from service.detections import Detections
 from service.messages import detections_to_json, error_to_json
 from service.pipeline import Pipeline, Prepared
 from service.sinks import Sink
+from service.sources import SourceRegistry
 from service.stats import ServiceStats
 from service.wire import WireError, WireLimits, decode_message
 
@@ -40,6 +41,8 @@ log = logging.getLogger("rgbd_detect.service")
 
 _FRAME_SUFFIX = "/frame"
 _NO_SOURCE = "(no source)"  # status bucket of frames published on <prefix>/frame itself
+_REFUSED = "(over max_sources)"  # status bucket of frames and queries of refused sources
+_FORGOTTEN = "(forgotten sources)"  # status bucket of the counts of displaced idle sources
 
 
 @dataclass(slots=True)
@@ -57,6 +60,8 @@ class DetectionService:
         self.settings = settings or ServiceSettings()
         self.pipeline = pipeline or Pipeline(self.settings.pipeline)
         self.stats = ServiceStats(latency_window=self.settings.latency_window)
+        self.sources = SourceRegistry(limit=self.settings.max_sources,
+                                      idle_s=self.settings.source_idle_s)
         self.sinks = list(sinks or [])
         self.limits = limits or WireLimits()
         self._session = session
@@ -142,6 +147,9 @@ class DetectionService:
         if not source:  # <prefix>/frame: no source chunk to answer on
             self.stats.rejected(_NO_SOURCE, f"{sample.key_expr}: no <source> between prefix and /frame")
             return
+        if not self._admit(source):
+            self.session.put(f"{self.prefix}/{source}/errors", self._refusal(source))
+            return
         payload = sample.payload.to_bytes()
         now = time.time_ns()
         self.stats.received(source)
@@ -154,9 +162,39 @@ class DetectionService:
     def _on_detect(self, query: zenoh.Query) -> None:
         payload = query.payload.to_bytes() if query.payload is not None else b""
         source = query.parameters.get("source") or "query"
+        if not self._admit(source):
+            self.stats.query(ok=False)
+            try:
+                query.reply_err(self._refusal(source))
+            finally:
+                query.drop()  # type: ignore[no-untyped-call]
+            return
         with self._cond:
             self._queries.append((query, payload, source, time.time_ns()))
             self._cond.notify()
+
+    def _admit(self, source: str) -> bool:
+        """Whether ``source`` is served; a displaced idle source's state is forgotten."""
+        adm = self.sources.admit(source)
+        if adm.evicted is not None:
+            with self._cond:
+                self._last.pop(adm.evicted, None)
+            self.pipeline.forget(adm.evicted)
+            self.stats.forget(adm.evicted, into=_FORGOTTEN)
+            log.info("source %s displaced %s (idle %.0f s or more)", source, adm.evicted,
+                     self.sources.idle_s)
+        return adm.admitted
+
+    def _refusal(self, source: str) -> bytes:
+        """Counted, and the error message a refused source gets."""
+        n, idle = self.sources.limit, self.sources.idle_s
+        message = (f"source: got {source!r}, beyond the {n} sources this service keeps state "
+                   f"for; accepted: a source it serves, or a new one once a source has been "
+                   f"silent {idle:.0f} s (service.max_sources, service.source_idle_s; next slot "
+                   f"in {self.sources.idle_slot_in():.0f} s)")
+        self.stats.rejected(_REFUSED, message)
+        return error_to_json(source=source, sequence=None, kind="limit", field="source",
+                             message=message, stamp_ns=time.time_ns())
 
     def _on_status(self, query: zenoh.Query) -> None:
         query.reply(query.key_expr, _json(self.status()))

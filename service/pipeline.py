@@ -141,5 +141,16 @@ class Pipeline:
         timings["total"] = sum(v for k, v in timings.items() if k != "total")
         return det.replace(timings_ms=timings)
 
+    @property
+    def tracked_sources(self) -> tuple[str, ...]:
+        """Sources with a tracker (one per source seen, until forgotten)."""
+        with self._lock:
+            return tuple(self._trackers)
+
+    def forget(self, source: str) -> None:
+        """Drop ``source``'s tracker (a later frame of it starts new tracks)."""
+        with self._lock:
+            self._trackers.pop(source, None)
+
     def __call__(self, frame: Frame) -> Detections:
         return self.finish(self.prepare(frame))

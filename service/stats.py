@@ -63,6 +63,18 @@ class ServiceStats:
             st.rejected += 1
             st.last_error = message
 
+    def forget(self, source: str, *, into: str) -> None:
+        """Fold ``source``'s counts into the bucket ``into`` (totals stay right) and drop it."""
+        with self._lock:
+            st = self._sources.pop(source, None)
+            if st is None:
+                return
+            b = self._get(into)
+            b.frames_in += st.frames_in
+            b.frames_out += st.frames_out
+            b.dropped += st.dropped
+            b.rejected += st.rejected
+
     def answered(self, source: str, latency_ms: float) -> None:
         with self._lock:
             st = self._get(source)

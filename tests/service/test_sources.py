@@ -1,0 +1,119 @@
+"""The bound on sources: the registry alone, then a service on an in-process Zenoh session."""
+
+from __future__ import annotations
+
+import json
+import threading
+from collections.abc import Iterator
+
+import pytest
+import zenoh
+
+from segmentation.frame import Frame
+from segmentation.synthetic import SceneConfig, generate_scene
+from service.client import ServiceError, detect, open_session, publish_frame, subscribe_detections
+from service.config import ServiceSettings, ZenohSettings
+from service.detections import Detections
+from service.node import DetectionService
+from service.pipeline import Pipeline, PipelineSettings
+from service.sources import Admission, SourceRegistry
+
+PREFIX = "srcs"
+
+
+class Clock:
+    def __init__(self) -> None:
+        self.t = 1000.0
+
+    def __call__(self) -> float:
+        return self.t
+
+
+def test_registry_admits_up_to_the_limit_then_reuses_the_longest_idle_slot() -> None:
+    clock = Clock()
+    reg = SourceRegistry(limit=2, idle_s=10.0, clock=clock)
+    assert reg.admit("a") == reg.admit("b") == Admission(True)
+    clock.t += 6
+    assert reg.admit("a") == Admission(True)  # seen again: now b is the longest idle
+    assert reg.admit("c") == Admission(False) and "c" not in reg and len(reg) == 2
+    assert reg.idle_slot_in() == pytest.approx(4.0)
+    clock.t += 4
+    assert reg.idle_slot_in() == 0.0
+    assert reg.admit("c") == Admission(True, evicted="b")
+    assert "b" not in reg and "a" in reg and "c" in reg
+    with pytest.raises(ValueError, match="limit: got 0; accepted: an integer >= 1"):
+        SourceRegistry(limit=0, idle_s=1.0)
+    with pytest.raises(ValueError, match=r"idle_s: got nan; accepted: seconds > 0"):
+        SourceRegistry(limit=1, idle_s=float("nan"))
+
+
+class Inbox:
+    """Messages by key, with a wait on a predicate (an event, not a sleep)."""
+
+    def __init__(self) -> None:
+        self.cond = threading.Condition()
+        self.dets: list[Detections] = []
+        self.errors: list[dict[str, object]] = []
+
+    def on_det(self, det: Detections, _extras: object) -> None:
+        with self.cond:
+            self.dets.append(det)
+            self.cond.notify_all()
+
+    def on_error(self, sample: zenoh.Sample) -> None:
+        with self.cond:
+            self.errors.append(json.loads(sample.payload.to_bytes()))
+            self.cond.notify_all()
+
+    def wait(self, what: str, n: int) -> None:
+        with self.cond:
+            assert self.cond.wait_for(lambda: len(getattr(self, what)) >= n, timeout=30), what
+
+
+@pytest.fixture
+def session() -> Iterator[zenoh.Session]:
+    with open_session(ZenohSettings(mode="peer", multicast=False)) as s:
+        yield s
+
+
+def test_a_service_refuses_sources_beyond_its_limit_and_reuses_idle_slots(
+        session: zenoh.Session) -> None:
+    scene = generate_scene(SceneConfig(n_objects=(2, 2)), seed=5)[0]
+
+    def frame(source: str, k: int) -> Frame:
+        return Frame(scene.color, scene.depth, scene.intrinsics, scene.channel_order, k, k, source)
+
+    settings = ServiceSettings(prefix=PREFIX, max_sources=2, source_idle_s=10.0)
+    pipeline = Pipeline(PipelineSettings(classify=False))
+    inbox = Inbox()
+    subs = [subscribe_detections(session, inbox.on_det, prefix=PREFIX),
+            session.declare_subscriber(f"{PREFIX}/**/errors", inbox.on_error)]
+    clock = Clock()
+    try:
+        with DetectionService(settings, pipeline=pipeline, session=session) as svc:
+            svc.sources = SourceRegistry(limit=2, idle_s=10.0, clock=clock)
+            for i, src in enumerate(["a", "b"]):
+                publish_frame(session, frame(src, 0), prefix=PREFIX)
+                inbox.wait("dets", i + 1)
+            assert set(pipeline.tracked_sources) == {"a", "b"}
+            publish_frame(session, frame("c", 0), prefix=PREFIX)
+            inbox.wait("errors", 1)
+            err = inbox.errors[0]
+            assert (err["source"], err["kind"], err["field"]) == ("c", "limit", "source")
+            assert str(err["message"]).startswith(
+                "source: got 'c', beyond the 2 sources this service keeps state for; accepted:")
+            with pytest.raises(ServiceError, match="got 'q', beyond the 2 sources"):
+                detect(session, frame("q", 0), prefix=PREFIX, timeout=10)
+            status = svc.status()["sources"]
+            assert status["(over max_sources)"]["rejected"] == 2 and "c" not in status
+            clock.t += 11  # a and b silent for longer than source_idle_s
+            publish_frame(session, frame("c", 1), prefix=PREFIX)
+            inbox.wait("dets", 3)
+            assert inbox.dets[-1].source == "c" and "a" not in svc.sources
+            assert set(pipeline.tracked_sources) == {"b", "c"}  # a's tracks are forgotten
+            status = svc.status()["sources"]
+            assert "a" not in status and status["(forgotten sources)"]["frames_out"] == 1
+            assert svc.stats.totals()["frames_out"] == 3  # nothing lost from the totals
+    finally:
+        for sub in subs:
+            sub.undeclare()  # type: ignore[no-untyped-call]
