@@ -30,7 +30,7 @@ from service.detections import Detections
 from service.messages import detections_to_json, error_to_json
 from service.pipeline import Pipeline, Prepared
 from service.sinks import Sink
-from service.sources import SourceRegistry
+from service.sources import SourceRegistry, refusal_message
 from service.stats import ServiceStats
 from service.wire import WireError, WireLimits, decode_message
 
@@ -118,10 +118,12 @@ class DetectionService:
             obj.undeclare()
         self._declared.clear()
         with self._cond:
-            while self._queries:
-                q, _, _, _ = self._queries.popleft()
-                q.reply_err(b"service stopping")
-                q.drop()  # type: ignore[no-untyped-call]  # zenoh's stub is untyped
+            left = list(self._queries)
+            self._queries.clear()
+        for q, _, source, _ in left:
+            self._refuse_query(q, source, kind="stopping",
+                               message="the service is stopping; accepted: a query to a live "
+                               "instance")
         if self._own_session and self._session is not None:
             self._session.close()  # type: ignore[no-untyped-call]
             self._session = None
@@ -163,15 +165,30 @@ class DetectionService:
         payload = query.payload.to_bytes() if query.payload is not None else b""
         source = query.parameters.get("source") or "query"
         if not self._admit(source):
-            self.stats.query(ok=False)
-            try:
-                query.reply_err(self._refusal(source))
-            finally:
-                query.drop()  # type: ignore[no-untyped-call]
+            self._refuse_query(query, source, refusal=self._refusal(source))
             return
         with self._cond:
-            self._queries.append((query, payload, source, time.time_ns()))
-            self._cond.notify()
+            busy = len(self._queries) >= self.settings.max_queries
+            if not busy:
+                self._queries.append((query, payload, source, time.time_ns()))
+                self._cond.notify()
+        if busy:
+            n = self.settings.max_queries
+            self._refuse_query(query, source, kind="busy",
+                               message=f"queries: got one more while {n} wait; accepted: at "
+                               f"most {n} waiting (service.max_queries); retry, or publish "
+                               "frames instead (newest wins)")
+
+    def _refuse_query(self, query: zenoh.Query, source: str, *, kind: str = "",
+                      message: str = "", refusal: bytes = b"") -> None:
+        """Answer ``query`` at once with an error reply (counted) and release it."""
+        self.stats.query(ok=False)
+        body = refusal or error_to_json(source=source, sequence=None, kind=kind, field=None,
+                                        message=message, stamp_ns=time.time_ns())
+        try:
+            query.reply_err(body)
+        finally:
+            query.drop()  # type: ignore[no-untyped-call]  # zenoh's stub is untyped
 
     def _admit(self, source: str) -> bool:
         """Whether ``source`` is served; a displaced idle source's state is forgotten."""
@@ -187,11 +204,7 @@ class DetectionService:
 
     def _refusal(self, source: str) -> bytes:
         """Counted, and the error message a refused source gets."""
-        n, idle = self.sources.limit, self.sources.idle_s
-        message = (f"source: got {source!r}, beyond the {n} sources this service keeps state "
-                   f"for; accepted: a source it serves, or a new one once a source has been "
-                   f"silent {idle:.0f} s (service.max_sources, service.source_idle_s; next slot "
-                   f"in {self.sources.idle_slot_in():.0f} s)")
+        message = refusal_message(source, self.sources)
         self.stats.rejected(_REFUSED, message)
         return error_to_json(source=source, sequence=None, kind="limit", field="source",
                              message=message, stamp_ns=time.time_ns())
@@ -210,8 +223,12 @@ class DetectionService:
 
     # ---------------------------------------------------------------- status
     def status(self) -> dict[str, Any]:
-        return {"instance": self.settings.instance, "prefix": self.prefix,
-                **self.stats.snapshot(), "model": self.pipeline.model_card,
+        with self._cond:
+            waiting = len(self._queries)
+        return {"version": 1, "id": self.settings.instance, "instance": self.settings.instance,
+                "prefix": self.prefix,
+                **self.stats.snapshot(), "queries_waiting": waiting,
+                "model": self.pipeline.model_card,
                 "config": to_mapping(self.settings)}
 
     # ---------------------------------------------------------------- workers

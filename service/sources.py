@@ -14,7 +14,7 @@ from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass
 
-__all__ = ["Admission", "SourceRegistry"]
+__all__ = ["Admission", "SourceRegistry", "refusal_message"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -71,3 +71,11 @@ class SourceRegistry:
     def __len__(self) -> int:
         with self._lock:
             return len(self._last_seen)
+
+
+def refusal_message(source: str, registry: SourceRegistry) -> str:
+    """What a refused source is told: the limit, and when the next slot frees."""
+    return (f"source: got {source!r}, beyond the {registry.limit} sources this service keeps "
+            f"state for; accepted: a source it serves, or a new one once a source has been "
+            f"silent {registry.idle_s:.0f} s (service.max_sources, service.source_idle_s; next "
+            f"slot in {registry.idle_slot_in():.0f} s)")

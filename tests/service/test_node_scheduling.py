@@ -13,11 +13,13 @@ import zenoh
 
 from segmentation.frame import Frame
 from segmentation.synthetic import SceneConfig, generate_scene
-from service.client import open_session, publish_frame, subscribe_detections
+from service.client import open_session, publish_frame, subscribe_detections, wait_for
 from service.config import ServiceSettings, ZenohSettings
 from service.detections import Detections
+from service.messages import detections_from_json, error_from_json
 from service.node import DetectionService
 from service.pipeline import Pipeline, PipelineSettings, Prepared
+from service.wire import encode_frame
 
 PREFIX = "sched"
 
@@ -123,3 +125,40 @@ def test_a_busy_source_overlaps_prepare_with_the_previous_finish_in_order(
     totals = svc.stats.totals()
     assert totals["frames_in"] == len(frames)
     assert totals["frames_out"] + totals["dropped"] == len(frames)
+
+
+class GatedPipeline(Pipeline):
+    """The real pipeline (no model) that holds each frame until the test opens the gate."""
+
+    def __init__(self) -> None:
+        super().__init__(PipelineSettings(classify=False, track=False))
+        self.entered = threading.Event()
+        self.gate = threading.Event()
+
+    def prepare(self, frame: Frame) -> Prepared:
+        self.entered.set()
+        assert self.gate.wait(timeout=30)
+        return super().prepare(frame)
+
+
+def test_detect_queries_beyond_max_queries_get_a_busy_reply_at_once(
+        session: zenoh.Session, scene: Frame) -> None:
+    pipeline = GatedPipeline()
+    settings = ServiceSettings(prefix=PREFIX, workers=1, max_queries=1)
+    payload = encode_frame(_numbered(scene, 1))
+    with DetectionService(settings, pipeline=pipeline, session=session) as svc:
+        first = session.get(f"{PREFIX}/detect?source=q", payload=payload, timeout=30)
+        assert pipeline.entered.wait(timeout=30)  # the worker holds the first query
+        waiting = session.get(f"{PREFIX}/detect?source=q", payload=payload, timeout=30)
+        assert wait_for(lambda: svc.status()["queries_waiting"] == 1, timeout=30)
+        busy = list(session.get(f"{PREFIX}/detect?source=q", payload=payload, timeout=30))
+        assert len(busy) == 1 and busy[0].err is not None  # answered while the gate is shut
+        err = error_from_json(busy[0].err.payload.to_bytes())
+        assert err["kind"] == "busy" and str(err["message"]).startswith(
+            "queries: got one more while 1 wait; accepted: at most 1 waiting (service.max_queries)")
+        pipeline.gate.set()
+        for replies in (first, waiting):
+            (reply,) = list(replies)
+            assert reply.ok is not None
+            assert detections_from_json(reply.ok.payload.to_bytes())[0].source == "q"
+        assert (svc.stats.queries, svc.stats.query_errors) == (3, 1)

@@ -139,7 +139,8 @@ def test_status_and_liveliness(served: Served) -> None:
     assert mine, st
     s = mine[0]
     assert s["uptime_s"] > 0 and s["model"]["architecture"]
-    assert s["config"]["prefix"] == served.prefix
+    assert (s["version"], s["id"], s["prefix"]) == (1, served.instance, served.prefix)  # §7
+    assert s["config"]["prefix"] == served.prefix and s["queries_waiting"] == 0
     assert served.instance in list_services(served.session, prefix=served.prefix, timeout=5)
     # a second instance appears, then disappears when it stops
     proc, endpoint = start_service(served.prefix, instance="svc-b",
