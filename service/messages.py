@@ -23,7 +23,9 @@ __all__ = [
     "detections_from_json",
     "detections_to_json",
     "error_from_json",
+    "error_kind",
     "error_to_json",
+    "with_frame_id",
 ]
 
 MESSAGE_VERSION = 1
@@ -267,3 +269,13 @@ def error_from_json(data: bytes | bytearray | memoryview | str) -> dict[str, Any
                message=_str(msg, "message", "message", empty=True),
                stamp_ns=_int(msg, "stamp_ns", "stamp_ns"))
     return out
+
+
+def error_kind(err: Exception) -> str:
+    """The error kind of the protocol: "wire" for undecodable frames, else the error's class."""
+    return "wire" if isinstance(err, WireError) else type(err).__name__
+
+
+def with_frame_id(det: Detections, frame_id: str) -> Detections:
+    """The message's frame_id on camera-frame detections (world-frame ones keep "world")."""
+    return det.replace(frame_id=frame_id) if frame_id and det.frame_id == "camera" else det

@@ -27,12 +27,12 @@ from segmentation.registration import DepthModel, to_z_depth
 from segmentation.settings import to_mapping
 from service.config import ServiceSettings, open_zenoh_session
 from service.detections import Detections
-from service.messages import detections_to_json, error_to_json
+from service.messages import detections_to_json, error_kind, error_to_json, with_frame_id
 from service.pipeline import Pipeline, Prepared
 from service.sinks import Sink
 from service.sources import SourceRegistry, refusal_message
 from service.stats import ServiceStats
-from service.wire import WireError, WireLimits, decode_message
+from service.wire import WireLimits, decode_message
 
 __all__ = ["DetectionService", "Sink"]
 
@@ -315,7 +315,7 @@ class DetectionService:
 
     def _run(self, payload: bytes, source: str) -> tuple[Frame, Detections]:
         frame, frame_id = self._decode(payload, source)
-        return frame, _with_frame_id(self.pipeline(frame), frame_id)
+        return frame, with_frame_id(self.pipeline(frame), frame_id)
 
     def _prepare(self, source: str, pending: _Pending) -> tuple[Prepared, str, _Pending] | None:
         try:
@@ -330,7 +330,7 @@ class DetectionService:
 
     def _finish(self, source: str, prepared: Prepared, frame_id: str, pending: _Pending) -> None:
         try:
-            det = _with_frame_id(self.pipeline.finish(prepared), frame_id)
+            det = with_frame_id(self.pipeline.finish(prepared), frame_id)
         except RgbdDetectError as err:
             self._reject(source, err, pending.payload)
             return
@@ -356,7 +356,7 @@ class DetectionService:
 
     def _reject(self, source: str, err: Exception, payload: bytes, *, kind: str = "") -> None:
         field_name = getattr(err, "field", None)
-        kind = kind or _kind(err)
+        kind = kind or error_kind(err)
         sequence = getattr(err, "sequence", None)  # set by the decoder once it was read and valid
         message = str(err)
         self.stats.rejected(source, message)
@@ -373,7 +373,7 @@ class DetectionService:
                 self.stats.query(ok=False)
                 self.stats.rejected(source, str(err))
                 query.reply_err(error_to_json(source=source, sequence=getattr(err, "sequence", None),
-                                              kind=_kind(err),
+                                              kind=error_kind(err),
                                               field=getattr(err, "field", None), message=str(err),
                                               stamp_ns=time.time_ns()))
                 return
@@ -389,16 +389,6 @@ class DetectionService:
         ok, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, self.settings.annotated_quality])
         if ok:
             self.session.put(f"{self.prefix}/{frame.source}/annotated", buf.tobytes())
-
-
-def _with_frame_id(det: Detections, frame_id: str) -> Detections:
-    """The message's frame_id on camera-frame detections (world-frame ones keep "world")."""
-    return det.replace(frame_id=frame_id) if frame_id and det.frame_id == "camera" else det
-
-
-def _kind(err: Exception) -> str:
-    """The error kind of the protocol: "wire" for undecodable frames, else the error's class."""
-    return "wire" if isinstance(err, WireError) else type(err).__name__
 
 
 def _json(data: dict[str, Any]) -> bytes:
