@@ -79,6 +79,9 @@ class ServiceSettings:
     """``serve`` keeps freed blocks up to this size (MB, glibc) for reuse instead of fresh
     kernel pages each frame: 1-1.5 ms less a 640x480 frame, freed memory stays resident;
     0 keeps the C library's defaults (see service/allocator.py)."""
+    max_pending_mb: int = 256
+    """Frame bytes waiting for a worker, all sources together; beyond it the oldest waiting
+    frames are dropped first (counted).  Higher rides out bursts of many cameras, costs memory."""
     max_queries: int = 8
     """``detect`` queries waiting at most; more get a "busy" error reply at once instead of
     a growing backlog (each waiting query holds its frame).  Higher absorbs bursts, costs
@@ -106,6 +109,9 @@ class ServiceSettings:
         if isinstance(self.keep_freed_mb, bool) or not 0 <= self.keep_freed_mb <= MAX_KEEP_MB:
             raise ConfigError(f"service.keep_freed_mb: got {self.keep_freed_mb!r}; accepted: an "
                               f"integer 0 to {MAX_KEEP_MB} (0 = the C library's defaults)")
+        if self.max_pending_mb < 1:
+            raise ConfigError(f"service.max_pending_mb: got {self.max_pending_mb}; accepted: an "
+                              "integer >= 1")
         if self.max_queries < 1:
             raise ConfigError(f"service.max_queries: got {self.max_queries}; accepted: an "
                               "integer >= 1")

@@ -14,7 +14,6 @@ import logging
 import threading
 import time
 from collections import deque
-from dataclasses import dataclass
 from typing import Any
 
 import cv2
@@ -28,11 +27,13 @@ from segmentation.settings import to_mapping
 from service.config import ServiceSettings, open_zenoh_session
 from service.detections import Detections
 from service.messages import detections_to_json, error_kind, error_to_json, with_frame_id
+from service.pending import Pending, PendingFrames
 from service.pipeline import Pipeline, Prepared
 from service.sinks import Sink
 from service.sources import SourceRegistry, refusal_message
 from service.stats import ServiceStats
 from service.wire import WireLimits, decode_message
+from service.wireheader import WireError, check_size
 
 __all__ = ["DetectionService", "Sink"]
 
@@ -43,12 +44,6 @@ _FRAME_SUFFIX = "/frame"
 _NO_SOURCE = "(no source)"  # status bucket of frames published on <prefix>/frame itself
 _REFUSED = "(over max_sources)"  # status bucket of frames and queries of refused sources
 _FORGOTTEN = "(forgotten sources)"  # status bucket of the counts of displaced idle sources
-
-
-@dataclass(slots=True)
-class _Pending:
-    payload: bytes
-    received_ns: int
 
 
 class DetectionService:
@@ -67,9 +62,9 @@ class DetectionService:
         self._session = session
         self._own_session = session is None
         self._cond = threading.Condition()
-        self._pending: dict[str, _Pending] = {}
+        self._pending = PendingFrames(budget_bytes=self.settings.max_pending_mb * 2**20)
         self._preparing: set[str] = set()
-        self._prepared: dict[str, tuple[Prepared, str, _Pending]] = {}
+        self._prepared: dict[str, tuple[Prepared, str, Pending]] = {}
         self._finishing: set[str] = set()
         self._queries: deque[tuple[zenoh.Query, bytes, str, int]] = deque()
         self._last: dict[str, Detections] = {}
@@ -152,13 +147,17 @@ class DetectionService:
         if not self._admit(source):
             self.session.put(f"{self.prefix}/{source}/errors", self._refusal(source))
             return
+        self.stats.received(source)
+        try:
+            check_size(len(sample.payload), self.limits)  # before the copy
+        except WireError as err:
+            self._reject(source, err, b"")
+            return
         payload = sample.payload.to_bytes()
         now = time.time_ns()
-        self.stats.received(source)
-        with self._cond:
-            if source in self._pending:
-                self.stats.dropped(source)  # a newer frame replaces one not yet started
-            self._pending[source] = _Pending(payload, now)
+        with self._cond:  # a newer frame replaces one not yet started; the budget keeps the newest
+            for gone in self._pending.put(source, Pending(payload, now)):
+                self.stats.dropped(gone)
             self._cond.notify()
 
     def _on_detect(self, query: zenoh.Query) -> None:
@@ -266,7 +265,7 @@ class DetectionService:
             else:
                 self._prepare_then_finish(*item)
 
-    def _prepare_then_finish(self, source: str, pending: _Pending) -> None:
+    def _prepare_then_finish(self, source: str, pending: Pending) -> None:
         ready = None
         try:
             ready = self._prepare(source, pending)
@@ -284,9 +283,9 @@ class DetectionService:
         if ready is not None:
             self._finish_in_order(source, ready)
 
-    def _finish_in_order(self, source: str, ready: tuple[Prepared, str, _Pending]) -> None:
+    def _finish_in_order(self, source: str, ready: tuple[Prepared, str, Pending]) -> None:
         """Finish ``ready``, then each frame of ``source`` prepared meanwhile, in order."""
-        item: tuple[Prepared, str, _Pending] | None = ready
+        item: tuple[Prepared, str, Pending] | None = ready
         try:
             while item is not None:
                 self._finish(source, *item)
@@ -317,7 +316,7 @@ class DetectionService:
         frame, frame_id = self._decode(payload, source)
         return frame, with_frame_id(self.pipeline(frame), frame_id)
 
-    def _prepare(self, source: str, pending: _Pending) -> tuple[Prepared, str, _Pending] | None:
+    def _prepare(self, source: str, pending: Pending) -> tuple[Prepared, str, Pending] | None:
         try:
             frame, frame_id = self._decode(pending.payload, source)
             return self.pipeline.prepare(frame), frame_id, pending
@@ -328,7 +327,7 @@ class DetectionService:
             self._reject(source, err, pending.payload, kind="internal")
         return None
 
-    def _finish(self, source: str, prepared: Prepared, frame_id: str, pending: _Pending) -> None:
+    def _finish(self, source: str, prepared: Prepared, frame_id: str, pending: Pending) -> None:
         try:
             det = with_frame_id(self.pipeline.finish(prepared), frame_id)
         except RgbdDetectError as err:

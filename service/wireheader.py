@@ -20,7 +20,8 @@ from segmentation.frame import Intrinsics
 
 __all__ = ["COLOR_ENCODINGS", "DEPTH_ENCODINGS", "MAGIC", "PREAMBLE", "PREAMBLE_SIZE", "SCALED_DEPTH",
            "SUPPORTED_VERSIONS", "VERSION", "ColorEncoding", "DepthEncoding", "ImageSpec", "Payload",
-           "WireError", "WireLimits", "bad", "bytes_view", "get_int", "get_key", "get_number",
+           "WireError", "WireLimits", "bad", "bytes_view", "check_size", "get_int", "get_key",
+           "get_number",
            "peek_header", "read_header", "read_image_spec", "read_intrinsics", "read_pose"]
 
 MAGIC = b"RGBD"
@@ -101,10 +102,15 @@ def bytes_view(payload: Payload) -> memoryview:
     return view if view.format == "B" and view.ndim == 1 else view.cast("B")
 
 
+def check_size(nbytes: int, limits: WireLimits) -> None:
+    """:class:`WireError` for a message longer than ``limits`` allow (before it is copied)."""
+    if nbytes > limits.max_bytes:
+        raise bad("payload", f"{nbytes} bytes", f"at most max_bytes = {limits.max_bytes} (WireLimits)")
+
+
 def read_header(view: memoryview, limits: WireLimits) -> tuple[dict[str, Any], int]:
     """The parsed header and the offset of the color payload."""
-    if len(view) > limits.max_bytes:
-        raise bad("payload", f"{len(view)} bytes", f"at most max_bytes = {limits.max_bytes} (WireLimits)")
+    check_size(len(view), limits)
     if len(view) < PREAMBLE_SIZE:
         raise bad("magic", f"a message of {len(view)} bytes",
                   f"at least {PREAMBLE_SIZE} bytes starting with {MAGIC!r} (message truncated)")

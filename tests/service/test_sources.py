@@ -17,6 +17,7 @@ from service.detections import Detections
 from service.node import DetectionService
 from service.pipeline import Pipeline, PipelineSettings
 from service.sources import Admission, SourceRegistry
+from service.wire import WireLimits
 
 PREFIX = "srcs"
 
@@ -117,3 +118,22 @@ def test_a_service_refuses_sources_beyond_its_limit_and_reuses_idle_slots(
     finally:
         for sub in subs:
             sub.undeclare()  # type: ignore[no-untyped-call]
+
+
+def test_an_oversized_frame_is_rejected_before_it_is_copied(session: zenoh.Session) -> None:
+    scene = generate_scene(SceneConfig(n_objects=(2, 2)), seed=5)[0]
+    settings = ServiceSettings(prefix=PREFIX)
+    inbox = Inbox()
+    sub = session.declare_subscriber(f"{PREFIX}/big/errors", inbox.on_error)
+    try:
+        with DetectionService(settings, pipeline=Pipeline(PipelineSettings(classify=False)),
+                              session=session, limits=WireLimits(max_bytes=100_000)) as svc:
+            sent = publish_frame(session, Frame(scene.color, scene.depth, scene.intrinsics,
+                                                source="big"), prefix=PREFIX)
+            inbox.wait("errors", 1)
+            assert inbox.errors[0]["field"] == "payload" and inbox.errors[0]["message"] == (
+                f"payload: got {sent} bytes; accepted: at most max_bytes = 100000 (WireLimits)")
+            counts = svc.status()["sources"]["big"]
+            assert (counts["frames_in"], counts["rejected"], counts["frames_out"]) == (1, 1, 0)
+    finally:
+        sub.undeclare()  # type: ignore[no-untyped-call]
