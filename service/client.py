@@ -75,7 +75,7 @@ def detect(session: zenoh.Session, frame: Frame, *, prefix: str = "rgbd",
             return det, extras
         if reply.err is not None:
             err = error_from_json(reply.err.payload.to_bytes())
-            raise ServiceError(f"detect: {err.get('error', err)}")
+            raise ServiceError(f"detect: {err.get('message', err)}")
     raise ServiceError(f"detect: no service answered on {prefix}/detect within {timeout} s")
 
 

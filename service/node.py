@@ -161,11 +161,16 @@ class DetectionService:
             self._cond.notify()
 
     def _on_detect(self, query: zenoh.Query) -> None:
-        payload = query.payload.to_bytes() if query.payload is not None else b""
         source = query.parameters.get("source") or "query"
         if not self._admit(source):
             self._refuse_query(query, source, refusal=self._refusal(source))
             return
+        try:
+            check_size(len(query.payload) if query.payload is not None else 0, self.limits)
+        except WireError as err:
+            self._refuse_query(query, source, kind="wire", field=err.field, message=str(err))
+            return
+        payload = query.payload.to_bytes() if query.payload is not None else b""
         with self._cond:
             busy = len(self._queries) >= self.settings.max_queries
             if not busy:
@@ -179,10 +184,10 @@ class DetectionService:
                                "frames instead (newest wins)")
 
     def _refuse_query(self, query: zenoh.Query, source: str, *, kind: str = "",
-                      message: str = "", refusal: bytes = b"") -> None:
+                      field: str | None = None, message: str = "", refusal: bytes = b"") -> None:
         """Answer ``query`` at once with an error reply (counted) and release it."""
         self.stats.query(ok=False)
-        body = refusal or error_to_json(source=source, sequence=None, kind=kind, field=None,
+        body = refusal or error_to_json(source=source, sequence=None, kind=kind, field=field,
                                         message=message, stamp_ns=time.time_ns())
         try:
             query.reply_err(body)

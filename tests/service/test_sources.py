@@ -135,5 +135,9 @@ def test_an_oversized_frame_is_rejected_before_it_is_copied(session: zenoh.Sessi
                 f"payload: got {sent} bytes; accepted: at most max_bytes = 100000 (WireLimits)")
             counts = svc.status()["sources"]["big"]
             assert (counts["frames_in"], counts["rejected"], counts["frames_out"]) == (1, 1, 0)
+            with pytest.raises(ServiceError, match=r"detect: payload: got \d+ bytes; accepted: "
+                                                   r"at most max_bytes = 100000"):
+                detect(session, Frame(scene.color, scene.depth, scene.intrinsics, source="big"),
+                       prefix=PREFIX, timeout=10)
     finally:
         sub.undeclare()  # type: ignore[no-untyped-call]
