@@ -19,12 +19,13 @@ import zenoh
 
 from segmentation.errors import ConfigError, RgbdDetectError
 from segmentation.settings import from_mapping, load_toml
+from segmentation.settings_doc import commented_toml
 from service.allocator import MAX_KEEP_MB
 from service.pipeline import PipelineSettings
 from service.sinks import SinkSettings
 
 __all__ = ["ServiceSettings", "SessionError", "ZenohSettings", "load_service_settings",
-           "open_zenoh_session", "zenoh_config"]
+           "open_zenoh_session", "service_toml", "zenoh_config"]
 
 
 class SessionError(RgbdDetectError):
@@ -146,6 +147,15 @@ def load_service_settings(path: str | os.PathLike[str] | None,
         data = svc
     merged = _merge(data, overrides or {})
     return from_mapping(ServiceSettings, merged, prefix="service.")
+
+
+def service_toml(settings: ServiceSettings, *, example: bool = False) -> str:
+    """``settings`` as a TOML file that ``load_service_settings`` reads back, every setting
+    commented with its documentation; ``example`` leaves the instance id empty (generated)."""
+    text = commented_toml(settings, tables={"": "service"})
+    if example:
+        text = text.replace(f"instance = {json.dumps(settings.instance)}", 'instance = ""', 1)
+    return text
 
 
 def _merge(base: dict[str, Any], top: dict[str, Any]) -> dict[str, Any]:

@@ -59,7 +59,9 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument("--workers", type=int, default=None, help="worker threads (default 2)")
     p.add_argument("--annotated", action="store_true", help="also publish annotated JPEGs")
     p.add_argument("--save-config", type=Path, default=None, metavar="FILE.toml",
-                   help="write the effective config here")
+                   help="write the effective config here (every setting, commented)")
+    p.add_argument("--print-config", action="store_true",
+                   help="print the effective config (every setting, commented) and exit")
     p.add_argument("--ros2", type=Path, default=None, metavar="ROS2.toml",
                    help="also speak ROS 2 (rmw_zenoh or zenoh-bridge-ros2dds keys): sensor_msgs "
                    "Image/CameraInfo in, vision_msgs Detection3DArray out; see docs/ros2.md")
@@ -119,23 +121,27 @@ def _service_settings(args: argparse.Namespace) -> Any:
 
 
 def run_serve(args: argparse.Namespace) -> int:
-    from segmentation.settings import save_toml, to_mapping
+    from segmentation.settings import atomic_write_text, to_mapping
     from service.allocator import keep_freed_blocks
+    from service.config import service_toml
     from service.node import DetectionService
     from service.pipeline import Pipeline
     from service.sinks import open_sink, totals_from_stats
 
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(message)s")
     settings = _service_settings(args)
+    if args.print_config:
+        print(service_toml(settings), end="")
+        return 0
     effective = to_mapping(settings)
     logging.getLogger("rgbd_detect.service").info("effective config: %s", json.dumps(effective))
     if args.save_config:
-        save_toml(args.save_config, effective)
+        atomic_write_text(args.save_config, service_toml(settings))
     keep_freed_blocks(settings.keep_freed_mb)
     pipeline = Pipeline(settings.pipeline)
     sink = None
     if settings.log_path:
-        save_toml(Path(settings.log_path + ".config.toml"), effective)
+        atomic_write_text(Path(settings.log_path + ".config.toml"), service_toml(settings))
         sink = open_sink(settings.log_path, settings=settings.log,
                          run_info={"config": effective, "model": pipeline.model_card})
     done = threading.Event()

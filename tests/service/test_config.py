@@ -10,14 +10,19 @@ from pathlib import Path
 import pytest
 
 from segmentation.errors import ConfigError
+from segmentation.settings import to_mapping
 from service.cli import main
 from service.config import (
+    ServiceSettings,
     SessionError,
     ZenohSettings,
     load_service_settings,
     open_zenoh_session,
+    service_toml,
     zenoh_config,
 )
+
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def _free_port() -> int:
@@ -101,3 +106,25 @@ def test_serve_exits_1_with_the_message_when_the_session_cannot_open(
     assert ("rgbd-detect serve: error: zenoh: could not open a peer session (connect -, listen "
             "tcp/127.0.0.1:99999): invalid port value") in err
     assert "Traceback" not in err
+
+
+def test_the_example_config_is_every_default_setting_documented() -> None:
+    example = ROOT / "docs" / "service.example.toml"
+    assert example.read_text() == service_toml(ServiceSettings(), example=True), (
+        "docs/service.example.toml is out of date: regenerate it with python -c 'from "
+        "service.config import *; print(service_toml(ServiceSettings(), example=True), end=\"\")'"
+        " > docs/service.example.toml")
+    loaded = to_mapping(load_service_settings(example))
+    assert loaded == to_mapping(ServiceSettings(instance=loaded["instance"]))
+    assert "# Sources the service keeps state for at a time" in example.read_text()
+
+
+def test_print_config_is_the_effective_config_and_reads_back(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["serve", "--print-config", "--workers", "1", "--prefix", "lab/x",
+                 "--model", "tabletop", "--no-multicast"]) == 0
+    out = tmp_path / "printed.toml"
+    out.write_text(capsys.readouterr().out)
+    s = load_service_settings(out)
+    assert (s.workers, s.prefix, s.zenoh.multicast) == (1, "lab/x", False)
+    assert s.pipeline.classifier.model == "tabletop"
