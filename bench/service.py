@@ -6,7 +6,8 @@ sustained throughput (frames answered per second), latency from publish to detec
 received (p50, p99), the service's RSS (start, end), the same pipeline called in-process
 without Zenoh, then 1280x720 and 1920x1080, and 4 sources at once (at a quarter of the rate
 each: staggered over the frame period as free-running cameras are, then in step, all four
-frames at the same instant, the worst case for two cores)::
+frames at the same instant, the worst case for two cores), and 4 sources offering more than
+the service can take ("saturated": its frames/s is the capacity of one instance)::
 
     python bench/service.py [--seconds 10] [--fps 30] [--frames-rss 10000] [--sizes 640x480]
 
@@ -51,6 +52,7 @@ PREFIX = "bench"
 N_SCENES = 8  # distinct frames cycled through
 WARMUP_S = 1.5  # seconds of load at each new frame size before measuring (not counted)
 ROUNDS = 8  # load and in-process runs alternate this many times per case (1 s each at the defaults)
+SATURATE_FPS = 25.0  # per source in the "saturated" case: 100 frames/s offered, above 2 cores
 
 
 def minor_faults(pid: int) -> int:
@@ -222,10 +224,14 @@ def main() -> None:
                 print(f"{f'{w}x{h} 1 source @{args.fps:.0f}':<26} {r['sent']:>6} {r['answered']:>8} "
                       f"{r['fps']:>8.1f} {r['p50']:>7.1f} {r['p99']:>7.1f} {ip:>10.1f} "
                       f"{r['p50'] / ip:>7.2f}x {hot:>7.1f} {r['svc']:>7.1f} {pf:>6.0f}", flush=True)
-            for staggered, how in ((True, "staggered"), (False, "in step")):
+            # a quarter of the rate each, staggered and in step; then more than two cores can
+            # take (SATURATE_FPS each, staggered): frames/s is the capacity, the rest dropped
+            for rate, staggered, how in ((args.fps / 4, True, "staggered"),
+                                         (args.fps / 4, False, "in step"),
+                                         (SATURATE_FPS, True, "saturated")):
                 fr = scenes(640, 480, [f"{how.replace(' ', '')}{i}" for i in range(4)])
-                r = run_load(s, fr, args.fps / 4, args.seconds, staggered=staggered).summary()
-                print(f"{f'640x480 4 @{args.fps / 4:.1f} {how}':<26} {r['sent']:>6} "
+                r = run_load(s, fr, rate, args.seconds, staggered=staggered).summary()
+                print(f"{f'640x480 4 @{rate:.1f} {how}':<26} {r['sent']:>6} "
                       f"{r['answered']:>8} {r['fps']:>8.1f} {r['p50']:>7.1f} {r['p99']:>7.1f}",
                       flush=True)
             rss1 = rss_mb(proc.pid)
