@@ -133,6 +133,13 @@ def run_serve(args: argparse.Namespace) -> int:
     if args.print_config:
         print(service_toml(settings), end="")
         return 0
+    done = threading.Event()  # set by SIGINT/SIGTERM, also while the model is still loading
+
+    def on_signal(signum: int, _frame: FrameType | None) -> None:
+        done.set()
+
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
     effective = to_mapping(settings)
     logging.getLogger("rgbd_detect.service").info("effective config: %s", json.dumps(effective))
     if args.save_config:
@@ -144,15 +151,9 @@ def run_serve(args: argparse.Namespace) -> int:
         atomic_write_text(Path(settings.log_path + ".config.toml"), service_toml(settings))
         sink = open_sink(settings.log_path, settings=settings.log,
                          run_info={"config": effective, "model": pipeline.model_card})
-    done = threading.Event()
-
-    def on_signal(signum: int, _frame: FrameType | None) -> None:
-        done.set()
-
-    signal.signal(signal.SIGINT, on_signal)
-    signal.signal(signal.SIGTERM, on_signal)
+    svc = DetectionService(settings, pipeline=pipeline, sinks=[sink] if sink else [])
     try:
-        with DetectionService(settings, pipeline=pipeline, sinks=[sink] if sink else []) as svc:
+        with svc:
             bridge = _ros2_bridge(args.ros2, svc)
             print(f"serving {svc.prefix}/**/frame as {settings.instance}"
                   + (" (+ ROS 2)" if bridge else ""), flush=True)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import signal
+import socket
 import struct
 import uuid
 from collections import Counter
@@ -14,8 +15,16 @@ import pytest
 
 from segmentation.frame import Frame
 from segmentation.synthetic import SceneConfig, generate_scene
-from service.client import ServiceError, detect, list_services, open_session, publish_frame, status
-from service.config import ZenohSettings
+from service.client import (
+    ServiceError,
+    detect,
+    list_services,
+    open_session,
+    publish_frame,
+    status,
+    wait_for,
+)
+from service.config import SessionError, ZenohSettings
 from service.messages import detections_from_json, error_from_json
 from service.wire import encode_frame
 from tests.service.conftest import Collector, Served, start_service, wait_alive
@@ -240,3 +249,43 @@ def test_objects_queryable_returns_the_latest_detections(served: Served) -> None
     sent, _ = detections_from_json(published)
     assert det.sequence == 5 and len(det) == len(sent)
     np.testing.assert_allclose(det.distances, sent.distances)
+
+
+def test_the_zenoh_config_file_carries_authentication(tmp_path: Path) -> None:
+    """``--zenoh-config`` is passed straight through: here zenoh's user/password
+    authentication, so only a client with the right password reaches the service."""
+    users = tmp_path / "users.txt"
+    users.write_text("robot:secret\n")
+    auth = '{{ transport: {{ auth: {{ usrpwd: {{ user: "{u}", password: "{p}"{extra} }} }} }} }}'
+    svc_cfg = tmp_path / "service.json5"
+    svc_cfg.write_text(auth.format(u="service", p="svc-pw", extra=f', dictionary_file: "{users}"'))
+    prefix = f"auth{uuid.uuid4().hex[:6]}"
+    proc, endpoint = start_service(prefix, instance="svc-auth", extra=["--zenoh-config", str(svc_cfg)])
+
+    def client(password: str) -> ZenohSettings:
+        f = tmp_path / f"client-{password}.json5"
+        f.write_text(auth.format(u="robot", p=password, extra=""))
+        return ZenohSettings(config_file=str(f), mode="client", connect=(endpoint,), multicast=False)
+
+    host, port = endpoint.removeprefix("tcp/").rsplit(":", 1)
+
+    def listening() -> bool:  # a client-mode session fails at once if nothing listens yet
+        try:
+            socket.create_connection((host, int(port)), timeout=1).close()
+        except OSError:
+            return proc.poll() is not None  # exited: stop waiting, the session will say why
+        return True
+
+    try:
+        assert wait_for(listening, timeout=60, interval=0.05)
+        with open_session(client("secret")) as s:
+            wait_alive(s, prefix, "svc-auth", proc)
+            det, _ = detect(s, _frame(21, "auth_cam", 1), prefix=prefix, timeout=20)
+            assert det.source == "auth_cam" and len(det) == len(generate_scene(CFG, seed=21)[1].ids)
+        with pytest.raises(SessionError, match=r"could not open a client session \(connect "
+                                               r"tcp/127.0.0.1:\d+, listen -, config file "
+                                               r".*client-wrong.json5\): Unable to connect"):
+            open_session(client("wrong"))
+    finally:
+        proc.terminate()
+        assert proc.wait(timeout=30) == 0
