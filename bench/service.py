@@ -196,6 +196,8 @@ def main() -> None:
     ap.add_argument("--fps", type=float, default=30.0, help="publish rate per source")
     ap.add_argument("--frames-rss", type=int, default=2000,
                     help="frames for the RSS growth check (the goal is 10000)")
+    ap.add_argument("--workers", type=int, default=ServiceSettings().workers,
+                    help="the service's worker threads (serve --workers)")
     ap.add_argument("--sizes", default="640x480,1280x720,1920x1080",
                     help="frame sizes WxH of the one-source cases, comma-separated")
     args = ap.parse_args()
@@ -206,7 +208,7 @@ def main() -> None:
     keep_freed_blocks(ServiceSettings().keep_freed_mb)  # the in-process baseline gets what serve gets
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     proc = subprocess.Popen([sys.executable, "-m", "service", "serve", "--listen", endpoint,
-                             "--no-multicast", "--prefix", PREFIX], cwd=ROOT,
+                             "--no-multicast", "--prefix", PREFIX, "--workers", str(args.workers)], cwd=ROOT,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         with open_session(ZenohSettings(mode="peer", connect=(endpoint,), multicast=False)) as s:
