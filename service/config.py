@@ -80,7 +80,7 @@ class ServiceSettings:
     """``serve`` keeps freed blocks up to this size (MB, glibc) for reuse instead of fresh
     kernel pages each frame: 1-1.5 ms less a 640x480 frame, freed memory stays resident;
     0 keeps the C library's defaults (see service/allocator.py)."""
-    max_pending_mb: int = 256
+    max_pending_mb: int = 128
     """Frame bytes waiting for a worker, all sources together; beyond it the oldest waiting
     frames are dropped first (counted).  Higher rides out bursts of many cameras, costs memory."""
     max_queries: int = 8
