@@ -123,7 +123,7 @@ def _service_settings(args: argparse.Namespace) -> Any:
 def run_serve(args: argparse.Namespace) -> int:
     from segmentation.settings import atomic_write_text, to_mapping
     from service.allocator import keep_freed_blocks
-    from service.config import service_toml
+    from service.config import open_zenoh_session, service_toml
     from service.node import DetectionService
     from service.pipeline import Pipeline
     from service.sinks import open_sink, totals_from_stats
@@ -146,30 +146,39 @@ def run_serve(args: argparse.Namespace) -> int:
         atomic_write_text(args.save_config, service_toml(settings))
     keep_freed_blocks(settings.keep_freed_mb)
     pipeline = Pipeline(settings.pipeline)
-    sink = None
-    if settings.log_path:
-        atomic_write_text(Path(settings.log_path + ".config.toml"), service_toml(settings))
-        sink = open_sink(settings.log_path, settings=settings.log,
-                         run_info={"config": effective, "model": pipeline.model_card})
-    svc = DetectionService(settings, pipeline=pipeline, sinks=[sink] if sink else [])
-    try:
-        with svc:
-            bridge = _ros2_bridge(args.ros2, svc)
-            print(f"serving {svc.prefix}/**/frame as {settings.instance}"
-                  + (" (+ ROS 2)" if bridge else ""), flush=True)
-            try:
-                while not done.wait(_TOTALS_EVERY_S):
-                    if sink is not None:
-                        sink.set_totals(totals_from_stats(svc.stats.totals()))
-                print("stopping: finishing frames in flight", flush=True)
-            finally:
-                if bridge is not None:
-                    bridge.stop()
-    finally:
-        if sink is not None:  # after the workers stopped: every detection is in the log
-            sink.close(totals_from_stats(svc.stats.totals()))
+    with open_zenoh_session(settings.zenoh) as session:  # first: a refused one leaves no log
+        sink = None
+        if settings.log_path:
+            atomic_write_text(Path(settings.log_path + ".config.toml"), service_toml(settings))
+            sink = open_sink(settings.log_path, settings=settings.log,
+                             run_info={"config": effective, "model": pipeline.model_card})
+        svc = DetectionService(settings, pipeline=pipeline, session=session,
+                               sinks=[sink] if sink else [])
+        try:
+            with svc:
+                _serve_until(done, svc, sink, args.ros2)
+        finally:
+            if sink is not None:  # after the workers stopped: every detection is in the log
+                sink.close(totals_from_stats(svc.stats.totals()))
     print(json.dumps(svc.stats.totals()), flush=True)
     return 0
+
+
+def _serve_until(done: threading.Event, svc: Any, sink: Any, ros2: Path | None) -> None:
+    """Serve (and bridge ROS 2) until ``done``, copying the counters into the log meanwhile."""
+    from service.sinks import totals_from_stats
+
+    bridge = _ros2_bridge(ros2, svc)
+    print(f"serving {svc.prefix}/**/frame as {svc.settings.instance}"
+          + (" (+ ROS 2)" if bridge else ""), flush=True)
+    try:
+        while not done.wait(_TOTALS_EVERY_S):
+            if sink is not None:
+                sink.set_totals(totals_from_stats(svc.stats.totals()))
+        print("stopping: finishing frames in flight", flush=True)
+    finally:
+        if bridge is not None:
+            bridge.stop()
 
 
 def _ros2_bridge(path: Path | None, svc: Any) -> Any:
