@@ -84,13 +84,19 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     add_zenoh_flags(p)
     p.set_defaults(handler=run_replay)
 
-    p = sub.add_parser("watch", help="live terminal table of detections per source")
+    p = sub.add_parser("watch", help="live terminal table of detections per source",
+                       description="Per source: frames/s, service latency, errors; then its "
+                       "objects (id, class, score, distance, state, speed).  Redraws in place on "
+                       "a terminal, prints snapshots to a pipe.")
     p.add_argument("--seconds", type=float, default=0.0, help="stop after this long (0 = never)")
     add_zenoh_flags(p)
     p.set_defaults(handler=run_watch)
 
-    p = sub.add_parser("status", help="query the status of every live service instance")
-    p.add_argument("--timeout", type=float, default=3.0)
+    p = sub.add_parser("status", help="query the status of every live service instance",
+                       description="Every live instance under the prefix (from its liveliness "
+                       "token) with its per-source counts and latency.")
+    p.add_argument("--timeout", type=float, default=3.0,
+                   help="seconds to wait for instances to answer (default 3)")
     p.add_argument("--json", action="store_true", help="print the raw status JSON")
     add_zenoh_flags(p)
     p.set_defaults(handler=run_status)
@@ -228,37 +234,32 @@ def run_replay(args: argparse.Namespace) -> int:
 
 
 def run_watch(args: argparse.Namespace) -> int:
-    from service.client import open_session, subscribe_detections
+    import sys
 
-    latest: dict[str, Any] = {}
-    lock = threading.Lock()
+    from service.client import open_session, subscribe_detections, subscribe_errors
+    from service.watch import WatchBoard
 
-    def on_det(det: Any, extras: dict[str, Any]) -> None:
-        with lock:
-            latest[det.source] = (det, extras)
-
+    board = WatchBoard()
     prefix = args.prefix or "rgbd"
     end = time.monotonic() + args.seconds if args.seconds else float("inf")
+    redraw = sys.stdout.isatty()  # a terminal: redraw in place; a pipe or file: plain snapshots
     with open_session(_zenoh(args)) as session:
-        sub = subscribe_detections(session, on_det, prefix=prefix)
+        subs = [subscribe_detections(session, board.detections, prefix=prefix),
+                subscribe_errors(session, board.error, prefix=prefix)]
         try:
             while time.monotonic() < end:
-                time.sleep(0.5)
-                with lock:
-                    snap = dict(latest)
-                lines = [f"{'source':<20} {'seq':>6} {'id':>4} {'class':<14} {'score':>5} "
-                         f"{'dist m':>7} {'state':<8}"]
-                for src, (det, _) in sorted(snap.items()):
-                    for i in range(len(det)):
-                        lines.append(f"{src:<20} {det.sequence:>6} {int(det.track_ids[i]):>4} "
-                                     f"{det.class_names[i]:<14} {float(det.scores[i]):>5.2f} "
-                                     f"{float(det.distances[i]):>7.3f} {det.states[i]:<8}")
-                print("\x1b[2J\x1b[H" + "\n".join(lines), flush=True)
+                time.sleep(_WATCH_REFRESH_S)
+                text = board.render()
+                print(("\x1b[2J\x1b[H" + text) if redraw else text + "\n", flush=True)
         except KeyboardInterrupt:
             pass
         finally:
-            sub.undeclare()  # type: ignore[no-untyped-call]
+            for sub in subs:
+                sub.undeclare()  # type: ignore[no-untyped-call]
     return 0
+
+
+_WATCH_REFRESH_S = 0.5  # watch redraws this often; faster flickers, slower lags
 
 
 def run_status(args: argparse.Namespace) -> int:
