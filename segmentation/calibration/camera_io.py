@@ -243,12 +243,12 @@ def read_extrinsic(path: str | Path, *, source: str | None = None, target: str |
     except (json.JSONDecodeError, tomllib.TOMLDecodeError) as err:
         raise FormatError(f"extrinsic file {p}: got invalid {p.suffix.lstrip('.') or 'JSON'} ({err}); "
                           f"accepted: {EXTRINSIC_ACCEPTED}") from err
-    keys = [k for k in data if KEY_RE.match(k)] if isinstance(data, dict) else []
-    if len(keys) != 1:
+    found = [(k, m) for k in data if (m := KEY_RE.match(k))] if isinstance(data, dict) else []
+    keys = [k for k, _ in found]
+    if len(found) != 1:
         got = f"keys {keys}" if keys else "no SOURCE_to_TARGET key"
         raise FormatError(f"extrinsic file {p}: got {got}; accepted: {EXTRINSIC_ACCEPTED}")
-    m = KEY_RE.match(keys[0])
-    assert m is not None
+    m = found[0][1]
     matrix = _matrix(f"extrinsic file {p}: {keys[0]}", data[keys[0]])
     try:
         ext = Extrinsic(source=m.group(1), target=m.group(2), matrix=matrix,

@@ -178,7 +178,8 @@ class Attachment:
     @classmethod
     def _decode_keyed(cls, data: bytes) -> Attachment:
         pos = 0
-        values: list[int | bytes] = []
+        ints: list[int] = []
+        gid = b""
         for i, name in enumerate(_KEYED_NAMES):
             if pos >= len(data) or data[pos] != len(name) or data[pos + 1: pos + 1 + len(name)] != name:
                 raise FormatError(f"rmw_zenoh attachment: {len(data)} bytes, neither the 33-byte "
@@ -188,12 +189,11 @@ class Attachment:
             if i < 2:
                 if pos + _INT64.size > len(data):
                     raise FormatError("rmw_zenoh attachment: truncated")
-                values.append(_INT64.unpack_from(data, pos)[0])
+                ints.append(_INT64.unpack_from(data, pos)[0])
                 pos += _INT64.size
             else:
                 if pos >= len(data) or data[pos] != GID_SIZE or pos + 1 + GID_SIZE != len(data):
                     raise FormatError("rmw_zenoh attachment: source_gid is not 16 bytes")
-                values.append(bytes(data[pos + 1:]))
-        seq, stamp, gid = values
-        assert isinstance(seq, int) and isinstance(stamp, int) and isinstance(gid, bytes)
+                gid = bytes(data[pos + 1:])
+        seq, stamp = ints
         return cls(seq, stamp, gid)
