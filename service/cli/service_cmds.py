@@ -175,8 +175,11 @@ def _serve_until(done: threading.Event, svc: Any, sink: Any, ros2: Path | None) 
     from service.sinks import totals_from_stats
 
     bridge = _ros2_bridge(ros2, svc)
+    card = svc.pipeline.model_card
+    model = (f"model {card['path']} knows {', '.join(map(str, card['classes']))}" if card
+             else "no classifier")
     print(f"serving {svc.prefix}/**/frame as {svc.settings.instance}"
-          + (" (+ ROS 2)" if bridge else ""), flush=True)
+          + (" (+ ROS 2)" if bridge else "") + f"; {model}", flush=True)
     try:
         while not done.wait(_TOTALS_EVERY_S):
             if sink is not None:
