@@ -1,10 +1,9 @@
 """The Zenoh service: frames in on ``<prefix>/<source>/frame``, detections out.
 
-Zenoh callbacks only copy the payload into a one-slot buffer per source (newest wins: a
-frame not yet started when a newer one arrives is dropped and counted) and wake a worker.
-Worker threads decode, run the pipeline and publish; one source is never processed by two
-workers at once, so each source's frames stay in order and its tracker sees them in order.
-``<prefix>/detect`` queries are queued the same way and answered by a worker.
+Zenoh callbacks only admit the source, copy the payload into :class:`PendingFrames` (newest
+wins per source, within a byte budget; what is dropped is counted) and wake a worker.
+Workers decode, run the pipeline and publish, each source's frames in order (scheduling
+below).  ``<prefix>/detect`` queries wait in a bounded queue and are answered by a worker.
 """
 
 from __future__ import annotations
@@ -16,10 +15,9 @@ import time
 from collections import deque
 from typing import Any
 
-import cv2
 import zenoh
 
-from segmentation.annotate import annotate
+from segmentation.annotate import annotate, encode_jpeg
 from segmentation.errors import RgbdDetectError
 from segmentation.frame import Frame
 from segmentation.registration import DepthModel, to_z_depth
@@ -44,6 +42,7 @@ _FRAME_SUFFIX = "/frame"
 _NO_SOURCE = "(no source)"  # status bucket of frames published on <prefix>/frame itself
 _REFUSED = "(over max_sources)"  # status bucket of frames and queries of refused sources
 _FORGOTTEN = "(forgotten sources)"  # status bucket of the counts of displaced idle sources
+_SINK_LOG_EVERY = 100  # a failing log is reported on its first failure and every 100th
 
 
 class DetectionService:
@@ -214,7 +213,7 @@ class DetectionService:
                              message=message, stamp_ns=time.time_ns())
 
     def _on_status(self, query: zenoh.Query) -> None:
-        query.reply(query.key_expr, _json(self.status()))
+        query.reply(query.key_expr, json.dumps(self.status(), default=str, allow_nan=False).encode())
 
     def _on_objects(self, query: zenoh.Query) -> None:
         key = str(query.key_expr)
@@ -355,8 +354,12 @@ class DetectionService:
         for sink in self.sinks:  # spreadsheets, CSV, ...: a copy in memory, journalled in the background
             try:
                 sink.write(det)
-            except Exception:
-                log.exception("sink %r failed", sink)
+            except Exception as err:  # the detections went out; the log is told in status
+                name = str(getattr(sink, "path", type(sink).__name__))
+                n = self.stats.sink_failed(name, f"{type(err).__name__}: {err}")
+                if n == 1 or n % _SINK_LOG_EVERY == 0:
+                    log.error("log %s failed %d time(s), frames are not logged: %s", name, n, err,
+                              exc_info=n == 1)
 
     def _reject(self, source: str, err: Exception, payload: bytes, *, kind: str = "") -> None:
         field_name = getattr(err, "field", None)
@@ -390,10 +393,6 @@ class DetectionService:
     def _publish_annotated(self, frame: Frame, det: Detections) -> None:
         texts = [f"{c} {d:.2f} m" for c, d in zip(det.class_names, det.distances, strict=True)]
         img = annotate(frame.bgr(), det.boxes, texts=texts, color_ids=det.track_ids.tolist())
-        ok, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, self.settings.annotated_quality])
-        if ok:
-            self.session.put(f"{self.prefix}/{frame.source}/annotated", buf.tobytes())
-
-
-def _json(data: dict[str, Any]) -> bytes:
-    return json.dumps(data, default=str, allow_nan=False).encode()
+        q = self.settings.annotated_quality
+        if (jpeg := encode_jpeg(img, quality=q)) is not None:
+            self.session.put(f"{self.prefix}/{frame.source}/annotated", jpeg)

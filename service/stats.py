@@ -42,6 +42,7 @@ class ServiceStats:
         self.started = time.time()
         self.queries = 0
         self.query_errors = 0
+        self._sink_errors: dict[str, tuple[int, str]] = {}
 
     def _get(self, source: str) -> SourceStats:
         st = self._sources.get(source)
@@ -87,10 +88,19 @@ class ServiceStats:
             if not ok:
                 self.query_errors += 1
 
+    def sink_failed(self, sink: str, message: str) -> int:
+        """Count a failed write to ``sink``; returns its failures so far."""
+        with self._lock:
+            n = self._sink_errors.get(sink, (0, ""))[0] + 1
+            self._sink_errors[sink] = (n, message)
+            return n
+
     def snapshot(self) -> dict[str, Any]:
         with self._lock:
             return {"uptime_s": time.time() - self.started, "queries": self.queries,
                     "query_errors": self.query_errors,
+                    "sink_errors": {k: {"errors": n, "last_error": m}
+                                    for k, (n, m) in sorted(self._sink_errors.items())},
                     "sources": {k: v.summary() for k, v in sorted(self._sources.items())}}
 
     def totals(self) -> dict[str, int]:

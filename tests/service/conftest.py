@@ -49,6 +49,23 @@ class Collector:
 
 
 @dataclass
+class Answered:
+    """Sequence numbers of the detections received (a ``subscribe_detections`` callback)."""
+
+    sequences: list[int] = field(default_factory=list)
+    cond: threading.Condition = field(default_factory=threading.Condition)
+
+    def __call__(self, det: Any, _extras: object) -> None:
+        with self.cond:
+            self.sequences.append(det.sequence)
+            self.cond.notify_all()
+
+    def wait_for(self, sequence: int, timeout: float = 30.0) -> bool:
+        with self.cond:
+            return self.cond.wait_for(lambda: sequence in self.sequences, timeout=timeout)
+
+
+@dataclass
 class Served:
     proc: subprocess.Popen[str]
     endpoint: str

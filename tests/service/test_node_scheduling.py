@@ -20,6 +20,7 @@ from service.messages import detections_from_json, error_from_json
 from service.node import DetectionService
 from service.pipeline import Pipeline, PipelineSettings, Prepared
 from service.wire import encode_frame
+from tests.service.conftest import Answered
 
 PREFIX = "sched"
 
@@ -71,27 +72,20 @@ def _numbered(f: Frame, k: int) -> Frame:
 
 def _run(session: zenoh.Session, pipeline: RecordingPipeline, frames: list[Frame], *,
          gap_s: float) -> tuple[list[int], DetectionService]:
-    got: list[int] = []
-    cond = threading.Condition()
-
-    def on_det(det: Detections, _extras: object) -> None:
-        with cond:
-            got.append(det.sequence)
-            cond.notify_all()
-
+    answered = Answered()
+    got = answered.sequences
     settings = ServiceSettings(prefix=PREFIX, workers=2)
-    sub = subscribe_detections(session, on_det, prefix=PREFIX, source="cam")
+    sub = subscribe_detections(session, answered, prefix=PREFIX, source="cam")
     try:
         with DetectionService(settings, pipeline=pipeline, session=session) as svc:
             for f in frames:
                 publish_frame(session, f, prefix=PREFIX)
                 if gap_s < 0:  # one at a time: wait for this frame's answer
-                    with cond:
-                        assert cond.wait_for(lambda f=f: f.sequence in got, timeout=30)
+                    assert answered.wait_for(f.sequence)
                 else:
                     time.sleep(gap_s)  # the publish rate under test
-            with cond:  # the last frame is never dropped: nothing newer replaces it
-                assert cond.wait_for(lambda: frames[-1].sequence in got, timeout=30)
+            # the last frame is never dropped: nothing newer replaces it
+            assert answered.wait_for(frames[-1].sequence)
     finally:
         sub.undeclare()
     return got, svc
