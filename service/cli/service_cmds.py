@@ -283,4 +283,11 @@ def run_status(args: argparse.Namespace) -> int:
             print(f"  {src:<24} in {st['frames_in']:>6} out {st['frames_out']:>6} "
                   f"dropped {st['dropped']:>5} rejected {st['rejected']:>4} "
                   f"p50 {st['latency_ms_p50'] or 0:.1f} ms p99 {st['latency_ms_p99'] or 0:.1f} ms")
+            if st.get("rejected") and st.get("last_error"):
+                print(f"    last error: {st['last_error']}")
+        if s.get("queries"):
+            print(f"  detect queries: {s['queries']} ({s.get('query_errors', 0)} errors, "
+                  f"{s.get('queries_waiting', 0)} waiting)")
+        for path, e in s.get("sink_errors", {}).items():
+            print(f"  LOG FAILING {path}: {e['errors']} writes failed, last: {e['last_error']}")
     return 0 if info else 1
