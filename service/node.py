@@ -42,7 +42,8 @@ _FRAME_SUFFIX = "/frame"
 _NO_SOURCE = "(no source)"  # status bucket of frames published on <prefix>/frame itself
 _REFUSED = "(over max_sources)"  # status bucket of frames and queries of refused sources
 _FORGOTTEN = "(forgotten sources)"  # status bucket of the counts of displaced idle sources
-_SINK_LOG_EVERY = 100  # a failing log is reported on its first failure and every 100th
+_SINK_LOG_EVERY = 100  # failing logs and rejected frames are reported every 100th time
+_LOG_FIRST_REJECTS = 3  # ... after the first few rejected frames of a source
 
 
 class DetectionService:
@@ -366,11 +367,12 @@ class DetectionService:
         kind = kind or error_kind(err)
         sequence = getattr(err, "sequence", None)  # set by the decoder once it was read and valid
         message = str(err)
-        self.stats.rejected(source, message)
+        n = self.stats.rejected(source, message)
         body = error_to_json(source=source, sequence=sequence, kind=kind, field=field_name,
                              message=message, stamp_ns=time.time_ns())
         self.session.put(f"{self.prefix}/{source}/errors", body)
-        log.warning("rejected a frame of %s: %s", source, message)
+        if n <= _LOG_FIRST_REJECTS or n % _SINK_LOG_EVERY == 0:  # a flood does not flood the log
+            log.warning("rejected frame %d of %s: %s", n, source, message)
 
     def _answer_query(self, query: zenoh.Query, payload: bytes, source: str, received: int) -> None:
         try:

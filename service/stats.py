@@ -58,11 +58,13 @@ class ServiceStats:
         with self._lock:
             self._get(source).dropped += 1
 
-    def rejected(self, source: str, message: str) -> None:
+    def rejected(self, source: str, message: str) -> int:
+        """Count a rejected frame of ``source``; returns its rejections so far."""
         with self._lock:
             st = self._get(source)
             st.rejected += 1
             st.last_error = message
+            return st.rejected
 
     def forget(self, source: str, *, into: str) -> None:
         """Fold ``source``'s counts into the bucket ``into`` (totals stay right) and drop it."""

@@ -1,5 +1,5 @@
-"""A log that fails: detections still go out, the failures are counted in status and logged
-once, not for every frame."""
+"""Failures that repeat on every frame — a log that cannot be written, a source sending junk —
+are counted in status and logged sparingly; the service keeps answering."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ import pytest
 
 from segmentation.frame import Frame
 from segmentation.synthetic import SceneConfig, generate_scene
-from service.client import open_session, publish_frame, subscribe_detections
+from service.client import open_session, publish_frame, subscribe_detections, wait_for
 from service.config import ServiceSettings, ZenohSettings
 from service.detections import Detections
 from service.node import DetectionService
@@ -60,3 +60,19 @@ def test_a_failing_log_is_counted_and_the_service_keeps_answering(
         "errors": 3, "last_error": "SinkError: /data/run.xlsx: cannot append (No space left on device)"}}
     logged = [r for r in caplog.records if "failed" in r.getMessage()]
     assert len(logged) == 1 and "frames are not logged" in logged[0].getMessage()
+
+
+def test_a_flood_of_bad_frames_is_counted_but_logged_sparingly(
+        caplog: pytest.LogCaptureFixture) -> None:
+    caplog.set_level(logging.WARNING, logger="rgbd_detect.service")
+    with open_session(ZenohSettings(mode="peer", multicast=False)) as session, \
+            DetectionService(ServiceSettings(prefix=PREFIX),
+                             pipeline=Pipeline(PipelineSettings(classify=False)),
+                             session=session) as svc:
+        for i in range(150):  # one at a time, or newest-wins drops most of them unread
+            session.put(f"{PREFIX}/junk/frame", b"not a frame")
+            assert wait_for(lambda i=i: svc.stats.totals()["rejected"] == i + 1, timeout=30,
+                            interval=0.001)
+    logged = [r.getMessage() for r in caplog.records if "rejected frame" in r.getMessage()]
+    assert [m.split(" of ")[0] for m in logged] == ["rejected frame 1", "rejected frame 2",
+                                                     "rejected frame 3", "rejected frame 100"]
