@@ -65,6 +65,9 @@ class ServiceSettings:
     """First chunk(s) of every key expression."""
     instance: str = ""
     """Service id in status and liveliness keys; empty = host name + a random suffix."""
+    sources: str = "**"
+    """Key expression of the sources this instance serves (``robot1/**``, ``*/head_cam``);
+    instances under one prefix split the cameras between them with disjoint ones."""
     workers: int = 2
     """Worker threads; 2 uses both cores of the reference machine (one per source at a time)."""
     publish_annotated: bool = False
@@ -105,6 +108,14 @@ class ServiceSettings:
                 or any(c in self.prefix for c in "*$?#"):
             raise ConfigError(f"service.prefix: got {self.prefix!r}; accepted: key chunks like "
                               "'rgbd' or 'lab/rgbd' without wildcards or outer slashes")
+        try:
+            zenoh.KeyExpr(f"{self.prefix}/{self.sources}/frame")
+        except zenoh.ZError as err:
+            raise ConfigError(f"service.sources: got {self.sources!r}; accepted: a key expression "
+                              "of source chunks, e.g. '**', 'robot1/**' or '*/head_cam'") from err
+        if "@" in self.sources:  # <prefix>/@service/... are the service's own keys
+            raise ConfigError(f"service.sources: got {self.sources!r}; accepted: chunks without "
+                              "'@', e.g. 'robot1/**'")
         if self.workers < 1:
             raise ConfigError(f"service.workers: got {self.workers}; accepted: an integer >= 1")
         if isinstance(self.keep_freed_mb, bool) or not 0 <= self.keep_freed_mb <= MAX_KEEP_MB:

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import math
+import time
 from typing import Any
 
 import numpy as np
@@ -24,6 +25,7 @@ __all__ = [
     "detections_to_json",
     "error_from_json",
     "error_kind",
+    "error_of",
     "error_to_json",
     "with_frame_id",
 ]
@@ -279,3 +281,11 @@ def error_kind(err: Exception) -> str:
 def with_frame_id(det: Detections, frame_id: str) -> Detections:
     """The message's frame_id on camera-frame detections (world-frame ones keep "world")."""
     return det.replace(frame_id=frame_id) if frame_id and det.frame_id == "camera" else det
+
+
+def error_of(err: Exception, *, source: str, kind: str = "") -> bytes:
+    """The error message for ``err``: its field and the frame's sequence when it carries them,
+    ``kind`` or the one :func:`error_kind` gives, stamped now."""
+    return error_to_json(source=source, sequence=getattr(err, "sequence", None),
+                         kind=kind or error_kind(err), field=getattr(err, "field", None),
+                         message=str(err), stamp_ns=time.time_ns())

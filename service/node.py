@@ -22,9 +22,10 @@ from segmentation.errors import RgbdDetectError
 from segmentation.frame import Frame
 from segmentation.registration import DepthModel, to_z_depth
 from segmentation.settings import to_mapping
+from service.client import list_services
 from service.config import ServiceSettings, open_zenoh_session
 from service.detections import Detections
-from service.messages import detections_to_json, error_kind, error_to_json, with_frame_id
+from service.messages import detections_to_json, error_of, error_to_json, with_frame_id
 from service.pending import Pending, PendingFrames
 from service.pipeline import Pipeline, Prepared
 from service.sinks import Sink
@@ -44,6 +45,7 @@ _REFUSED = "(over max_sources)"  # status bucket of frames and queries of refuse
 _FORGOTTEN = "(forgotten sources)"  # status bucket of the counts of displaced idle sources
 _SINK_LOG_EVERY = 100  # failing logs and rejected frames are reported every 100th time
 _LOG_FIRST_REJECTS = 3  # ... after the first few rejected frames of a source
+_PEERS_TIMEOUT_S = 0.3  # start waits this long for other instances' tokens; longer delays start
 
 
 class DetectionService:
@@ -86,12 +88,13 @@ class DetectionService:
     def start(self) -> DetectionService:
         if self._session is None:
             self._session = open_zenoh_session(self.settings.zenoh)
-        s, p, inst = self._session, self.prefix, self.settings.instance
+        s, p, inst, src = self._session, self.prefix, self.settings.instance, self.settings.sources
+        self._warn_if_shared(s)
         self._declared = [
-            s.declare_subscriber(f"{p}/**/frame", self._on_frame),
+            s.declare_subscriber(f"{p}/{src}/frame", self._on_frame),
             s.declare_queryable(f"{p}/detect", self._on_detect),
             s.declare_queryable(f"{p}/@service/{inst}/status", self._on_status),
-            s.declare_queryable(f"{p}/**/objects", self._on_objects),
+            s.declare_queryable(f"{p}/{src}/objects", self._on_objects),
             s.liveliness().declare_token(f"{p}/@service/{inst}"),
         ]
         for i in range(self.settings.workers):
@@ -100,6 +103,13 @@ class DetectionService:
             self._workers.append(t)
         log.info("service %s on %s/** (%d workers)", inst, p, self.settings.workers)
         return self
+
+    def _warn_if_shared(self, session: zenoh.Session) -> None:
+        """Other instances under this prefix answer our sources too unless theirs are disjoint."""
+        if others := list_services(session, prefix=self.prefix, timeout=_PEERS_TIMEOUT_S):
+            log.warning("other service instance(s) under %s: %s; each frame of a source that "
+                        "their service.sources and ours (%s) both match is answered twice",
+                        self.prefix, ", ".join(sorted(others)), self.settings.sources)
 
     def stop(self) -> None:
         """Finish the frames in flight, undeclare everything, close an owned session."""
@@ -151,7 +161,7 @@ class DetectionService:
         try:
             check_size(len(sample.payload), self.limits)  # before the copy
         except WireError as err:
-            self._reject(source, err, b"")
+            self._reject(source, err)
             return
         payload = sample.payload.to_bytes()
         now = time.time_ns()
@@ -168,7 +178,7 @@ class DetectionService:
         try:
             check_size(len(query.payload) if query.payload is not None else 0, self.limits)
         except WireError as err:
-            self._refuse_query(query, source, kind="wire", field=err.field, message=str(err))
+            self._refuse_query(query, source, refusal=error_of(err, source=source))
             return
         payload = query.payload.to_bytes() if query.payload is not None else b""
         with self._cond:
@@ -184,10 +194,10 @@ class DetectionService:
                                "frames instead (newest wins)")
 
     def _refuse_query(self, query: zenoh.Query, source: str, *, kind: str = "",
-                      field: str | None = None, message: str = "", refusal: bytes = b"") -> None:
+                      message: str = "", refusal: bytes = b"") -> None:
         """Answer ``query`` at once with an error reply (counted) and release it."""
         self.stats.query(ok=False)
-        body = refusal or error_to_json(source=source, sequence=None, kind=kind, field=field,
+        body = refusal or error_to_json(source=source, sequence=None, kind=kind, field=None,
                                         message=message, stamp_ns=time.time_ns())
         try:
             query.reply_err(body)
@@ -326,21 +336,21 @@ class DetectionService:
             frame, frame_id = self._decode(pending.payload, source)
             return self.pipeline.prepare(frame), frame_id, pending
         except RgbdDetectError as err:
-            self._reject(source, err, pending.payload)
+            self._reject(source, err)
         except Exception as err:
             log.exception("internal error on a frame of %s", source)
-            self._reject(source, err, pending.payload, kind="internal")
+            self._reject(source, err, kind="internal")
         return None
 
     def _finish(self, source: str, prepared: Prepared, frame_id: str, pending: Pending) -> None:
         try:
             det = with_frame_id(self.pipeline.finish(prepared), frame_id)
         except RgbdDetectError as err:
-            self._reject(source, err, pending.payload)
+            self._reject(source, err)
             return
         except Exception as err:
             log.exception("internal error on a frame of %s", source)
-            self._reject(source, err, pending.payload, kind="internal")
+            self._reject(source, err, kind="internal")
             return
         frame = prepared.frame
         published = time.time_ns()
@@ -362,30 +372,20 @@ class DetectionService:
                     log.error("log %s failed %d time(s), frames are not logged: %s", name, n, err,
                               exc_info=n == 1)
 
-    def _reject(self, source: str, err: Exception, payload: bytes, *, kind: str = "") -> None:
-        field_name = getattr(err, "field", None)
-        kind = kind or error_kind(err)
-        sequence = getattr(err, "sequence", None)  # set by the decoder once it was read and valid
-        message = str(err)
-        n = self.stats.rejected(source, message)
-        body = error_to_json(source=source, sequence=sequence, kind=kind, field=field_name,
-                             message=message, stamp_ns=time.time_ns())
-        self.session.put(f"{self.prefix}/{source}/errors", body)
+    def _reject(self, source: str, err: Exception, *, kind: str = "") -> None:
+        n = self.stats.rejected(source, str(err))
+        self.session.put(f"{self.prefix}/{source}/errors", error_of(err, source=source, kind=kind))
         if n <= _LOG_FIRST_REJECTS or n % _SINK_LOG_EVERY == 0:  # a flood does not flood the log
-            log.warning("rejected frame %d of %s: %s", n, source, message)
+            log.warning("rejected frame %d of %s: %s", n, source, err)
 
     def _answer_query(self, query: zenoh.Query, payload: bytes, source: str, received: int) -> None:
         try:
-            try:
-                _, det = self._run(payload, source)
-            except Exception as err:  # noqa: BLE001 - answered as an error reply, never raised
-                self.stats.query(ok=False)
-                self.stats.rejected(source, str(err))
-                query.reply_err(error_to_json(source=source, sequence=getattr(err, "sequence", None),
-                                              kind=error_kind(err),
-                                              field=getattr(err, "field", None), message=str(err),
-                                              stamp_ns=time.time_ns()))
-                return
+            _, det = self._run(payload, source)
+        except Exception as err:  # noqa: BLE001 - answered as an error reply, never raised
+            self.stats.rejected(source, str(err))
+            self._refuse_query(query, source, refusal=error_of(err, source=source))
+            return
+        try:
             self.stats.query(ok=True)
             query.reply(f"{self.prefix}/detect",
                         detections_to_json(det, received_ns=received, published_ns=time.time_ns()))

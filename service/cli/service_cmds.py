@@ -57,6 +57,9 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument("--predict-percent", type=float, default=None,
                    help="confidence below which the class is 'unknown' (default 0.4)")
     p.add_argument("--workers", type=int, default=None, help="worker threads (default 2)")
+    p.add_argument("--sources", default=None, metavar="KEYEXPR",
+                   help="sources this instance serves (default **: all); instances under one "
+                   "prefix split cameras with disjoint ones, e.g. 'robot1/**'")
     p.add_argument("--annotated", action="store_true", help="also publish annotated JPEGs")
     p.add_argument("--save-config", type=Path, default=None, metavar="FILE.toml",
                    help="write the effective config here (every setting, commented)")
@@ -111,6 +114,8 @@ def _service_settings(args: argparse.Namespace) -> Any:
         o["prefix"] = args.prefix
     if args.workers is not None:
         o["workers"] = args.workers
+    if args.sources:
+        o["sources"] = args.sources
     if args.annotated:
         o["publish_annotated"] = True
     if args.model:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import logging
 import threading
 from collections.abc import Iterator
 
@@ -141,3 +142,29 @@ def test_an_oversized_frame_is_rejected_before_it_is_copied(session: zenoh.Sessi
                        prefix=PREFIX, timeout=10)
     finally:
         sub.undeclare()  # type: ignore[no-untyped-call]
+
+
+def test_two_instances_under_one_prefix_split_the_sources(
+        session: zenoh.Session, caplog: pytest.LogCaptureFixture) -> None:
+    scene = generate_scene(SceneConfig(n_objects=(2, 2)), seed=5)[0]
+    inbox = Inbox()
+    sub = subscribe_detections(session, inbox.on_det, prefix=PREFIX)
+    pipe = PipelineSettings(classify=False)
+    a = DetectionService(ServiceSettings(prefix=PREFIX, instance="a", sources="robot1/**"),
+                         pipeline=Pipeline(pipe), session=session)
+    b = DetectionService(ServiceSettings(prefix=PREFIX, instance="b", sources="robot2/**"),
+                         pipeline=Pipeline(pipe), session=session)
+    caplog.set_level(logging.WARNING, logger="rgbd_detect.service")
+    try:
+        with a, b:  # b starts second and sees a's token
+            for i, src in enumerate(["robot1/head", "robot2/arm"]):
+                publish_frame(session, Frame(scene.color, scene.depth, scene.intrinsics,
+                                             source=src), prefix=PREFIX)
+                inbox.wait("dets", i + 1)
+            assert sorted(d.source for d in inbox.dets) == ["robot1/head", "robot2/arm"]
+            assert list(a.status()["sources"]) == ["robot1/head"]
+            assert list(b.status()["sources"]) == ["robot2/arm"]
+    finally:
+        sub.undeclare()  # type: ignore[no-untyped-call]
+    warned = [r.getMessage() for r in caplog.records if "other service instance" in r.getMessage()]
+    assert len(warned) == 1 and "under srcs: a;" in warned[0] and "(robot2/**)" in warned[0]
