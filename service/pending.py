@@ -10,6 +10,8 @@ from __future__ import annotations
 from collections.abc import Iterator
 from dataclasses import dataclass
 
+from segmentation.errors import ValidationError
+
 __all__ = ["Pending", "PendingFrames"]
 
 
@@ -26,7 +28,7 @@ class PendingFrames:
 
     def __init__(self, *, budget_bytes: int) -> None:
         if budget_bytes < 1:
-            raise ValueError(f"budget_bytes: got {budget_bytes}; accepted: an integer >= 1")
+            raise ValidationError("budget_bytes", budget_bytes, "an integer >= 1")
         self.budget_bytes = budget_bytes
         self._frames: dict[str, Pending] = {}
         self.nbytes = 0

@@ -14,6 +14,8 @@ from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass
 
+from segmentation.errors import ValidationError
+
 __all__ = ["Admission", "SourceRegistry", "refusal_message"]
 
 
@@ -31,9 +33,9 @@ class SourceRegistry:
     def __init__(self, *, limit: int, idle_s: float,
                  clock: Callable[[], float] = time.monotonic) -> None:
         if limit < 1:
-            raise ValueError(f"limit: got {limit}; accepted: an integer >= 1")
+            raise ValidationError("limit", limit, "an integer >= 1")
         if not idle_s > 0:
-            raise ValueError(f"idle_s: got {idle_s}; accepted: seconds > 0")
+            raise ValidationError("idle_s", idle_s, "seconds > 0")
         self.limit, self.idle_s, self._clock = limit, idle_s, clock
         self._last_seen: OrderedDict[str, float] = OrderedDict()  # oldest first
         self._lock = threading.Lock()

@@ -7,6 +7,7 @@ otherwise.
 
 from __future__ import annotations
 
+import math
 import threading
 import time
 from collections import deque
@@ -82,7 +83,8 @@ class WatchBoard:
                          f"{'speed m/s':>9}")
             for i in range(len(det)):
                 speed = float(det.speeds[i])
+                speed_text = "" if math.isnan(speed) else f"{speed:.2f}"
                 lines.append(f"  {int(det.track_ids[i]):>4} {det.class_names[i]:<14} "
                              f"{float(det.scores[i]):>5.2f} {float(det.distances[i]):>7.3f} "
-                             f"{det.states[i]:<8} {'' if speed != speed else f'{speed:.2f}':>9}")
+                             f"{det.states[i]:<8} {speed_text:>9}")
         return "\n".join(lines)

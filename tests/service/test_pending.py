@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import pytest
 
+from segmentation.errors import ValidationError
 from service.pending import Pending, PendingFrames
 
 
@@ -32,5 +33,5 @@ def test_over_the_budget_the_oldest_other_frames_go_first() -> None:
 
 
 def test_budget_is_validated() -> None:
-    with pytest.raises(ValueError, match="budget_bytes: got 0; accepted: an integer >= 1"):
+    with pytest.raises(ValidationError, match="budget_bytes: got 0; accepted: an integer >= 1"):
         PendingFrames(budget_bytes=0)

@@ -10,6 +10,7 @@ from collections.abc import Iterator
 import pytest
 import zenoh
 
+from segmentation.errors import ValidationError
 from segmentation.frame import Frame
 from segmentation.synthetic import SceneConfig, generate_scene
 from service.client import ServiceError, detect, open_session, publish_frame, subscribe_detections
@@ -43,9 +44,9 @@ def test_registry_admits_up_to_the_limit_then_reuses_the_longest_idle_slot() -> 
     assert reg.idle_slot_in() == 0.0
     assert reg.admit("c") == Admission(True, evicted="b")
     assert "b" not in reg and "a" in reg and "c" in reg
-    with pytest.raises(ValueError, match="limit: got 0; accepted: an integer >= 1"):
+    with pytest.raises(ValidationError, match="limit: got 0; accepted: an integer >= 1"):
         SourceRegistry(limit=0, idle_s=1.0)
-    with pytest.raises(ValueError, match=r"idle_s: got nan; accepted: seconds > 0"):
+    with pytest.raises(ValidationError, match=r"idle_s: got nan; accepted: seconds > 0"):
         SourceRegistry(limit=1, idle_s=float("nan"))
 
 
