@@ -18,6 +18,8 @@ import ctypes
 import ctypes.util
 import logging
 
+from segmentation.errors import ValidationError
+
 __all__ = ["MAX_KEEP_MB", "keep_freed_blocks"]
 
 log = logging.getLogger("rgbd_detect.service")
@@ -37,8 +39,8 @@ def keep_freed_blocks(keep_mb: int) -> bool:
     took effect (False with ``keep_mb == 0``, or off glibc).
     """
     if isinstance(keep_mb, bool) or not isinstance(keep_mb, int) or not 0 <= keep_mb <= MAX_KEEP_MB:
-        raise ValueError(f"keep_mb: got {keep_mb!r}; accepted: an integer 0 to {MAX_KEEP_MB} "
-                         "(0 = the C library's defaults)")
+        raise ValidationError("keep_mb", repr(keep_mb),
+                              f"an integer 0 to {MAX_KEEP_MB} (0 = the C library's defaults)")
     if keep_mb == 0:
         return False
     name = ctypes.util.find_library("c")
