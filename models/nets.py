@@ -10,6 +10,7 @@ import torch
 from torch import nn
 
 from models.archs import ARCH_SPECS, Arch, parse_arch
+from segmentation.errors import ValidationError
 
 __all__ = ["ClassifierNet", "FastNet", "SeedNet", "build", "count_parameters"]
 
@@ -22,7 +23,7 @@ class ClassifierNet(nn.Module):
     def __init__(self, num_classes: int) -> None:
         super().__init__()
         if num_classes < 2:
-            raise ValueError(f"num_classes: got {num_classes}; accepted: >= 2")
+            raise ValidationError("num_classes", num_classes, ">= 2")
         self.num_classes = num_classes
         self.input_size = ARCH_SPECS[self.arch].input_size
 
