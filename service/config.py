@@ -136,6 +136,9 @@ class ServiceSettings:
         if not 1 <= self.annotated_quality <= 100:
             raise ConfigError(f"service.annotated_quality: got {self.annotated_quality}; "
                               "accepted: 1 to 100")
+        if any(c in self.instance for c in "/*$?#@ "):
+            raise ConfigError(f"service.instance: got {self.instance!r}; accepted: one key chunk "
+                              "without '/', wildcards, '@' or spaces, e.g. 'lab-pc-1'")
         if not self.instance:
             host = socket.gethostname().split(".")[0] or "host"
             object.__setattr__(self, "instance", f"{host}-{uuid.uuid4().hex[:6]}")

@@ -48,6 +48,7 @@ def test_toml_tables_and_overrides(tmp_path: Path) -> None:
     ('[service]\nprefix = "rgbd/*"\n', r"service.prefix: got 'rgbd/\*'; accepted: key chunks"),
     ('[service]\nsources = "robot1//x"\n', r"service.sources: got 'robot1//x'; accepted: a key"),
     ('[service]\nsources = "@service/*"\n', r"service.sources: got '@service/\*'; accepted: chunks"),
+    ('[service]\ninstance = "lab/pc"\n', r"service.instance: got 'lab/pc'; accepted: one key chunk"),
     ("[service]\nmax_pending_mb = 0\n", r"service.max_pending_mb: got 0; accepted: an integer >= 1"),
     ("[service]\nmax_queries = 0\n", r"service.max_queries: got 0; accepted: an integer >= 1"),
     ("[service]\nmax_sources = 0\n", r"service.max_sources: got 0; accepted: an integer >= 1"),
