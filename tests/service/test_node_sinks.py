@@ -52,7 +52,8 @@ def test_a_failing_log_is_counted_and_the_service_keeps_answering(
                     publish_frame(session, Frame(scene.color, scene.depth, scene.intrinsics,
                                                  scene.channel_order, k, k, "cam"), prefix=PREFIX)
                     assert got.wait_for(k)
-                status = svc.status()
+            # after stop: the workers have finished, and the sinks are written after publishing
+            status = svc.status()
         finally:
             sub.undeclare()  # type: ignore[no-untyped-call]
     assert got.sequences == [0, 1, 2]
