@@ -27,6 +27,7 @@ __all__ = [
     "error_kind",
     "error_of",
     "error_to_json",
+    "refusal_json",
     "with_frame_id",
 ]
 
@@ -289,3 +290,9 @@ def error_of(err: Exception, *, source: str, kind: str = "") -> bytes:
     return error_to_json(source=source, sequence=getattr(err, "sequence", None),
                          kind=kind or error_kind(err), field=getattr(err, "field", None),
                          message=str(err), stamp_ns=time.time_ns())
+
+
+def refusal_json(source: str, kind: str, message: str, *, field: str | None = None) -> bytes:
+    """An error message the service gives of its own (no exception behind it), stamped now."""
+    return error_to_json(source=source, sequence=None, kind=kind, field=field, message=message,
+                         stamp_ns=time.time_ns())

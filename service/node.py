@@ -25,7 +25,7 @@ from segmentation.settings import to_mapping
 from service.client import list_services
 from service.config import ServiceSettings, open_zenoh_session
 from service.detections import Detections
-from service.messages import detections_to_json, error_of, error_to_json, with_frame_id
+from service.messages import detections_to_json, error_of, refusal_json, with_frame_id
 from service.pending import Pending, PendingFrames
 from service.pipeline import Pipeline, Prepared
 from service.sinks import Sink
@@ -43,7 +43,7 @@ _FRAME_SUFFIX = "/frame"
 _NO_SOURCE = "(no source)"  # status bucket of frames published on <prefix>/frame itself
 _REFUSED = "(over max_sources)"  # status bucket of frames and queries of refused sources
 _FORGOTTEN = "(forgotten sources)"  # status bucket of the counts of displaced idle sources
-_SINK_LOG_EVERY = 100  # failing logs and rejected frames are reported every 100th time
+_LOG_EVERY = 100  # a failure repeating every frame (a log, a junk source) is logged every 100th
 _LOG_FIRST_REJECTS = 3  # ... after the first few rejected frames of a source
 _PEERS_TIMEOUT_S = 0.3  # start waits this long for other instances' tokens; longer delays start
 
@@ -126,9 +126,8 @@ class DetectionService:
             left = list(self._queries)
             self._queries.clear()
         for q, _, source, _ in left:
-            self._refuse_query(q, source, kind="stopping",
-                               message="the service is stopping; accepted: a query to a live "
-                               "instance")
+            self._refuse_query(q, refusal_json(
+                source, "stopping", "the service is stopping; accepted: a query to a live instance"))
         if self._own_session and self._session is not None:
             self._session.close()  # type: ignore[no-untyped-call]
             self._session = None
@@ -173,12 +172,12 @@ class DetectionService:
     def _on_detect(self, query: zenoh.Query) -> None:
         source = query.parameters.get("source") or "query"
         if not self._admit(source):
-            self._refuse_query(query, source, refusal=self._refusal(source))
+            self._refuse_query(query, self._refusal(source))
             return
         try:
             check_size(len(query.payload) if query.payload is not None else 0, self.limits)
         except WireError as err:
-            self._refuse_query(query, source, refusal=error_of(err, source=source))
+            self._refuse_query(query, error_of(err, source=source))
             return
         payload = query.payload.to_bytes() if query.payload is not None else b""
         with self._cond:
@@ -188,17 +187,13 @@ class DetectionService:
                 self._cond.notify()
         if busy:
             n = self.settings.max_queries
-            self._refuse_query(query, source, kind="busy",
-                               message=f"queries: got one more while {n} wait; accepted: at "
-                               f"most {n} waiting (service.max_queries); retry, or publish "
-                               "frames instead (newest wins)")
+            self._refuse_query(query, refusal_json(
+                source, "busy", f"queries: got one more while {n} wait; accepted: at most {n} "
+                "waiting (service.max_queries); retry, or publish frames instead (newest wins)"))
 
-    def _refuse_query(self, query: zenoh.Query, source: str, *, kind: str = "",
-                      message: str = "", refusal: bytes = b"") -> None:
-        """Answer ``query`` at once with an error reply (counted) and release it."""
+    def _refuse_query(self, query: zenoh.Query, body: bytes) -> None:
+        """Answer ``query`` at once with the error ``body`` (counted) and release it."""
         self.stats.query(ok=False)
-        body = refusal or error_to_json(source=source, sequence=None, kind=kind, field=None,
-                                        message=message, stamp_ns=time.time_ns())
         try:
             query.reply_err(body)
         finally:
@@ -220,8 +215,7 @@ class DetectionService:
         """Counted, and the error message a refused source gets."""
         message = refusal_message(source, self.sources)
         self.stats.rejected(_REFUSED, message)
-        return error_to_json(source=source, sequence=None, kind="limit", field="source",
-                             message=message, stamp_ns=time.time_ns())
+        return refusal_json(source, "limit", message, field="source")
 
     def _on_status(self, query: zenoh.Query) -> None:
         query.reply(query.key_expr, json.dumps(self.status(), default=str, allow_nan=False).encode())
@@ -368,14 +362,14 @@ class DetectionService:
             except Exception as err:  # the detections went out; the log is told in status
                 name = str(getattr(sink, "path", type(sink).__name__))
                 n = self.stats.sink_failed(name, f"{type(err).__name__}: {err}")
-                if n == 1 or n % _SINK_LOG_EVERY == 0:
+                if _worth_logging(n, first=1):
                     log.error("log %s failed %d time(s), frames are not logged: %s", name, n, err,
                               exc_info=n == 1)
 
     def _reject(self, source: str, err: Exception, *, kind: str = "") -> None:
         n = self.stats.rejected(source, str(err))
         self.session.put(f"{self.prefix}/{source}/errors", error_of(err, source=source, kind=kind))
-        if n <= _LOG_FIRST_REJECTS or n % _SINK_LOG_EVERY == 0:  # a flood does not flood the log
+        if _worth_logging(n, first=_LOG_FIRST_REJECTS):  # a flood does not flood the log
             log.warning("rejected frame %d of %s: %s", n, source, err)
 
     def _answer_query(self, query: zenoh.Query, payload: bytes, source: str, received: int) -> None:
@@ -383,7 +377,7 @@ class DetectionService:
             _, det = self._run(payload, source)
         except Exception as err:  # noqa: BLE001 - answered as an error reply, never raised
             self.stats.rejected(source, str(err))
-            self._refuse_query(query, source, refusal=error_of(err, source=source))
+            self._refuse_query(query, error_of(err, source=source))
             return
         try:
             self.stats.query(ok=True)
@@ -398,3 +392,8 @@ class DetectionService:
         q = self.settings.annotated_quality
         if (jpeg := encode_jpeg(img, quality=q)) is not None:
             self.session.put(f"{self.prefix}/{frame.source}/annotated", jpeg)
+
+
+def _worth_logging(n: int, *, first: int) -> bool:
+    """Log the ``first`` occurrences of a repeating failure, then every ``_LOG_EVERY``-th."""
+    return n <= first or n % _LOG_EVERY == 0

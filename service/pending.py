@@ -7,7 +7,7 @@ sources' frames go first.  Every frame that goes is reported, so it can be count
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import ItemsView
 from dataclasses import dataclass
 
 from segmentation.errors import ValidationError
@@ -55,8 +55,9 @@ class PendingFrames:
         self.nbytes -= len(frame.payload)
         return frame
 
-    def items(self) -> Iterator[tuple[str, Pending]]:
-        return iter(list(self._frames.items()))
+    def items(self) -> ItemsView[str, Pending]:
+        """A live view: do not put or pop while iterating it."""
+        return self._frames.items()
 
     def __contains__(self, source: object) -> bool:
         return source in self._frames
