@@ -101,7 +101,7 @@ class DetectionService:
             t = threading.Thread(target=self._work, name=f"rgbd-worker-{i}", daemon=True)
             t.start()
             self._workers.append(t)
-        log.info("service %s on %s/** (%d workers)", inst, p, self.settings.workers)
+        log.info("service %s on %s/%s (%d workers)", inst, p, src, self.settings.workers)
         return self
 
     def _warn_if_shared(self, session: zenoh.Session) -> None:

@@ -47,8 +47,9 @@ def zenoh_overrides(args: argparse.Namespace) -> dict[str, Any]:
 
 def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser("serve", help="run the detection service on the Zenoh network",
-                       description="Subscribe to <prefix>/**/frame, publish detections; "
-                       "SIGINT/SIGTERM finish the frame in flight, flush sinks and exit 0.")
+                       description="Subscribe to <prefix>/<sources>/frame (all sources by "
+                       "default), publish detections; SIGINT/SIGTERM finish the frame in flight, "
+                       "flush sinks and exit 0.")
     p.add_argument("--config", type=Path, default=None, help="service TOML file")
     p.add_argument("--model", default=None,
                    help="classifier: an ONNX file or a shipped model's name, default (fruit outline "
@@ -183,7 +184,7 @@ def _serve_until(done: threading.Event, svc: Any, sink: Any, ros2: Path | None) 
     card = svc.pipeline.model_card
     model = (f"model {card['path']} knows {', '.join(map(str, card['classes']))}" if card
              else "no classifier")
-    print(f"serving {svc.prefix}/**/frame as {svc.settings.instance}"
+    print(f"serving {svc.prefix}/{svc.settings.sources}/frame as {svc.settings.instance}"
           + (" (+ ROS 2)" if bridge else "") + f"; {model}", flush=True)
     try:
         while not done.wait(_TOTALS_EVERY_S):
