@@ -46,7 +46,7 @@ from service.client import open_session, status
 from service.config import ServiceSettings, ZenohSettings
 from service.messages import detections_from_json
 from service.pipeline import Pipeline
-from service.wire import encode_frame
+from service.publisher import FramePublisher
 
 PREFIX = "bench"
 N_SCENES = 8  # distinct frames cycled through
@@ -103,8 +103,8 @@ class Load:
                 "svc": float(np.nanmedian(self.service_ms)) if self.service_ms else float("nan")}
 
 
-def run_load(session: object, frames: dict[str, list[Frame]], fps: float, seconds: float, *,
-             staggered: bool = False) -> Load:
+def run_load(publisher: FramePublisher, frames: dict[str, list[Frame]], fps: float,
+             seconds: float, *, staggered: bool = False) -> Load:
     """Publish every source at ``fps`` for ``seconds``; latency by (source, sequence).
 
     Sources publish in step (all at the same instant: the worst case for a 2-core service) or,
@@ -124,7 +124,7 @@ def run_load(session: object, frames: dict[str, list[Frame]], fps: float, second
                 lat.append((now - t) / 1e6)
                 svc.append(det.timings_ms.get("total", float("nan")))
 
-    sub = session.declare_subscriber(f"{PREFIX}/**/detections", on_sample)  # type: ignore[attr-defined]
+    sub = publisher.session.declare_subscriber(f"{PREFIX}/**/detections", on_sample)
     n = int(seconds * fps)
     slots = [(k, j, s) for k in range(n) for j, s in enumerate(frames)]
     t0 = time.perf_counter()
@@ -134,14 +134,14 @@ def run_load(session: object, frames: dict[str, list[Frame]], fps: float, second
         fs = frames[s]
         f = fs[k % len(fs)]
         frame = Frame(f.color, f.depth, f.intrinsics, f.channel_order, k, k, s)
-        payload = encode_frame(frame)  # the client's encoding is not the service's latency
+        message = publisher.encode(frame)  # the client's encoding is not the service's latency
         with lock:
             sent[(s, k)] = time.perf_counter_ns()
-        session.put(f"{PREFIX}/{s}/frame", payload)  # type: ignore[attr-defined]
+        publisher.send(message)
         if j == len(frames) - 1 and (delay := t0 + (k + 1) / fps - time.perf_counter()) > 0:
             time.sleep(delay)
     time.sleep(1.0)
-    sub.undeclare()
+    sub.undeclare()  # type: ignore[no-untyped-call]
     return Load(n * len(frames), time.perf_counter() - t0 - 1.0, lat, svc)
 
 
@@ -162,7 +162,7 @@ def in_process_ms(pipeline: Pipeline, frames: list[Frame], *, fps: float | None,
     return times
 
 
-def measure_case(session: object, source: str, frames: list[Frame], fps: float, seconds: float,
+def measure_case(publisher: FramePublisher, source: str, frames: list[Frame], fps: float, seconds: float,
                  pid: int) -> tuple[dict[str, float], float, float, float]:
     """Load over Zenoh and the in-process pipeline, alternating in ``ROUNDS`` rounds so a slow
     spell of the machine falls on both; returns the load summary, the paced and
@@ -173,7 +173,7 @@ def measure_case(session: object, source: str, frames: list[Frame], fps: float, 
     load, paced, hot, k, faults = Load(), [], [], len(frames), 0
     for _ in range(ROUNDS):
         f0 = minor_faults(pid)
-        load.add(run_load(session, {source: frames}, fps, seconds / ROUNDS))
+        load.add(run_load(publisher, {source: frames}, fps, seconds / ROUNDS))
         faults += minor_faults(pid) - f0
         paced += in_process_ms(pipeline, frames, fps=fps, k0=k, n=n)
         hot += in_process_ms(pipeline, frames, fps=None, k0=k + n, n=n)
@@ -218,12 +218,18 @@ def main() -> None:
             print(f"{'case':<26} {'sent':>6} {'answered':>8} {'frames/s':>8} {'p50 ms':>7} "
                   f"{'p99 ms':>7} {'in-proc ms':>10} {'overhead':>8} {'hot ms':>7} {'svc ms':>7} "
                   f"{'faults':>6}")
-            for w, h in sizes:
-                src = f"cam{w}x{h}"
+            pub = FramePublisher(s, prefix=PREFIX)  # frames written into shared memory
+            cases = [(w, h, pub, f"{w}x{h} 1 source @{args.fps:.0f}") for w, h in sizes]
+            plain = FramePublisher(s, prefix=PREFIX, shm_mb=0)  # put(bytes): what shm saves
+            if (640, 480) in sizes:
+                cases.insert(sizes.index((640, 480)) + 1, (640, 480, plain, "640x480 plain bytes"))
+            for w, h, publisher, label in cases:
+                src = f"cam{w}x{h}" + ("" if publisher is pub else "plain")
                 fr = scenes(w, h, [src])
-                run_load(s, fr, args.fps, WARMUP_S)  # first frames of a size: buffers, caches
-                r, ip, hot, pf = measure_case(s, src, fr[src], args.fps, args.seconds, proc.pid)
-                print(f"{f'{w}x{h} 1 source @{args.fps:.0f}':<26} {r['sent']:>6} {r['answered']:>8} "
+                run_load(publisher, fr, args.fps, WARMUP_S)  # first frames of a size: buffers, caches
+                r, ip, hot, pf = measure_case(publisher, src, fr[src], args.fps, args.seconds,
+                                              proc.pid)
+                print(f"{label:<26} {r['sent']:>6} {r['answered']:>8} "
                       f"{r['fps']:>8.1f} {r['p50']:>7.1f} {r['p99']:>7.1f} {ip:>10.1f} "
                       f"{r['p50'] / ip:>7.2f}x {hot:>7.1f} {r['svc']:>7.1f} {pf:>6.0f}", flush=True)
             # a quarter of the rate each, staggered and in step; then more than two cores can
@@ -232,17 +238,19 @@ def main() -> None:
                                          (args.fps / 4, False, "in step"),
                                          (SATURATE_FPS, True, "saturated")):
                 fr = scenes(640, 480, [f"{how.replace(' ', '')}{i}" for i in range(4)])
-                r = run_load(s, fr, rate, args.seconds, staggered=staggered).summary()
+                r = run_load(pub, fr, rate, args.seconds, staggered=staggered).summary()
                 print(f"{f'640x480 4 @{rate:.1f} {how}':<26} {r['sent']:>6} "
                       f"{r['answered']:>8} {r['fps']:>8.1f} {r['p50']:>7.1f} {r['p99']:>7.1f}",
                       flush=True)
             rss1 = rss_mb(proc.pid)
             fr = scenes(640, 480, ["rss"])
-            r = run_load(s, fr, args.fps, args.frames_rss / args.fps).summary()
+            r = run_load(pub, fr, args.fps, args.frames_rss / args.fps).summary()
             rss2 = rss_mb(proc.pid)
             print(f"RSS: start {rss0:.0f} MB, after the cases {rss1:.0f} MB, after "
                   f"{r['sent']} more frames {rss2:.0f} MB (growth {rss2 - rss1:+.0f} MB)")
             print_service_counts(s)
+            print(f"frames sent through shared memory: {pub.shm_frames}, as plain bytes: "
+                  f"{pub.plain_frames} (and {plain.plain_frames} in the plain-bytes case)")
     finally:
         proc.send_signal(signal.SIGTERM)
         proc.wait(timeout=30)

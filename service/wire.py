@@ -50,7 +50,8 @@ from service.wireheader import (
 )
 
 __all__ = ["COLOR_ENCODINGS", "DEPTH_ENCODINGS", "MAGIC", "SUPPORTED_VERSIONS", "VERSION", "WireError",
-           "WireLimits", "decode_frame", "decode_message", "encode_frame", "peek_header"]
+           "WireLimits", "decode_frame", "decode_message", "encode_frame", "encode_frame_parts",
+           "peek_header"]
 
 _COLOR_CHANNELS = 3
 _UINT16_MAX = 65535
@@ -235,6 +236,17 @@ def encode_frame(frame: Frame, *, color_encoding: ColorEncoding = "bgr8",
     ``depth_scale`` is metres per unit for 16UC1/png16 (0.001 = millimetres); NaN depth is
     written as 0.  ``frame_id`` optionally names the camera frame.  Raises :class:`WireError`.
     """
+    return b"".join(encode_frame_parts(frame, color_encoding=color_encoding,
+                                       depth_encoding=depth_encoding, depth_scale=depth_scale,
+                                       jpeg_quality=jpeg_quality, frame_id=frame_id))
+
+
+def encode_frame_parts(frame: Frame, *, color_encoding: ColorEncoding = "bgr8",
+                       depth_encoding: DepthEncoding = "16UC1", depth_scale: float = 0.001,
+                       jpeg_quality: int = 90,
+                       frame_id: str | None = None) -> tuple[bytes, bytes, bytes]:
+    """:func:`encode_frame` as its three parts (preamble and header, color, depth), whose
+    concatenation is the message: for writing it into a buffer of its own without a join."""
     for name, value, accepted in (("color_encoding", color_encoding, COLOR_ENCODINGS),
                                   ("depth_encoding", depth_encoding, DEPTH_ENCODINGS)):
         if value not in accepted:
@@ -262,4 +274,4 @@ def encode_frame(frame: Frame, *, color_encoding: ColorEncoding = "bgr8",
     if frame_id is not None:
         header["frame_id"] = frame_id
     text = json.dumps(header, separators=(",", ":"), allow_nan=False, ensure_ascii=False).encode("utf-8")
-    return b"".join((PREAMBLE.pack(MAGIC, VERSION, len(text)), text, color, depth))
+    return PREAMBLE.pack(MAGIC, VERSION, len(text)) + text, color, depth

@@ -89,7 +89,7 @@ def _fmt(v: float, unit: str = "m") -> str:
 
 def run(args: argparse.Namespace) -> int:
     from service.allocator import keep_freed_blocks
-    from service.client import open_session, publish_frame, subscribe_detections, wait_for
+    from service.client import open_session, subscribe_detections, wait_for
     from service.config import ServiceSettings, ZenohSettings
     from service.node import DetectionService
 
@@ -102,6 +102,7 @@ def run(args: argparse.Namespace) -> int:
                         n_objects=(4, 6), moving_fraction=0.4)
     from models.classifier import ClassifierSettings
     from service.pipeline import Pipeline, PipelineSettings
+    from service.publisher import FramePublisher
     from service.sinks import open_sink, totals_from_stats
 
     endpoint = f"tcp/127.0.0.1:{_free_port()}"
@@ -131,12 +132,13 @@ def run(args: argparse.Namespace) -> int:
         try:
             if not wait_for(lambda: _connected(client), timeout=5.0):
                 raise ConfigError(f"demo: the client could not reach the service at {endpoint}")
+            publisher = FramePublisher(client, prefix=svc.prefix)
             for frame, truth in tqdm(generate_sequence(scene, seed=demo.seed), total=demo.frames,
                                      desc="demo (publish)", unit="frame"):
                 f = Frame(frame.color, frame.depth, frame.intrinsics, frame.channel_order,
                           frame.timestamp_ns, frame.sequence, "demo", frame.pose)
                 frames[f.sequence] = (f, truth)
-                publish_frame(client, f, prefix=svc.prefix)
+                publisher.publish(f)
                 _pace(t0, len(frames), _FPS)
             wait_for(lambda: svc.idle() and len(received) + svc.stats.totals()["dropped"]
                      >= demo.frames, timeout=30.0)

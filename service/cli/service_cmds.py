@@ -219,19 +219,21 @@ def _zenoh(args: argparse.Namespace) -> Any:
 def run_replay(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
-    from service.client import open_session, publish_frame
+    from service.client import open_session
+    from service.publisher import FramePublisher
     rec = open_from_args(args, args.source_path)
     fps = args.fps or rec.fps
     prefix = args.prefix or "rgbd"
     sent = 0
     with open_session(_zenoh(args)) as session:
         time.sleep(0.2)  # let the session discover its peers before the first frame
+        publisher = FramePublisher(session, prefix=prefix)
         while True:
             t0 = time.monotonic()
             for i, frame in enumerate(tqdm(rec.frames(source=args.as_source), total=len(rec),
                                            desc=f"replay {rec.name}", unit="frame")):
-                publish_frame(session, frame, prefix=prefix, color_encoding=args.color_encoding,
-                              depth_encoding=args.depth_encoding)
+                publisher.publish(frame, color_encoding=args.color_encoding,
+                                  depth_encoding=args.depth_encoding)
                 sent += 1
                 delay = t0 + (i + 1) / fps - time.monotonic()
                 if delay > 0:
