@@ -16,7 +16,9 @@ in-process on the same frames at the same rate ("in-proc ms").  The rate matters
 pipeline called back to back runs with hot caches and is faster than one woken 30 times a
 second, as a service is; that back-to-back time is printed too ("hot ms"), as is the
 pipeline time the service itself reported under load ("svc ms"), and the service's minor
-page faults per frame ("faults": fresh pages from the kernel, see service/allocator.py).
+page faults per frame ("faults": fresh pages from the kernel, see service/allocator.py) and
+the network path alone ("net ms": the median over frames of latency minus the pipeline time
+the service reported for that frame, so the pipeline's own variation drops out).
 Load and in-process runs alternate in a few rounds per case, so a slow spell of this
 shared machine falls on both.
 """
@@ -60,9 +62,10 @@ def minor_faults(pid: int) -> int:
     return int(Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[7])
 
 
-def rss_mb(pid: int) -> float:
+def rss_mb(pid: int, field: str = "VmRSS") -> float:
+    """``field`` of /proc/<pid>/status in MB (RssShmem: the part that is shared memory)."""
     for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-        if line.startswith("VmRSS:"):
+        if line.startswith(f"{field}:"):
             return int(line.split()[1]) / 1024.0
     return float("nan")
 
@@ -100,7 +103,9 @@ class Load:
         return {"sent": self.sent, "answered": len(self.latency_ms),
                 "fps": len(self.latency_ms) / self.elapsed_s,
                 "p50": float(np.percentile(arr, 50)), "p99": float(np.percentile(arr, 99)),
-                "svc": float(np.nanmedian(self.service_ms)) if self.service_ms else float("nan")}
+                "svc": float(np.nanmedian(self.service_ms)) if self.service_ms else float("nan"),
+                "net": float(np.nanmedian(arr - np.asarray(self.service_ms)))
+                if len(self.service_ms) == len(self.latency_ms) > 0 else float("nan")}
 
 
 def run_load(publisher: FramePublisher, frames: dict[str, list[Frame]], fps: float,
@@ -217,7 +222,7 @@ def main() -> None:
             print(f"service RSS after start: {rss0:.0f} MB")
             print(f"{'case':<26} {'sent':>6} {'answered':>8} {'frames/s':>8} {'p50 ms':>7} "
                   f"{'p99 ms':>7} {'in-proc ms':>10} {'overhead':>8} {'hot ms':>7} {'svc ms':>7} "
-                  f"{'faults':>6}")
+                  f"{'faults':>6} {'net ms':>6}")
             pub = FramePublisher(s, prefix=PREFIX)  # frames written into shared memory
             cases = [(w, h, pub, f"{w}x{h} 1 source @{args.fps:.0f}") for w, h in sizes]
             plain = FramePublisher(s, prefix=PREFIX, shm_mb=0)  # put(bytes): what shm saves
@@ -231,7 +236,8 @@ def main() -> None:
                                               proc.pid)
                 print(f"{label:<26} {r['sent']:>6} {r['answered']:>8} "
                       f"{r['fps']:>8.1f} {r['p50']:>7.1f} {r['p99']:>7.1f} {ip:>10.1f} "
-                      f"{r['p50'] / ip:>7.2f}x {hot:>7.1f} {r['svc']:>7.1f} {pf:>6.0f}", flush=True)
+                      f"{r['p50'] / ip:>7.2f}x {hot:>7.1f} {r['svc']:>7.1f} {pf:>6.0f} {r['net']:>6.1f}",
+                      flush=True)
             # a quarter of the rate each, staggered and in step; then more than two cores can
             # take (SATURATE_FPS each, staggered): frames/s is the capacity, the rest dropped
             for rate, staggered, how in ((args.fps / 4, True, "staggered"),
@@ -247,7 +253,9 @@ def main() -> None:
             r = run_load(pub, fr, args.fps, args.frames_rss / args.fps).summary()
             rss2 = rss_mb(proc.pid)
             print(f"RSS: start {rss0:.0f} MB, after the cases {rss1:.0f} MB, after "
-                  f"{r['sent']} more frames {rss2:.0f} MB (growth {rss2 - rss1:+.0f} MB)")
+                  f"{r['sent']} more frames {rss2:.0f} MB (growth {rss2 - rss1:+.0f} MB); of it "
+                  f"{rss_mb(proc.pid, 'RssShmem'):.0f} MB are pages of the client's shared-memory "
+                  "pool that the service read frames from")
             print_service_counts(s)
             print(f"frames sent through shared memory: {pub.shm_frames}, as plain bytes: "
                   f"{pub.plain_frames} (and {plain.plain_frames} in the plain-bytes case)")

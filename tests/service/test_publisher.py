@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import json
 import logging
 from collections.abc import Iterator
 
@@ -97,3 +98,22 @@ def test_frame_larger_than_the_pool_goes_as_bytes_and_is_told_once(
 def test_bad_pool_size_is_refused(bad: object) -> None:
     with pytest.raises(ValidationError, match=r"shm_mb: got .*; accepted: an integer 0 to 4096"):
         FramePublisher(None, shm_mb=bad)  # type: ignore[arg-type]
+
+
+def test_receiver_without_shared_memory_gets_the_same_bytes() -> None:
+    """As a subscriber on another machine would: zenoh sends the buffer's content."""
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+
+    def config(side: str) -> zenoh.Config:
+        c = zenoh.Config()
+        c.insert_json5("scouting/multicast/enabled", "false")
+        c.insert_json5(f"{side}/endpoints", json.dumps([endpoint]))
+        c.insert_json5("transport/shared_memory/enabled", "false")
+        return c
+
+    frame = make_frame()
+    with zenoh.open(config("listen")) as rx, zenoh.open(config("connect")) as tx:
+        pub = FramePublisher(tx, prefix=PREFIX)
+        samples, shm = _receive(rx, lambda: pub.publish(frame))
+    assert samples[0][1] == encode_frame(frame)
+    assert pub.shm_frames >= 1 and not shm[0]
