@@ -39,7 +39,10 @@ def open_session(settings: ZenohSettings | None = None) -> zenoh.Session:
 
 def publish_frame(session: zenoh.Session, frame: Frame, *, prefix: str = "rgbd",
                   **encoding: Any) -> int:
-    """Publish ``frame`` on ``<prefix>/<frame.source>/frame``; returns the bytes sent."""
+    """Publish ``frame`` on ``<prefix>/<frame.source>/frame``; returns the bytes sent.
+
+    One frame as plain bytes; a camera's stream goes faster through
+    :class:`~service.publisher.FramePublisher` (shared memory on one machine)."""
     payload = encode_frame(frame, **encoding)
     session.put(f"{prefix}/{frame.source}/frame", payload)
     return len(payload)
