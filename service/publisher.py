@@ -47,7 +47,8 @@ class FramePublisher:
     """Publishes frames on ``<prefix>/<frame.source>/frame`` through one session.
 
     Keep one per camera for its lifetime (the pool is created on the first frame and freed
-    with the publisher).  ``shm_frames`` and ``plain_frames`` count how each frame went.
+    with the publisher), used from one thread at a time.  ``shm_frames`` and
+    ``plain_frames`` count how each frame went.
     """
 
     def __init__(self, session: zenoh.Session, *, prefix: str = "rgbd",
@@ -91,6 +92,12 @@ class FramePublisher:
         """The message written into a shared-memory buffer, or None where there is none."""
         provider = self._pool()
         if provider is None:
+            return None
+        if size > self.shm_mb * 2**20:  # never fits: no collecting and compacting every frame
+            if not self._full:
+                log.info("shared memory: a %d-byte frame is larger than the %d MB pool; frames "
+                         "this size go as plain bytes", size, self.shm_mb)
+            self._full = True
             return None
         try:  # collect buffers receivers released, compact, then give up for this frame
             buf = provider.alloc(size, zshm.GarbageCollect(zshm.Defragment()))

@@ -13,6 +13,7 @@ from types import FrameType
 from typing import Any
 
 from service.cli.recording_args import add_recording_flags, open_from_args
+from service.publisher import SHM_POOL_MB
 
 __all__ = ["add_zenoh_flags", "register", "zenoh_overrides"]
 
@@ -84,6 +85,9 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument("--as-source", default=None, help="source id to publish as")
     p.add_argument("--color-encoding", choices=["bgr8", "rgb8", "jpeg", "png"], default="bgr8")
     p.add_argument("--depth-encoding", choices=["16UC1", "32FC1", "png16"], default="16UC1")
+    p.add_argument("--shm-mb", type=int, default=SHM_POOL_MB, metavar="MB",
+                   help=f"Zenoh shared memory for frames in flight (default {SHM_POOL_MB}; "
+                   "0 = plain bytes); see docs/protocol.md section 10")
     add_recording_flags(p)
     add_zenoh_flags(p)
     p.set_defaults(handler=run_replay)
@@ -227,7 +231,7 @@ def run_replay(args: argparse.Namespace) -> int:
     sent = 0
     with open_session(_zenoh(args)) as session:
         time.sleep(0.2)  # let the session discover its peers before the first frame
-        publisher = FramePublisher(session, prefix=prefix)
+        publisher = FramePublisher(session, prefix=prefix, shm_mb=args.shm_mb)
         while True:
             t0 = time.monotonic()
             for i, frame in enumerate(tqdm(rec.frames(source=args.as_source), total=len(rec),

@@ -117,3 +117,37 @@ def test_receiver_without_shared_memory_gets_the_same_bytes() -> None:
         samples, shm = _receive(rx, lambda: pub.publish(frame))
     assert samples[0][1] == encode_frame(frame)
     assert pub.shm_frames >= 1 and not shm[0]
+
+
+def test_pool_full_of_held_frames_falls_back_and_recovers(
+        sessions: tuple[zenoh.Session, zenoh.Session]) -> None:
+    """A receiver that keeps every frame fills the pool: the next frames go as bytes, and
+    shared memory is used again once it lets them go."""
+    rx, tx = sessions
+    frame = make_frame(w=448, h=448)  # 1.0 MB a message, the pool is 4 MB
+    held: list[zenoh.Sample] = []
+    got = Collector()
+
+    def keep(sample: zenoh.Sample) -> None:
+        held.append(sample)  # the sample keeps its shared-memory buffer
+        got(sample)
+
+    sub = rx.declare_subscriber(f"{PREFIX}/**/frame", keep)
+    try:
+        pub = FramePublisher(tx, prefix=PREFIX, shm_mb=4)
+        for _ in range(50):  # until the route is there
+            pub.publish(frame)
+            if got.wait(1, timeout=0.2):
+                break
+        first = len(got.wait(1))
+        for n in range(1, 9):
+            pub.publish(frame)
+            assert len(got.wait(first + n, timeout=5.0)) >= first + n
+        assert pub.plain_frames >= 1, "the pool never filled although every frame was held"
+        assert all(p == encode_frame(frame) for _, p in got.samples)
+        held.clear()  # released: the buffers go back to the pool
+        before = pub.shm_frames
+        pub.publish(frame)
+        assert pub.shm_frames == before + 1
+    finally:
+        sub.undeclare()  # type: ignore[no-untyped-call]
