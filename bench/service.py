@@ -18,7 +18,8 @@ second, as a service is; that back-to-back time is printed too ("hot ms"), as is
 pipeline time the service itself reported under load ("svc ms"), and the service's minor
 page faults per frame ("faults": fresh pages from the kernel, see service/allocator.py) and
 the network path alone ("net ms": the median over frames of latency minus the pipeline time
-the service reported for that frame, so the pipeline's own variation drops out).
+the service reported for that frame, so the pipeline's own variation drops out), and the
+lowest and highest overhead of a single round ("by round": how far the machine drifted).
 Load and in-process runs alternate in a few rounds per case, so a slow spell of this
 shared machine falls on both.
 """
@@ -168,22 +169,29 @@ def in_process_ms(pipeline: Pipeline, frames: list[Frame], *, fps: float | None,
 
 
 def measure_case(publisher: FramePublisher, source: str, frames: list[Frame], fps: float, seconds: float,
-                 pid: int) -> tuple[dict[str, float], float, float, float]:
+                 pid: int) -> tuple[dict[str, float], float, float, float, tuple[float, float]]:
     """Load over Zenoh and the in-process pipeline, alternating in ``ROUNDS`` rounds so a slow
     spell of the machine falls on both; returns the load summary, the paced and
-    back-to-back in-process medians (ms) and the service's minor page faults per frame."""
+    back-to-back in-process medians (ms), the service's minor page faults per frame and the
+    lowest and highest overhead of a single round (how much the machine drifted)."""
     pipeline = Pipeline()
     n = max(1, int(seconds * fps / ROUNDS))
     in_process_ms(pipeline, frames, fps=None, k0=0, n=len(frames))  # model and buffers warm
-    load, paced, hot, k, faults = Load(), [], [], len(frames), 0
+    load, paced, hot, k, faults, by_round = Load(), [], [], len(frames), 0, []
     for _ in range(ROUNDS):
         f0 = minor_faults(pid)
-        load.add(run_load(publisher, {source: frames}, fps, seconds / ROUNDS))
+        one = run_load(publisher, {source: frames}, fps, seconds / ROUNDS)
         faults += minor_faults(pid) - f0
-        paced += in_process_ms(pipeline, frames, fps=fps, k0=k, n=n)
+        load.add(one)
+        round_paced = in_process_ms(pipeline, frames, fps=fps, k0=k, n=n)
+        paced += round_paced
         hot += in_process_ms(pipeline, frames, fps=None, k0=k + n, n=n)
         k += 2 * n
-    return load.summary(), float(np.median(paced)), float(np.median(hot)), faults / max(1, load.sent)
+        if one.latency_ms:
+            by_round.append(float(np.median(one.latency_ms) / np.median(round_paced)))
+    spread = (min(by_round), max(by_round)) if by_round else (float("nan"), float("nan"))
+    return (load.summary(), float(np.median(paced)), float(np.median(hot)),
+            faults / max(1, load.sent), spread)
 
 
 def print_service_counts(session: object) -> None:
@@ -222,7 +230,7 @@ def main() -> None:
             print(f"service RSS after start: {rss0:.0f} MB")
             print(f"{'case':<26} {'sent':>6} {'answered':>8} {'frames/s':>8} {'p50 ms':>7} "
                   f"{'p99 ms':>7} {'in-proc ms':>10} {'overhead':>8} {'hot ms':>7} {'svc ms':>7} "
-                  f"{'faults':>6} {'net ms':>6}")
+                  f"{'faults':>6} {'net ms':>6} {'by round':>9}")
             pub = FramePublisher(s, prefix=PREFIX)  # frames written into shared memory
             cases = [(w, h, pub, f"{w}x{h} 1 source @{args.fps:.0f}") for w, h in sizes]
             plain = FramePublisher(s, prefix=PREFIX, shm_mb=0)  # put(bytes): what shm saves
@@ -232,11 +240,12 @@ def main() -> None:
                 src = f"cam{w}x{h}" + ("" if publisher is pub else "plain")
                 fr = scenes(w, h, [src])
                 run_load(publisher, fr, args.fps, WARMUP_S)  # first frames of a size: buffers, caches
-                r, ip, hot, pf = measure_case(publisher, src, fr[src], args.fps, args.seconds,
-                                              proc.pid)
+                r, ip, hot, pf, (lo, hi) = measure_case(publisher, src, fr[src], args.fps,
+                                                        args.seconds, proc.pid)
                 print(f"{label:<26} {r['sent']:>6} {r['answered']:>8} "
                       f"{r['fps']:>8.1f} {r['p50']:>7.1f} {r['p99']:>7.1f} {ip:>10.1f} "
-                      f"{r['p50'] / ip:>7.2f}x {hot:>7.1f} {r['svc']:>7.1f} {pf:>6.0f} {r['net']:>6.1f}",
+                      f"{r['p50'] / ip:>7.2f}x {hot:>7.1f} {r['svc']:>7.1f} {pf:>6.0f} {r['net']:>6.1f} "
+                      f"{lo:>6.2f}-{hi:.2f}",
                       flush=True)
             # a quarter of the rate each, staggered and in step; then more than two cores can
             # take (SATURATE_FPS each, staggered): frames/s is the capacity, the rest dropped
