@@ -76,7 +76,8 @@ def commented_toml(obj: Any, *, tables: dict[str, str] | None = None) -> str:
         for f in dataclasses.fields(value):
             if f in subtables or f.name not in mapping:
                 continue
-            lines.extend(_comment(docs.get(f.name, "")) if f.name in docs else [])
+            if f.name in docs:
+                lines.extend(_comment(docs[f.name]))
             lines.append(tomli_w.dumps({f.name: mapping[f.name]}).rstrip("\n"))
         for f in subtables:
             emit(getattr(value, f.name), f"{path}.{f.name}" if path else f.name)

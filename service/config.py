@@ -116,20 +116,12 @@ class ServiceSettings:
         if "@" in self.sources:  # <prefix>/@service/... are the service's own keys
             raise ConfigError(f"service.sources: got {self.sources!r}; accepted: chunks without "
                               "'@', e.g. 'robot1/**'")
-        if self.workers < 1:
-            raise ConfigError(f"service.workers: got {self.workers}; accepted: an integer >= 1")
+        for name in ("workers", "max_pending_mb", "max_queries", "max_sources"):
+            if (value := getattr(self, name)) < 1:
+                raise ConfigError(f"service.{name}: got {value}; accepted: an integer >= 1")
         if isinstance(self.keep_freed_mb, bool) or not 0 <= self.keep_freed_mb <= MAX_KEEP_MB:
             raise ConfigError(f"service.keep_freed_mb: got {self.keep_freed_mb!r}; accepted: an "
                               f"integer 0 to {MAX_KEEP_MB} (0 = the C library's defaults)")
-        if self.max_pending_mb < 1:
-            raise ConfigError(f"service.max_pending_mb: got {self.max_pending_mb}; accepted: an "
-                              "integer >= 1")
-        if self.max_queries < 1:
-            raise ConfigError(f"service.max_queries: got {self.max_queries}; accepted: an "
-                              "integer >= 1")
-        if self.max_sources < 1:
-            raise ConfigError(f"service.max_sources: got {self.max_sources}; accepted: an "
-                              "integer >= 1")
         if not self.source_idle_s >= 1.0:
             raise ConfigError(f"service.source_idle_s: got {self.source_idle_s}; accepted: "
                               "seconds >= 1")

@@ -94,18 +94,14 @@ class FramePublisher:
         if provider is None:
             return None
         if size > self.shm_mb * 2**20:  # never fits: no collecting and compacting every frame
-            if not self._full:
-                log.info("shared memory: a %d-byte frame is larger than the %d MB pool; frames "
-                         "this size go as plain bytes", size, self.shm_mb)
-            self._full = True
+            self._no_room(f"a {size}-byte frame is larger than the {self.shm_mb} MB pool; frames "
+                          "this size go as plain bytes")
             return None
         try:  # collect buffers receivers released, compact, then give up for this frame
             buf = provider.alloc(size, zshm.GarbageCollect(zshm.Defragment()))
         except zenoh.ZError as err:
-            if not self._full:
-                log.info("shared memory: no %d bytes free in the %d MB pool (%s); frames go as "
-                         "plain bytes until there are", size, self.shm_mb, err)
-            self._full = True
+            self._no_room(f"no {size} bytes free in the {self.shm_mb} MB pool ({err}); frames "
+                          "go as plain bytes until there are")
             return None
         self._full = False
         offset = 0
@@ -113,6 +109,12 @@ class FramePublisher:
             buf[offset: offset + len(part)] = part
             offset += len(part)
         return zenoh.ZBytes(buf)
+
+    def _no_room(self, why: str) -> None:
+        """Plain bytes for this frame; told once each time the pool stops taking frames."""
+        if not self._full:
+            log.info("shared memory: %s", why)
+        self._full = True
 
     def _pool(self) -> zshm.ShmProvider | None:
         if not self._tried:

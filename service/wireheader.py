@@ -21,8 +21,8 @@ from segmentation.frame import Intrinsics
 __all__ = ["COLOR_ENCODINGS", "DEPTH_ENCODINGS", "MAGIC", "PREAMBLE", "PREAMBLE_SIZE", "SCALED_DEPTH",
            "SUPPORTED_VERSIONS", "VERSION", "ColorEncoding", "DepthEncoding", "ImageSpec", "Payload",
            "WireError", "WireLimits", "bad", "bytes_view", "check_size", "get_int", "get_key",
-           "get_number",
-           "peek_header", "read_header", "read_image_spec", "read_intrinsics", "read_pose"]
+           "get_number", "peek_header", "read_header", "read_image_spec", "read_intrinsics",
+           "read_pose"]
 
 MAGIC = b"RGBD"
 VERSION = 1
