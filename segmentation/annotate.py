@@ -11,7 +11,7 @@ from numpy.typing import NDArray
 
 from segmentation.errors import ValidationError, describe
 
-__all__ = ["annotate", "colorize_depth", "encode_jpeg", "palette"]
+__all__ = ["annotate", "colorize_depth", "encode_jpeg", "encode_png", "palette"]
 
 _FONT = cv2.FONT_HERSHEY_SIMPLEX
 _MASK_ALPHA = 0.35  # mask tint opacity: visible without hiding the object
@@ -79,4 +79,10 @@ def colorize_depth(depth: NDArray[np.float32], *, max_m: float = 5.0) -> NDArray
 def encode_jpeg(image: NDArray[np.uint8], *, quality: int) -> bytes | None:
     """``image`` (BGR) as JPEG bytes at ``quality`` (1-100), or None if OpenCV cannot encode it."""
     ok, buf = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
+    return buf.tobytes() if ok else None
+
+
+def encode_png(image: NDArray[Any]) -> bytes | None:
+    """``image`` (8-bit BGR or gray, or 16-bit) as PNG bytes, or None if OpenCV cannot encode it."""
+    ok, buf = cv2.imencode(".png", image)
     return buf.tobytes() if ok else None

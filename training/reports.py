@@ -15,6 +15,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from models.preprocess import resize_square
+from segmentation import annotate
 from segmentation.errors import OutputError, describe
 
 __all__ = ["confusion_png", "contact_sheet_png", "encode_png", "learning_curve_png"]
@@ -23,10 +24,9 @@ _FONT = cv2.FONT_HERSHEY_SIMPLEX
 
 
 def encode_png(image: NDArray[np.uint8]) -> bytes:
-    ok, buf = cv2.imencode(".png", image)
-    if not ok:
+    if (png := annotate.encode_png(image)) is None:
         raise OutputError(f"a report image: OpenCV cannot encode {describe(image)} as PNG")
-    return bytes(buf.tobytes())
+    return png
 
 
 def _fit(text: str, width: int, scale: float) -> str:

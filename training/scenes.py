@@ -17,9 +17,9 @@ import argparse
 from collections import Counter
 from pathlib import Path
 
-import cv2
 from tqdm import tqdm
 
+from segmentation.annotate import encode_png
 from segmentation.evaluate import score_frame
 from segmentation.segment import segment
 from segmentation.settings import atomic_write_bytes
@@ -43,9 +43,8 @@ def harvest(out: Path, *, scenes: int, first_seed: int = FIRST_SEED,
         crops = regions.crops(frame.bgr(), size=CROP_SIZE)
         for i, j in zip(fs.matched_pred.tolist(), fs.matched_truth.tolist(), strict=True):
             cls = truth.classes[j]
-            ok, buf = cv2.imencode(".png", crops[i])
-            if ok:
-                atomic_write_bytes(out / cls / f"s{seed}_{i}.png", buf.tobytes())
+            if (png := encode_png(crops[i])) is not None:
+                atomic_write_bytes(out / cls / f"s{seed}_{i}.png", png)
                 counts[cls] += 1
     return counts
 

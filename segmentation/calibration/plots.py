@@ -18,6 +18,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from segmentation.annotate import encode_png
 from segmentation.calibration.errors import CalibrationError
 from segmentation.calibration.mono import CameraCalibration
 from segmentation.calibration.pose import BoardPose
@@ -166,8 +167,7 @@ def pose_preview(gray: NDArray[np.uint8], pose: BoardPose, intrinsics: Intrinsic
 def write_png(path: str | Path, image: NDArray[np.uint8]) -> Path:
     """Write ``image`` as PNG (the folder is created)."""
     p = Path(path)
-    ok, buf = cv2.imencode(".png", image)
-    if not ok:
+    if (png := encode_png(image)) is None:
         raise CalibrationError(f"plot {p}", "an image OpenCV cannot encode", "an 8-bit BGR image")
-    atomic_write_bytes(p, buf.tobytes())
+    atomic_write_bytes(p, png)
     return p

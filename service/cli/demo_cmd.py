@@ -21,12 +21,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import cv2
 import numpy as np
 from numpy.typing import NDArray
 from tqdm import tqdm
 
-from segmentation.annotate import annotate, colorize_depth
+from segmentation.annotate import annotate, colorize_depth, encode_png
 from segmentation.errors import ConfigError
 from segmentation.evaluate import SegmentationScore, score_frame
 from segmentation.frame import Frame
@@ -188,9 +187,8 @@ def _report(out: Path, demo: DemoSettings, frames: dict[int, tuple[Frame, Ground
         score.add(fs)
         texts = [f"{c} {_fmt(d)}" for c, d in zip(det.class_names, det.distances, strict=True)]
         img = annotate(frame.bgr(), det.boxes, texts=texts, color_ids=det.track_ids.tolist())
-        ok, buf = cv2.imencode(".png", img)
-        if ok:
-            atomic_write_bytes(out / "frames" / f"{seq:06d}.png", buf.tobytes())
+        if (png := encode_png(img)) is not None:
+            atomic_write_bytes(out / "frames" / f"{seq:06d}.png", png)
         truth_of = dict(zip(fs.matched_pred.tolist(), fs.matched_truth.tolist(), strict=True))
         rows = []
         for i in range(len(det)):
@@ -205,9 +203,8 @@ def _report(out: Path, demo: DemoSettings, frames: dict[int, tuple[Frame, Ground
             })
     if received:
         last = frames[max(received)][0]
-        ok, buf = cv2.imencode(".png", colorize_depth(last.depth))
-        if ok:
-            atomic_write_bytes(out / "depth_last.png", buf.tobytes())
+        if (png := encode_png(colorize_depth(last.depth))) is not None:
+            atomic_write_bytes(out / "depth_last.png", png)
     s = score.summary()
     summary = {"frames_published": len(frames), "frames_answered": len(received), **totals,
                "seconds": elapsed, "box_recall": s["recall"],
