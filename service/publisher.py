@@ -7,6 +7,8 @@ puts that: the ``put`` returns ~0.4 ms sooner at 640x480 and the encoding costs 
 joining the parts into ``bytes`` (docs/performance.md).  A subscriber on another machine gets
 the same bytes over the network.  Where shared memory cannot be had (no ``/dev/shm``, the
 pool full of frames receivers still hold, ``shm_mb = 0``) the frame goes as plain bytes.
+A publisher killed outright leaves its pool in ``/dev/shm`` until the next Zenoh process on the
+machine starts and removes it (zenoh 1.10); a receiver is not disturbed (its copy is its own).
 """
 
 from __future__ import annotations
