@@ -106,7 +106,10 @@ class Camera:
                  color_encoding: str, depth_encoding: str) -> None:
         self.rmw = rmw
         self.color_encoding, self.depth_encoding = color_encoding, depth_encoding
-        self.pubs = {k: session.declare_publisher(keys[k]) for k in ("color", "depth", "info")}
+        # three messages within a millisecond: the default congestion control (drop) may lose
+        # one on a loaded machine (docs/protocol.md section 10); a test camera must deliver each
+        self.pubs = {k: session.declare_publisher(keys[k], congestion_control=zenoh.CongestionControl.BLOCK)
+                     for k in ("color", "depth", "info")}
         self.gids = {k: bytes([i + 1] * 16) for i, k in enumerate(self.pubs)}
         self.seq = dict.fromkeys(self.pubs, 0)
 
