@@ -12,7 +12,13 @@ the service can take ("saturated": its frames/s is the capacity of one instance)
     python bench/service.py [--seconds 10] [--fps 30] [--frames-rss 10000] [--sizes 640x480]
 
 Transport overhead = median latency over Zenoh / median time of the same pipeline called
-in-process on the same frames at the same rate ("in-proc ms").  The rate matters: a
+in-process on the same frames at the same rate ("in-proc ms").  Both start from the arrays a
+camera driver hands over, bgr8 color and uint16 millimetre depth (the very values the client
+puts on the wire): in-process that is ``Frame.from_raw`` then the pipeline, over Zenoh the
+client's put, the service's decode (which builds the same Frame) and pipeline, and the reply.
+The ratio against the pipeline alone, on a Frame already built in float metres, is printed
+too ("vs pipe"): the conversion to metres is the sensor format's cost, not the transport's,
+but that column shows what it is worth.  The rate matters: a
 pipeline called back to back runs with hot caches and is faster than one woken 30 times a
 second, as a service is; that back-to-back time is printed too ("hot ms"), as is the
 pipeline time the service itself reported under load ("svc ms"), and the service's minor
@@ -42,7 +48,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).resolve().parent]
 
-from segmentation.frame import Frame
+from segmentation.frame import DepthUnit, Frame
 from segmentation.synthetic import SceneConfig, generate_scene
 from service.allocator import keep_freed_blocks
 from service.client import open_session, status
@@ -50,6 +56,7 @@ from service.config import ServiceSettings, ZenohSettings
 from service.messages import detections_from_json
 from service.pipeline import Pipeline
 from service.publisher import FramePublisher
+from service.wire import encode_frame_parts
 
 PREFIX = "bench"
 N_SCENES = 8  # distinct frames cycled through
@@ -151,47 +158,74 @@ def run_load(publisher: FramePublisher, frames: dict[str, list[Frame]], fps: flo
     return Load(n * len(frames), time.perf_counter() - t0 - 1.0, lat, svc)
 
 
+def camera_depth(frame: Frame) -> np.ndarray:
+    """The uint16 millimetre depth a camera driver hands over for ``frame``: the very values
+    the client puts on the wire (16UC1, scale 0.001)."""
+    depth = encode_frame_parts(frame)[2]
+    return np.frombuffer(depth, "<u2").reshape(frame.shape).copy()
+
+
 def in_process_ms(pipeline: Pipeline, frames: list[Frame], *, fps: float | None, k0: int,
-                  n: int) -> list[float]:
-    """Times (ms) of ``pipeline`` on frames ``k0 .. k0 + n - 1`` cycled from ``frames``, called
-    at ``fps`` (None: back to back), numbered so its tracker sees one growing sequence."""
-    times = []
+                  n: int) -> tuple[list[float], list[float]]:
+    """Times (ms) of building a Frame from the camera's arrays and running ``pipeline`` on it,
+    and of the pipeline call alone, on frames ``k0 .. k0 + n - 1`` cycled from ``frames``,
+    called at ``fps`` (None: back to back), numbered so its tracker sees one growing sequence."""
+    raw = [(f, camera_depth(f)) for f in frames]
+    times, pipe = [], []
     t0 = time.perf_counter()
     for i, k in enumerate(range(k0, k0 + n)):
-        f = frames[k % len(frames)]
-        frame = Frame(f.color, f.depth, f.intrinsics, f.channel_order, k, k, f.source)
+        f, depth_mm = raw[k % len(raw)]
         t = time.perf_counter()
+        frame = Frame.from_raw(f.color, depth_mm, f.intrinsics, depth_unit=DepthUnit.MM,
+                               channel_order=f.channel_order, timestamp_ns=k, sequence=k,
+                               source=f.source)
+        t1 = time.perf_counter()
         pipeline(frame)
-        times.append((time.perf_counter() - t) * 1000)
+        t2 = time.perf_counter()
+        times.append((t2 - t) * 1000)
+        pipe.append((t2 - t1) * 1000)
         if fps is not None and (delay := t0 + (i + 1) / fps - time.perf_counter()) > 0:
             time.sleep(delay)
-    return times
+    return times, pipe
+
+
+@dataclass(frozen=True)
+class Case:
+    """One single-source case: the load summary, the paced in-process medians (ms) from the
+    camera's arrays and of the pipeline alone, the back-to-back one, the service's minor page
+    faults per frame, and the lowest and highest overhead of a single round (the drift)."""
+
+    load: dict[str, float]
+    in_process: float
+    pipeline_only: float
+    hot: float
+    faults: float
+    by_round: tuple[float, float]
 
 
 def measure_case(publisher: FramePublisher, source: str, frames: list[Frame], fps: float, seconds: float,
-                 pid: int) -> tuple[dict[str, float], float, float, float, tuple[float, float]]:
+                 pid: int) -> Case:
     """Load over Zenoh and the in-process pipeline, alternating in ``ROUNDS`` rounds so a slow
-    spell of the machine falls on both; returns the load summary, the paced and
-    back-to-back in-process medians (ms), the service's minor page faults per frame and the
-    lowest and highest overhead of a single round (how much the machine drifted)."""
+    spell of the machine falls on both."""
     pipeline = Pipeline()
     n = max(1, int(seconds * fps / ROUNDS))
     in_process_ms(pipeline, frames, fps=None, k0=0, n=len(frames))  # model and buffers warm
-    load, paced, hot, k, faults, by_round = Load(), [], [], len(frames), 0, []
+    load, paced, pipe, hot, k, faults, by_round = Load(), [], [], [], len(frames), 0, []
     for _ in range(ROUNDS):
         f0 = minor_faults(pid)
         one = run_load(publisher, {source: frames}, fps, seconds / ROUNDS)
         faults += minor_faults(pid) - f0
         load.add(one)
-        round_paced = in_process_ms(pipeline, frames, fps=fps, k0=k, n=n)
+        round_paced, round_pipe = in_process_ms(pipeline, frames, fps=fps, k0=k, n=n)
         paced += round_paced
-        hot += in_process_ms(pipeline, frames, fps=None, k0=k + n, n=n)
+        pipe += round_pipe
+        hot += in_process_ms(pipeline, frames, fps=None, k0=k + n, n=n)[0]
         k += 2 * n
         if one.latency_ms:
             by_round.append(float(np.median(one.latency_ms) / np.median(round_paced)))
     spread = (min(by_round), max(by_round)) if by_round else (float("nan"), float("nan"))
-    return (load.summary(), float(np.median(paced)), float(np.median(hot)),
-            faults / max(1, load.sent), spread)
+    return Case(load.summary(), float(np.median(paced)), float(np.median(pipe)),
+                float(np.median(hot)), faults / max(1, load.sent), spread)
 
 
 def print_service_counts(session: object) -> None:
@@ -230,7 +264,7 @@ def main() -> None:
             print(f"service RSS after start: {rss0:.0f} MB")
             print(f"{'case':<26} {'sent':>6} {'answered':>8} {'frames/s':>8} {'p50 ms':>7} "
                   f"{'p99 ms':>7} {'in-proc ms':>10} {'overhead':>8} {'hot ms':>7} {'svc ms':>7} "
-                  f"{'faults':>6} {'net ms':>6} {'by round':>9}")
+                  f"{'faults':>6} {'net ms':>6} {'by round':>9} {'vs pipe':>7}")
             pub = FramePublisher(s, prefix=PREFIX)  # frames written into shared memory
             cases = [(w, h, pub, f"{w}x{h} 1 source @{args.fps:.0f}") for w, h in sizes]
             plain = FramePublisher(s, prefix=PREFIX, shm_mb=0)  # put(bytes): what shm saves
@@ -240,12 +274,13 @@ def main() -> None:
                 src = f"cam{w}x{h}" + ("" if publisher is pub else "plain")
                 fr = scenes(w, h, [src])
                 run_load(publisher, fr, args.fps, WARMUP_S)  # first frames of a size: buffers, caches
-                r, ip, hot, pf, (lo, hi) = measure_case(publisher, src, fr[src], args.fps,
-                                                        args.seconds, proc.pid)
+                c = measure_case(publisher, src, fr[src], args.fps, args.seconds, proc.pid)
+                r, (lo, hi) = c.load, c.by_round
                 print(f"{label:<26} {r['sent']:>6} {r['answered']:>8} "
-                      f"{r['fps']:>8.1f} {r['p50']:>7.1f} {r['p99']:>7.1f} {ip:>10.1f} "
-                      f"{r['p50'] / ip:>7.2f}x {hot:>7.1f} {r['svc']:>7.1f} {pf:>6.0f} {r['net']:>6.1f} "
-                      f"{lo:>6.2f}-{hi:.2f}",
+                      f"{r['fps']:>8.1f} {r['p50']:>7.1f} {r['p99']:>7.1f} {c.in_process:>10.1f} "
+                      f"{r['p50'] / c.in_process:>7.2f}x {c.hot:>7.1f} {r['svc']:>7.1f} "
+                      f"{c.faults:>6.0f} {r['net']:>6.1f} {lo:>6.2f}-{hi:.2f} "
+                      f"{r['p50'] / c.pipeline_only:>6.2f}x",
                       flush=True)
             # a quarter of the rate each, staggered and in step; then more than two cores can
             # take (SATURATE_FPS each, staggered): frames/s is the capacity, the rest dropped
