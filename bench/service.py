@@ -9,25 +9,30 @@ each: staggered over the frame period as free-running cameras are, then in step,
 frames at the same instant, the worst case for two cores), and 4 sources offering more than
 the service can take ("saturated": its frames/s is the capacity of one instance)::
 
-    python bench/service.py [--seconds 10] [--fps 30] [--frames-rss 10000] [--sizes 640x480]
+    python bench/service.py [--seconds 16] [--fps 30] [--frames-rss 10000] [--sizes 640x480]
 
-Transport overhead = median latency over Zenoh / median time of the same pipeline called
-in-process on the same frames at the same rate ("in-proc ms").  Both start from the arrays a
-camera driver hands over, bgr8 color and uint16 millimetre depth (the very values the client
-puts on the wire): in-process that is ``Frame.from_raw`` then the pipeline, over Zenoh the
-client's put, the service's decode (which builds the same Frame) and pipeline, and the reply.
-The ratio against the pipeline alone, on a Frame already built in float metres, is printed
-too ("vs pipe"): the conversion to metres is the sensor format's cost, not the transport's,
-but that column shows what it is worth.  The rate matters: a
-pipeline called back to back runs with hot caches and is faster than one woken 30 times a
-second, as a service is; that back-to-back time is printed too ("hot ms"), as is the
-pipeline time the service itself reported under load ("svc ms"), and the service's minor
+Transport overhead ("overhead") = median latency over Zenoh / median time of the same
+pipeline called in-process on the same frames.  The two are measured paired, one frame at a
+time, one frame a slot at the frame rate: a frame over Zenoh and its reply waited for
+("zenoh ms"), then the same scene in-process ("in-proc ms"), and so on.  This shared machine
+drifts by 10-30 % from one second to the next; paired this way the drift falls on both
+halves alike, and both sides idle the same two slots between frames, so they wake equally
+cold (a pipeline called back to back runs with hot caches and is 10-15 % faster: "hot ms").
+"95% range" is a bootstrap interval of the ratio over the pairs.
+
+Both sides start from the arrays a camera driver hands over, bgr8 color and uint16
+millimetre depth (the very values the client puts on the wire): in-process that is
+``Frame.from_raw`` then the pipeline; over Zenoh it is the client's put, the service's
+decode (which builds the same Frame) and pipeline, and the reply.  The ratio against the
+pipeline call alone, on a Frame already built in float metres, is printed too ("vs pipe"):
+the conversion to metres is the sensor format's cost, not the transport's, but that column
+shows what it is worth.
+
+The load columns come from publishing at the frame rate for ``--seconds``: frames/s, p50 and
+p99 latency, the pipeline time the service itself reported ("svc ms"), the service's minor
 page faults per frame ("faults": fresh pages from the kernel, see service/allocator.py) and
 the network path alone ("net ms": the median over frames of latency minus the pipeline time
-the service reported for that frame, so the pipeline's own variation drops out), and the
-lowest and highest overhead of a single round ("by round": how far the machine drifted).
-Load and in-process runs alternate in a few rounds per case, so a slow spell of this
-shared machine falls on both.
+the service reported for that frame, so the pipeline's own variation drops out).
 """
 
 from __future__ import annotations
@@ -61,7 +66,9 @@ from service.wire import encode_frame_parts
 PREFIX = "bench"
 N_SCENES = 8  # distinct frames cycled through
 WARMUP_S = 1.5  # seconds of load at each new frame size before measuring (not counted)
-ROUNDS = 8  # load and in-process runs alternate this many times per case (1 s each at the defaults)
+PAIR_TIMEOUT_S = 1.0  # a paired frame's reply waited for this long, then counted missing
+BOOTSTRAP = 2000  # resamples for the overhead's interval: more is steadier, and slower
+HOT_FRAMES = 120  # frames of the back-to-back in-process run
 SATURATE_FPS = 25.0  # per source in the "saturated" case: 100 frames/s offered, above 2 cores
 
 
@@ -93,18 +100,12 @@ def scenes(w: int, h: int, sources: list[str]) -> dict[str, list[Frame]]:
 
 @dataclass
 class Load:
-    """What one or more rounds of load gave: latencies and service pipeline times (ms)."""
+    """What a run of load gave: latencies and service pipeline times (ms)."""
 
     sent: int = 0
     elapsed_s: float = 0.0
     latency_ms: list[float] = field(default_factory=list)
     service_ms: list[float] = field(default_factory=list)
-
-    def add(self, other: Load) -> None:
-        self.sent += other.sent
-        self.elapsed_s += other.elapsed_s
-        self.latency_ms += other.latency_ms
-        self.service_ms += other.service_ms
 
     def summary(self) -> dict[str, float]:
         arr = np.asarray(self.latency_ms) if self.latency_ms else np.asarray([np.nan])
@@ -165,67 +166,120 @@ def camera_depth(frame: Frame) -> np.ndarray:
     return np.frombuffer(depth, "<u2").reshape(frame.shape).copy()
 
 
-def in_process_ms(pipeline: Pipeline, frames: list[Frame], *, fps: float | None, k0: int,
-                  n: int) -> tuple[list[float], list[float]]:
-    """Times (ms) of building a Frame from the camera's arrays and running ``pipeline`` on it,
-    and of the pipeline call alone, on frames ``k0 .. k0 + n - 1`` cycled from ``frames``,
-    called at ``fps`` (None: back to back), numbered so its tracker sees one growing sequence."""
+def pause_until(t: float) -> None:
+    if (delay := t - time.perf_counter()) > 0:
+        time.sleep(delay)
+
+
+def in_process_once(pipeline: Pipeline, f: Frame, depth_mm: np.ndarray, k: int) -> tuple[float, float]:
+    """Build frame ``k`` from the camera's arrays and run ``pipeline`` on it: the time (ms) of
+    both, and of the pipeline call alone."""
+    t = time.perf_counter()
+    frame = Frame.from_raw(f.color, depth_mm, f.intrinsics, depth_unit=DepthUnit.MM,
+                           channel_order=f.channel_order, timestamp_ns=k, sequence=k,
+                           source=f.source)
+    t1 = time.perf_counter()
+    pipeline(frame)
+    t2 = time.perf_counter()
+    return (t2 - t) * 1000, (t2 - t1) * 1000
+
+
+def hot_ms(pipeline: Pipeline, frames: list[Frame], *, k0: int, n: int) -> list[float]:
+    """:func:`in_process_once` back to back on frames ``k0 .. k0 + n - 1`` cycled from
+    ``frames`` (numbered so the tracker sees one growing sequence): caches stay hot."""
     raw = [(f, camera_depth(f)) for f in frames]
-    times, pipe = [], []
-    t0 = time.perf_counter()
-    for i, k in enumerate(range(k0, k0 + n)):
-        f, depth_mm = raw[k % len(raw)]
-        t = time.perf_counter()
-        frame = Frame.from_raw(f.color, depth_mm, f.intrinsics, depth_unit=DepthUnit.MM,
-                               channel_order=f.channel_order, timestamp_ns=k, sequence=k,
-                               source=f.source)
-        t1 = time.perf_counter()
-        pipeline(frame)
-        t2 = time.perf_counter()
-        times.append((t2 - t) * 1000)
-        pipe.append((t2 - t1) * 1000)
-        if fps is not None and (delay := t0 + (i + 1) / fps - time.perf_counter()) > 0:
-            time.sleep(delay)
-    return times, pipe
+    return [in_process_once(pipeline, *raw[k % len(raw)], k)[0] for k in range(k0, k0 + n)]
+
+
+@dataclass(frozen=True)
+class Paired:
+    """Frames over Zenoh and in-process, alternating one by one (ms; NaN: no reply)."""
+
+    zenoh_ms: np.ndarray
+    in_process_ms: np.ndarray
+    pipeline_ms: np.ndarray
+
+    def overhead(self, of: np.ndarray | None = None) -> float:
+        """Median latency over Zenoh / median in-process time, over all pairs or pairs ``of``."""
+        of = np.arange(len(self.zenoh_ms)) if of is None else of
+        return float(np.nanmedian(self.zenoh_ms[of]) / np.median(self.in_process_ms[of]))
+
+    def interval(self, *, resamples: int = BOOTSTRAP, seed: int = 0) -> tuple[float, float]:
+        """95 % bootstrap interval of :meth:`overhead`, resampling pairs."""
+        rng = np.random.default_rng(seed)
+        n = len(self.zenoh_ms)
+        ratios = [self.overhead(rng.integers(0, n, n)) for _ in range(resamples)]
+        lo, hi = np.percentile(ratios, [2.5, 97.5])
+        return float(lo), float(hi)
+
+
+def run_paired(publisher: FramePublisher, pipeline: Pipeline, source: str, frames: list[Frame],
+               fps: float, *, k0: int, n: int) -> Paired:
+    """``n`` pairs, one frame a slot of ``1 / fps``: a frame over Zenoh and its reply waited
+    for, then the next frame in-process.  A slow or fast spell of this shared machine, which
+    drifts from one second to the next, falls on both halves of a pair alike, and both sides
+    idle the same two slots between their frames, so they wake equally cold."""
+    arrived: dict[int, int] = {}
+    got = threading.Event()
+
+    def on_sample(sample: object) -> None:
+        now = time.perf_counter_ns()
+        det, _ = detections_from_json(sample.payload.to_bytes())  # type: ignore[attr-defined]
+        arrived[det.sequence] = now
+        got.set()
+
+    raw = [(f, camera_depth(f)) for f in frames]
+    zen, inp, pipe = np.full(n, np.nan), np.zeros(n), np.zeros(n)
+    sub = publisher.session.declare_subscriber(f"{PREFIX}/{source}/detections", on_sample)
+    try:
+        t0 = time.perf_counter()
+        for i in range(n):
+            k = k0 + 2 * i
+            f, depth_mm = raw[i % len(raw)]
+            message = publisher.encode(Frame(f.color, f.depth, f.intrinsics, f.channel_order,
+                                             k, k, source))
+            pause_until(t0 + 2 * i / fps)
+            got.clear()
+            sent = time.perf_counter_ns()
+            publisher.send(message)
+            deadline = time.perf_counter() + PAIR_TIMEOUT_S
+            while k not in arrived and (left := deadline - time.perf_counter()) > 0:
+                got.wait(left)
+                got.clear()
+            if k in arrived:
+                zen[i] = (arrived[k] - sent) / 1e6
+            pause_until(t0 + (2 * i + 1) / fps)
+            inp[i], pipe[i] = in_process_once(pipeline, f, depth_mm, k + 1)  # the same scene
+    finally:
+        sub.undeclare()  # type: ignore[no-untyped-call]
+    return Paired(zen, inp, pipe)
 
 
 @dataclass(frozen=True)
 class Case:
-    """One single-source case: the load summary, the paced in-process medians (ms) from the
-    camera's arrays and of the pipeline alone, the back-to-back one, the service's minor page
-    faults per frame, and the lowest and highest overhead of a single round (the drift)."""
+    """One single-source case: the load summary, the paired measurement, the back-to-back
+    in-process median (ms) and the service's minor page faults per frame of load."""
 
     load: dict[str, float]
-    in_process: float
-    pipeline_only: float
+    paired: Paired
     hot: float
     faults: float
-    by_round: tuple[float, float]
 
 
-def measure_case(publisher: FramePublisher, source: str, frames: list[Frame], fps: float, seconds: float,
-                 pid: int) -> Case:
-    """Load over Zenoh and the in-process pipeline, alternating in ``ROUNDS`` rounds so a slow
-    spell of the machine falls on both."""
+def measure_case(publisher: FramePublisher, source: str, frames: list[Frame], fps: float,
+                 seconds: float, pid: int) -> Case:
+    """Load over Zenoh at ``fps`` for ``seconds``, then as many frames paired one by one with
+    the in-process pipeline (:func:`run_paired`), then the in-process pipeline back to back."""
     pipeline = Pipeline()
-    n = max(1, int(seconds * fps / ROUNDS))
-    in_process_ms(pipeline, frames, fps=None, k0=0, n=len(frames))  # model and buffers warm
-    load, paced, pipe, hot, k, faults, by_round = Load(), [], [], [], len(frames), 0, []
-    for _ in range(ROUNDS):
-        f0 = minor_faults(pid)
-        one = run_load(publisher, {source: frames}, fps, seconds / ROUNDS)
-        faults += minor_faults(pid) - f0
-        load.add(one)
-        round_paced, round_pipe = in_process_ms(pipeline, frames, fps=fps, k0=k, n=n)
-        paced += round_paced
-        pipe += round_pipe
-        hot += in_process_ms(pipeline, frames, fps=None, k0=k + n, n=n)[0]
-        k += 2 * n
-        if one.latency_ms:
-            by_round.append(float(np.median(one.latency_ms) / np.median(round_paced)))
-    spread = (min(by_round), max(by_round)) if by_round else (float("nan"), float("nan"))
-    return Case(load.summary(), float(np.median(paced)), float(np.median(pipe)),
-                float(np.median(hot)), faults / max(1, load.sent), spread)
+    hot_ms(pipeline, frames, k0=0, n=len(frames))  # model and buffers warm
+    f0 = minor_faults(pid)
+    load = run_load(publisher, {source: frames}, fps, seconds)
+    faults = (minor_faults(pid) - f0) / max(1, load.sent)
+    n = max(1, int(seconds * fps / 2))
+    k = len(frames)
+    paired = run_paired(publisher, pipeline, source, frames, fps, k0=k, n=n)
+    hot = hot_ms(pipeline, frames, k0=k + 2 * n, n=min(n, HOT_FRAMES))
+    return Case(load.summary(), paired, float(np.median(hot)), faults)
 
 
 def print_service_counts(session: object) -> None:
@@ -239,7 +293,7 @@ def print_service_counts(session: object) -> None:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
-    ap.add_argument("--seconds", type=float, default=8.0, help="seconds of load per case")
+    ap.add_argument("--seconds", type=float, default=16.0, help="seconds of load per case")
     ap.add_argument("--fps", type=float, default=30.0, help="publish rate per source")
     ap.add_argument("--frames-rss", type=int, default=2000,
                     help="frames for the RSS growth check (the goal is 10000)")
@@ -262,9 +316,11 @@ def main() -> None:
             time.sleep(3.0)  # model load
             rss0 = rss_mb(proc.pid)
             print(f"service RSS after start: {rss0:.0f} MB")
+            print(f"{'':<26} {'load at the frame rate':^46}   "
+                  f"{'paired, one by one with the pipeline in-process':^58}")
             print(f"{'case':<26} {'sent':>6} {'answered':>8} {'frames/s':>8} {'p50 ms':>7} "
-                  f"{'p99 ms':>7} {'in-proc ms':>10} {'overhead':>8} {'hot ms':>7} {'svc ms':>7} "
-                  f"{'faults':>6} {'net ms':>6} {'by round':>9} {'vs pipe':>7}")
+                  f"{'p99 ms':>7} {'svc ms':>7} {'faults':>6} {'net ms':>6} | {'zenoh ms':>8} "
+                  f"{'in-proc ms':>10} {'overhead':>8} {'95% range':>10} {'vs pipe':>7} {'hot ms':>7}")
             pub = FramePublisher(s, prefix=PREFIX)  # frames written into shared memory
             cases = [(w, h, pub, f"{w}x{h} 1 source @{args.fps:.0f}") for w, h in sizes]
             plain = FramePublisher(s, prefix=PREFIX, shm_mb=0)  # put(bytes): what shm saves
@@ -275,13 +331,15 @@ def main() -> None:
                 fr = scenes(w, h, [src])
                 run_load(publisher, fr, args.fps, WARMUP_S)  # first frames of a size: buffers, caches
                 c = measure_case(publisher, src, fr[src], args.fps, args.seconds, proc.pid)
-                r, (lo, hi) = c.load, c.by_round
-                print(f"{label:<26} {r['sent']:>6} {r['answered']:>8} "
-                      f"{r['fps']:>8.1f} {r['p50']:>7.1f} {r['p99']:>7.1f} {c.in_process:>10.1f} "
-                      f"{r['p50'] / c.in_process:>7.2f}x {c.hot:>7.1f} {r['svc']:>7.1f} "
-                      f"{c.faults:>6.0f} {r['net']:>6.1f} {lo:>6.2f}-{hi:.2f} "
-                      f"{r['p50'] / c.pipeline_only:>6.2f}x",
-                      flush=True)
+                r, pr = c.load, c.paired
+                lo, hi = pr.interval()
+                print(f"{label:<26} {r['sent']:>6} {r['answered']:>8} {r['fps']:>8.1f} "
+                      f"{r['p50']:>7.1f} {r['p99']:>7.1f} {r['svc']:>7.1f} {c.faults:>6.0f} "
+                      f"{r['net']:>6.1f} | {np.nanmedian(pr.zenoh_ms):>8.1f} "
+                      f"{np.median(pr.in_process_ms):>10.1f} {pr.overhead():>7.2f}x "
+                      f"{lo:>5.2f}-{hi:.2f} "
+                      f"{np.nanmedian(pr.zenoh_ms) / np.median(pr.pipeline_ms):>6.2f}x "
+                      f"{c.hot:>7.1f}", flush=True)
             # a quarter of the rate each, staggered and in step; then more than two cores can
             # take (SATURATE_FPS each, staggered): frames/s is the capacity, the rest dropped
             for rate, staggered, how in ((args.fps / 4, True, "staggered"),
