@@ -216,7 +216,7 @@ class Paired:
 def run_paired(publisher: FramePublisher, pipeline: Pipeline, source: str, frames: list[Frame],
                fps: float, *, k0: int, n: int) -> Paired:
     """``n`` pairs, one frame a slot of ``1 / fps``: a frame over Zenoh and its reply waited
-    for, then the next frame in-process.  A slow or fast spell of this shared machine, which
+    for, then the same scene in-process.  A slow or fast spell of this shared machine, which
     drifts from one second to the next, falls on both halves of a pair alike, and both sides
     idle the same two slots between their frames, so they wake equally cold."""
     arrived: dict[int, int] = {}
@@ -340,6 +340,9 @@ def main() -> None:
                       f"{lo:>5.2f}-{hi:.2f} "
                       f"{np.nanmedian(pr.zenoh_ms) / np.median(pr.pipeline_ms):>6.2f}x "
                       f"{c.hot:>7.1f}", flush=True)
+                if missing := int(np.isnan(pr.zenoh_ms).sum()):
+                    print(f"  paired: {missing} of {len(pr.zenoh_ms)} frames got no reply within "
+                          f"{PAIR_TIMEOUT_S} s (left out of the overhead)", flush=True)
             # a quarter of the rate each, staggered and in step; then more than two cores can
             # take (SATURATE_FPS each, staggered): frames/s is the capacity, the rest dropped
             for rate, staggered, how in ((args.fps / 4, True, "staggered"),
