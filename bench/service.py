@@ -98,6 +98,11 @@ def scenes(w: int, h: int, sources: list[str]) -> dict[str, list[Frame]]:
             for s in sources}
 
 
+def pause_until(t: float) -> None:
+    if (delay := t - time.perf_counter()) > 0:
+        time.sleep(delay)
+
+
 @dataclass
 class Load:
     """What a run of load gave: latencies and service pipeline times (ms)."""
@@ -143,8 +148,8 @@ def run_load(publisher: FramePublisher, frames: dict[str, list[Frame]], fps: flo
     slots = [(k, j, s) for k in range(n) for j, s in enumerate(frames)]
     t0 = time.perf_counter()
     for k, j, s in slots:
-        if staggered and (delay := t0 + (k + j / len(frames)) / fps - time.perf_counter()) > 0:
-            time.sleep(delay)
+        if staggered:
+            pause_until(t0 + (k + j / len(frames)) / fps)
         fs = frames[s]
         f = fs[k % len(fs)]
         frame = Frame(f.color, f.depth, f.intrinsics, f.channel_order, k, k, s)
@@ -152,23 +157,21 @@ def run_load(publisher: FramePublisher, frames: dict[str, list[Frame]], fps: flo
         with lock:
             sent[(s, k)] = time.perf_counter_ns()
         publisher.send(message)
-        if j == len(frames) - 1 and (delay := t0 + (k + 1) / fps - time.perf_counter()) > 0:
-            time.sleep(delay)
+        if j == len(frames) - 1:
+            pause_until(t0 + (k + 1) / fps)
     time.sleep(1.0)
     sub.undeclare()  # type: ignore[no-untyped-call]
     return Load(n * len(frames), time.perf_counter() - t0 - 1.0, lat, svc)
 
 
-def camera_depth(frame: Frame) -> np.ndarray:
-    """The uint16 millimetre depth a camera driver hands over for ``frame``: the very values
-    the client puts on the wire (16UC1, scale 0.001)."""
-    depth = encode_frame_parts(frame)[2]
-    return np.frombuffer(depth, "<u2").reshape(frame.shape).copy()
+Camera = list[tuple[Frame, np.ndarray]]  # each scene with the uint16 mm depth a driver hands over
 
 
-def pause_until(t: float) -> None:
-    if (delay := t - time.perf_counter()) > 0:
-        time.sleep(delay)
+def camera_arrays(frames: list[Frame]) -> Camera:
+    """Each frame with the uint16 millimetre depth a camera driver hands over for it: the very
+    values the client puts on the wire (16UC1, scale 0.001)."""
+    return [(f, np.frombuffer(encode_frame_parts(f)[2], "<u2").reshape(f.shape).copy())
+            for f in frames]
 
 
 def in_process_once(pipeline: Pipeline, f: Frame, depth_mm: np.ndarray, k: int) -> tuple[float, float]:
@@ -184,10 +187,9 @@ def in_process_once(pipeline: Pipeline, f: Frame, depth_mm: np.ndarray, k: int) 
     return (t2 - t) * 1000, (t2 - t1) * 1000
 
 
-def hot_ms(pipeline: Pipeline, frames: list[Frame], *, k0: int, n: int) -> list[float]:
+def hot_ms(pipeline: Pipeline, raw: Camera, *, k0: int, n: int) -> list[float]:
     """:func:`in_process_once` back to back on frames ``k0 .. k0 + n - 1`` cycled from
-    ``frames`` (numbered so the tracker sees one growing sequence): caches stay hot."""
-    raw = [(f, camera_depth(f)) for f in frames]
+    ``raw`` (numbered so the tracker sees one growing sequence): caches stay hot."""
     return [in_process_once(pipeline, *raw[k % len(raw)], k)[0] for k in range(k0, k0 + n)]
 
 
@@ -213,7 +215,7 @@ class Paired:
         return float(lo), float(hi)
 
 
-def run_paired(publisher: FramePublisher, pipeline: Pipeline, source: str, frames: list[Frame],
+def run_paired(publisher: FramePublisher, pipeline: Pipeline, source: str, raw: Camera,
                fps: float, *, k0: int, n: int) -> Paired:
     """``n`` pairs, one frame a slot of ``1 / fps``: a frame over Zenoh and its reply waited
     for, then the same scene in-process.  A slow or fast spell of this shared machine, which
@@ -228,7 +230,6 @@ def run_paired(publisher: FramePublisher, pipeline: Pipeline, source: str, frame
         arrived[det.sequence] = now
         got.set()
 
-    raw = [(f, camera_depth(f)) for f in frames]
     zen, inp, pipe = np.full(n, np.nan), np.zeros(n), np.zeros(n)
     sub = publisher.session.declare_subscriber(f"{PREFIX}/{source}/detections", on_sample)
     try:
@@ -271,14 +272,15 @@ def measure_case(publisher: FramePublisher, source: str, frames: list[Frame], fp
     """Load over Zenoh at ``fps`` for ``seconds``, then as many frames paired one by one with
     the in-process pipeline (:func:`run_paired`), then the in-process pipeline back to back."""
     pipeline = Pipeline()
-    hot_ms(pipeline, frames, k0=0, n=len(frames))  # model and buffers warm
+    raw = camera_arrays(frames)
+    hot_ms(pipeline, raw, k0=0, n=len(raw))  # model and buffers warm
     f0 = minor_faults(pid)
     load = run_load(publisher, {source: frames}, fps, seconds)
     faults = (minor_faults(pid) - f0) / max(1, load.sent)
     n = max(1, int(seconds * fps / 2))
     k = len(frames)
-    paired = run_paired(publisher, pipeline, source, frames, fps, k0=k, n=n)
-    hot = hot_ms(pipeline, frames, k0=k + 2 * n, n=min(n, HOT_FRAMES))
+    paired = run_paired(publisher, pipeline, source, raw, fps, k0=k, n=n)
+    hot = hot_ms(pipeline, raw, k0=k + 2 * n, n=min(n, HOT_FRAMES))
     return Case(load.summary(), paired, float(np.median(hot)), faults)
 
 
