@@ -17,6 +17,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import cv2
 import numpy as np
@@ -24,16 +25,20 @@ from numpy.typing import NDArray
 
 from segmentation.colorcues import color_markers
 from segmentation.fragments import merge_fragments
+from segmentation.objects3d import ObjectsSettings, objects_on_supports
+from segmentation.pieces import merge_pieces
 from segmentation.frame import Frame, Intrinsics
 from segmentation.plane import Plane, find_backdrop, find_plane, height_map, plane_tolerance
 from segmentation.regions import Regions, label_counts, label_lut
 from segmentation.rgbdsettings import RgbdSettings
+from segmentation.supports import find_supports, organized_points
 
 __all__ = ["Backdrop", "RgbdResult", "RgbdSettings", "segment_rgbd"]
 
 _K3 = np.ones((3, 3), np.uint8)
 _K5 = np.ones((5, 5), np.uint8)
 _BRIDGE = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5))  # hole gaps bridged inside objects
+_SPECK_DIVISOR = 4  # 3D components under a quarter of the smallest object area are specks
 _WINDOW_RING_PX = 2  # sure background kept around the watershed's window (its outer ring is lost)
 
 
@@ -73,6 +78,13 @@ def _depth_edges(z: NDArray[np.float32], valid: NDArray[np.bool_], s: RgbdSettin
         with np.errstate(invalid="ignore"):
             out |= where & np.isfinite(zmin) & ((zmax - zmin) > jump)
     return out
+
+
+def _jump(z: NDArray[np.float32], s: RgbdSettings) -> NDArray[np.float32]:
+    """The noise-scaled depth step that separates surfaces, per pixel (0 where depth is NaN)."""
+    with np.errstate(invalid="ignore"):
+        j = np.float32(s.edge_jump_m) + np.float32(s.plane.noise_k) * z * z
+    return np.nan_to_num(j.astype(np.float32), nan=0.0)
 
 
 def _enclosed(mask: NDArray[np.bool_]) -> NDArray[np.bool_]:
@@ -179,13 +191,16 @@ def _up(mask: NDArray[np.uint8], shape: tuple[int, int]) -> NDArray[np.uint8]:
 
 
 def segment_rgbd(frame: Frame, *, settings: RgbdSettings | None = None,
-                 prior: Plane | None = None, prior_backdrop: Backdrop | None = None) -> RgbdResult:
+                 prior: Plane | None = None, prior_backdrop: Backdrop | None = None,
+                 debug: dict[str, Any] | None = None) -> RgbdResult:
     """Segment ``frame`` with the ``rgbd`` preset; ``prior`` is the previous frame's plane and
     ``prior_backdrop`` its wall decision (reused while the plane is, see
     ``RgbdSettings.backdrop_reuse_frames``).
 
     Depth analysis (plane, foreground, markers) runs on every ``depth_step``-th pixel;
-    the watershed runs on the color image at up to ``work_width``.
+    the watershed runs on the color image at up to ``work_width``.  With ``debug`` (a dict),
+    the intermediate arrays are stored in it by stage name (:mod:`segmentation.debugviews`
+    draws them).
     """
     s = settings or RgbdSettings()
     bgr, z_work, intr_work = _working(frame, s)
@@ -198,6 +213,7 @@ def segment_rgbd(frame: Frame, *, settings: RgbdSettings | None = None,
     edges = _depth_edges(z, valid, s)
     min_area = max(1, round(s.min_area_fraction * h * w))
     height: NDArray[np.float32] | None = None
+    groups: NDArray[np.int32] | None = None
     if plane is not None:
         height = height_map(z, intr, plane)
         tol = plane_tolerance(z, s.plane)
@@ -206,21 +222,32 @@ def segment_rgbd(frame: Frame, *, settings: RgbdSettings | None = None,
         with np.errstate(invalid="ignore"):
             support = valid & (np.abs(height) < tol)
             above = valid & (height > np.float32(s.min_height_m) + tol) & (height < top)
-            background = support | (valid & ((height < -tol) | (height >= top)))
         if not is_support:
             height = None  # a backdrop (wall): objects need not stand on it
         else:  # a wall behind the table: its inliers are background too
             backdrop = _backdrop(z, intr, above, plane, prior_backdrop, s)
-            wall = backdrop.wall
-            if wall is not None:
+            on_wall = np.zeros(z.shape, bool)
+            if backdrop.wall is not None:
                 with np.errstate(invalid="ignore"):
-                    on_wall = valid & (np.abs(height_map(z, intr, wall)) < tol)
-                above &= ~on_wall
-                background |= on_wall
+                    on_wall = valid & (np.abs(height_map(z, intr, backdrop.wall)) < tol)
+            supports = find_supports(z, valid, intr, plane, height, settings=s.supports,
+                                     plane_settings=s.plane, jump=_jump(z, s))
+            objs = objects_on_supports(organized_points(z, intr), np.asarray(plane.normal),
+                                       height, valid, edges, on_wall, supports, tol,
+                                       settings=ObjectsSettings(
+                                           min_height_m=s.min_height_m, max_height_m=s.max_height_m,
+                                           max_base_height_m=s.max_base_height_m,
+                                           min_component_px=max(1, min_area // _SPECK_DIVISOR)))
+            above = objs.foreground
+            if debug is not None:
+                debug.update(supports=supports, verdict=objs.verdict, groups=objs.components)
+            for sup in supports[1:]:
+                support = support | sup.mask
+            height = objs.own_height
+            groups = objs.components
     else:
         above = _fallback_foreground(valid, edges, s)
         support = valid & ~above
-        background = support.copy()
     bridged = (cv2.morphologyEx(above.astype(np.uint8), cv2.MORPH_CLOSE, _BRIDGE) > 0) & ~valid
     body = (above | bridged) & ~edges
     enclosed = _enclosed(body) & ~valid  # depth holes inside an object
@@ -233,6 +260,9 @@ def segment_rgbd(frame: Frame, *, settings: RgbdSettings | None = None,
     if kc:
         markers = np.where(cmarks > 0, cmarks + k, markers)
         k += kc
+    if debug is not None:
+        debug.update(grid_bgr=np.ascontiguousarray(bgr[:: s.depth_step, :: s.depth_step]),
+                     valid=valid, edges=edges | creases, foreground=fg > 0, markers=markers)
     if k == 0:
         return RgbdResult(Regions.empty(frame.shape, "rgbd"), plane, backdrop)
     near_fg = cv2.dilate((fg | (markers > 0)).astype(np.uint8), _K3,
@@ -250,14 +280,32 @@ def segment_rgbd(frame: Frame, *, settings: RgbdSettings | None = None,
     win = np.ascontiguousarray(win[: wys.stop - wys.start, : wxs.stop - wxs.start])
     bgr_win = np.ascontiguousarray(bgr[wys, wxs])
     ws = np.asarray(cv2.watershed(bgr_win, win), np.int32)
-    # watershed labels: -1 boundary, 1 sure background, m + 1 for marker m; one lookup maps
-    # them to the kept regions 1..n (index -1 reads the table's last entry, a 0)
+    # watershed labels: -1 boundary, 1 sure background, m + 1 for marker m; lookups map them
+    # to objects (pieces of one 3D component merged) and then to the kept regions 1..n
+    # (index -1 reads a table's last entry, a 0)
     ws_lut = np.zeros(k + 3, np.int32)
-    ws_lut[2:k + 2] = _supported(ws, k, None if height is None else height[ys, xs], s)[1:]
+    ws_lut[2:k + 2] = np.arange(1, k + 1, dtype=np.int32)
+    pieces = np.take(ws_lut, ws)
+    grid = np.ascontiguousarray(pieces[:: s.depth_step, :: s.depth_step])
+    gh, gw = grid.shape
+    hwin = None if height is None else height[ys, xs][:gh, :gw]
+    if groups is not None and hwin is not None:
+        if debug is not None:
+            debug.update(pieces=grid, window_grid=(xs.start, ys.start))
+        obj_lut = merge_pieces(grid, k, groups[ys, xs][:gh, :gw], hwin,
+                               (edges | creases)[ys, xs][:gh, :gw], bgr_win[:: s.depth_step, :: s.depth_step],
+                               foot_height_m=s.foot_height_m, min_evidence=s.split_min_evidence,
+                               min_color_lab=s.split_min_color_lab)
+        ws_lut = np.take(obj_lut, ws_lut)
+        grid = np.take(obj_lut, grid)
+    n_obj = int(ws_lut.max(initial=0))
+    vetted = None if groups is None else label_counts(grid, n_obj + 1, groups[ys, xs][:gh, :gw] > 0) > 0
+    ws_lut = np.take(_supported(grid, n_obj, hwin, s, vetted), ws_lut)
+    pieces = np.take(ws_lut, ws)
     labels = np.zeros((bgr.shape[0], bgr.shape[1]), np.int32)
     labels[wys, wxs] = merge_fragments(
-        np.take(ws_lut, ws), ws, bgr_win, max_area_ratio=s.merge_max_area_ratio,
-        min_shared=s.merge_min_shared, max_lab_distance=s.merge_max_lab, n=int(ws_lut.max()))
+        pieces, ws, bgr_win, max_area_ratio=s.merge_max_area_ratio,
+        min_shared=s.merge_min_shared, max_lab_distance=s.merge_max_lab, n=int(pieces.max(initial=0)))
     window: tuple[int, int, int, int] | None = (
         wxs.start, wys.start, wxs.stop - wxs.start, wys.stop - wys.start)
     if labels.shape != frame.shape:
@@ -306,21 +354,24 @@ def _watershed_window(seeds: NDArray[np.int32], step: int, shape: tuple[int, int
     return small, work
 
 
-def _supported(ws: NDArray[np.int32], k: int, height: NDArray[np.float32] | None,
-               s: RgbdSettings) -> NDArray[np.int32]:
-    """Relabel LUT (over markers 0..k) keeping regions that stand on the support plane (all of
-    them without a plane); ``ws`` is the watershed's output (marker m is m + 1)."""
+def _supported(grid: NDArray[np.int32], n: int, height: NDArray[np.float32] | None,
+               s: RgbdSettings, vetted: NDArray[np.bool_] | None = None) -> NDArray[np.int32]:
+    """Relabel LUT (over objects 0..n) keeping those that stand on their support (all of them
+    without one) and are not mostly support-level spill; ``grid`` holds objects 1..n on the
+    depth-analysis grid, ``height`` each pixel's height above its own support.  ``vetted``
+    objects (made of 3D components already tied to a support) need no foot of their own."""
     if height is None:
-        return np.arange(k + 1, dtype=np.int32)
-    ws_small = ws[:: s.depth_step, :: s.depth_step][: height.shape[0], : height.shape[1]]
-    hh = height[: ws_small.shape[0], : ws_small.shape[1]]
+        return np.arange(n + 1, dtype=np.int32)
+    hh = height[: grid.shape[0], : grid.shape[1]]
+    g = grid[: hh.shape[0], : hh.shape[1]]
     with np.errstate(invalid="ignore"):
-        measured = np.isfinite(hh) & (ws_small > 1)
+        measured = np.isfinite(hh) & (g > 0)
         low = measured & (hh < s.max_base_height_m)
         high = measured & (hh > s.min_height_m)
-    marker = ws_small - 1  # the watershed's m + 1 is marker m; boundaries and background < 1
-    n_meas, n_low, n_high = (label_counts(marker, k + 1, m) for m in (measured, low, high))
-    keep = (n_meas == 0) | ((n_low >= np.maximum(1, s.base_fraction * n_meas))
-                            & (n_high >= s.above_fraction * n_meas))
+    n_meas, n_low, n_high = (label_counts(g, n + 1, m) for m in (measured, low, high))
+    based = n_low >= np.maximum(1, s.base_fraction * n_meas)
+    if vetted is not None:
+        based |= vetted
+    keep = (n_meas == 0) | (based & (n_high >= s.above_fraction * n_meas))
     keep[0] = False
-    return label_lut(k + 1, keep)
+    return label_lut(n + 1, keep)

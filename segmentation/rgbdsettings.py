@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 from segmentation.errors import ValidationError
 from segmentation.plane import PlaneSettings
 from segmentation.seed import ORIGINAL_MARGIN_FRACTION
+from segmentation.supports import SupportSettings
 
 __all__ = ["RgbdSettings"]
 
@@ -22,8 +23,9 @@ class RgbdSettings:
     min_height_m: float = 0.006
     """Foreground starts this high above the plane (plus noise); lower finds flat objects and
     more noise."""
-    max_height_m: float = 0.6
-    """Points higher above the plane are background (walls, people); raise for tall objects."""
+    max_height_m: float = 1.5
+    """Points higher above their support are background (walls, people); raise for tall
+    objects (a wardrobe), lower to cut off more of the room above a table."""
     edge_jump_m: float = 0.025
     """A depth step larger than this (plus noise) between neighbours separates surfaces."""
     core_fraction: float = 0.45
@@ -62,6 +64,17 @@ class RgbdSettings:
     max_base_height_m: float = 0.08
     """Objects must reach down to this height above the plane somewhere (they stand on it);
     raise it to keep stacked or overhanging objects, lower it to reject more background."""
+    foot_height_m: float = 0.05
+    """A piece of a 3D component that reaches down to within this of the component's bottom
+    stands on its own; pieces that do not are parts of their neighbour (a mug's rim, a
+    chair's back).  Higher splits more, lower keeps occluded objects with their neighbour."""
+    split_min_evidence: float = 0.5
+    """Two standing pieces of one 3D component stay two objects when this share of the
+    boundary between them is a depth step or a crease; higher keeps more objects whole
+    (a chair, a drill) and merges more touching objects."""
+    split_min_color_lab: float = 25.0
+    """...or when their mean colors lie this far apart (Lab); lower splits more objects that
+    touch and more objects made of differently colored parts (a drill, a motorcycle)."""
     base_fraction: float = 0.02
     """Fraction of a region's measured pixels that must lie below ``max_base_height_m``."""
     unknown_band_px: int = 3
@@ -103,6 +116,8 @@ class RgbdSettings:
     ~1.5 ms a frame longer but notices a newly visible wall later."""
     plane: PlaneSettings = field(default_factory=PlaneSettings)
     """The support-plane search."""
+    supports: SupportSettings = field(default_factory=SupportSettings)
+    """The search for further supports (a table top above the floor, the floor below it)."""
 
     def __post_init__(self) -> None:
         if not 0 <= self.min_depth_m < self.max_depth_m:

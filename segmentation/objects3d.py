@@ -1,0 +1,243 @@
+"""Objects from 3D connectivity: the organized cloud's components, each tied to its support.
+
+The points off every support (and off the wall behind the table) are split into connected
+components by the depth discontinuities (PCL's organized connected-component segmentation
+on the depth-analysis grid).  A component is an object candidate when it stands on a support
+(its foot touches the support in the image, within ``max_base_height_m`` of its level) and
+rises above it; the highest such support is its own.  A component that meets an elevated
+support only at the support's own height and never rises above it is that support's
+structure (a table's legs, apron or front panel) and is dropped, as are components that
+stand on nothing while supports are in view (wall and door fragments).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from enum import IntEnum
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from segmentation.supports import Support
+
+__all__ = ["ObjectsSettings", "SupportedObjects", "Verdict", "objects_on_supports"]
+
+_K3 = np.ones((3, 3), np.uint8)
+_HULL_SAMPLE = 4  # a support's extent (convex hull) is taken from every 4th of its pixels
+
+
+class Verdict(IntEnum):
+    """What became of a candidate component."""
+
+    NONE = 0  # not a candidate (a support, background, a depth step, no depth)
+    OBJECT = 1  # an object on its support
+    STRUCTURE = 2  # a support's legs or apron
+    UNSUPPORTED = 3  # stands on no support and hangs over none (wall and door fragments)
+    FLAT = 4  # does not rise above its support
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class ObjectsSettings:
+    """How components are tied to supports (the caller validates)."""
+
+    min_height_m: float
+    max_height_m: float
+    max_base_height_m: float
+    min_component_px: int = 4
+    """Components of fewer grid pixels are specks, dropped (the caller scales it with the
+    frame's minimum object area)."""
+    contact_px: int = 3
+    """Image distance (depth-analysis pixels) within which a component touches a support."""
+    min_contact_px: int = 3
+    """Pixels of a component that must touch its support; fewer ties noise to tables."""
+    structure_tol_m: float = 0.04
+    """A component touching an elevated support within this of its level, and not rising
+    above it, is the support's structure (legs, apron)."""
+    footprint_cell_m: float = 0.05
+    """Cell of the footprints on the support plane: components whose footprints share a cell
+    are one object (a chair's seat over its legs); larger groups objects standing close."""
+    max_below_fraction: float = 0.05
+    """A component with more than this share of its pixels below a support's level does not
+    stand on it (a chair in front of a desk reaches below the desk top)."""
+    min_rise_fraction: float = 0.1
+    """Share of a component's pixels that must stand higher than ``min_height_m`` above its
+    support; lower keeps flat patches of noise, higher loses low objects."""
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class SupportedObjects:
+    """The object foreground and, per grid pixel, the height above its own support (NaN where
+    no support is known), the object group of each pixel (0: none) and what was decided
+    about each candidate component (a :class:`Verdict` per pixel, for pictures)."""
+
+    foreground: NDArray[np.bool_]
+    own_height: NDArray[np.float32]
+    components: NDArray[np.int32]
+    verdict: NDArray[np.uint8]
+
+
+def objects_on_supports(points: NDArray[np.float32], up: NDArray[np.float64],
+                        height: NDArray[np.float32], valid: NDArray[np.bool_],
+                        edges: NDArray[np.bool_], background: NDArray[np.bool_],
+                        supports: list[Support], tol: NDArray[np.float32], *,
+                        settings: ObjectsSettings) -> SupportedObjects:
+    """Components of ``valid`` grid pixels off the supports and ``background``, cut at
+    ``edges``, kept when they stand on a support (see the module docstring).
+
+    ``points`` (h, w, 3) is the organized cloud, ``up`` gravity's unit 'up' in the camera frame;
+    ``height`` is the height above the dominant plane; supports' levels are on that scale.
+    ``components`` of the result numbers the objects' groups: components whose footprints
+    overlap share a number.
+    """
+    s = settings
+    on_support = np.zeros(height.shape, bool)
+    for sup in supports:
+        on_support |= sup.mask
+    lowest = min(sup.level for sup in supports)
+    with np.errstate(invalid="ignore"):
+        candidate = (valid & ~on_support & ~background & ~edges
+                     & (height > np.float32(lowest + s.min_height_m) + tol))
+    n, comp = cv2.connectedComponents(candidate.view(np.uint8), connectivity=4)
+    idx = np.flatnonzero(candidate)  # the work below runs on candidate pixels only
+    c = comp.ravel()[idx]
+    hc = height.ravel()[idx]
+    tc = tol.ravel()[idx]
+    total = np.maximum(np.bincount(c, minlength=n), 1)
+    tiny = total < s.min_component_px  # specks: neither objects nor parts worth tying
+
+    def count(m: NDArray[np.bool_]) -> NDArray[np.int64]:
+        return np.bincount(c[m], minlength=n)
+
+    own_level = np.full(n, np.nan)
+    structure = np.zeros(n, bool)
+    k = 2 * s.contact_px + 1
+    ring = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))
+    for sup in sorted(supports, key=lambda x: x.level):  # higher supports win
+        near = (cv2.dilate(sup.mask.view(np.uint8), ring).ravel()[idx] > 0)
+        rel = hc - np.float32(sup.level)
+        below = rel < -np.float32(s.structure_tol_m)
+        foot = near & ~below & (rel < np.float32(s.max_base_height_m))
+        # it stands on this support when it touches it and does not reach below it
+        stands = (count(foot) >= s.min_contact_px) & (count(below) <= s.max_below_fraction * total)
+        own_level[stands] = sup.level
+        if sup.level > lowest:  # an elevated support: its legs and apron meet it at its level
+            touch = near & (np.abs(rel) < np.float32(s.structure_tol_m))
+            rises = rel > np.float32(s.min_height_m) + tc
+            structure |= (count(touch) >= s.min_contact_px) & (count(rises) < s.min_contact_px)
+    floating = np.isnan(own_level) & ~structure & ~tiny
+    floating[0] = False
+    group = np.arange(n)
+    if floating.any():  # above a support's extent (a prism), not touching it: a chair's seat
+        _tie_floating(points, comp, n, floating, own_level, group, supports, up, s)
+    own = (hc - own_level[c]).astype(np.float32)
+    with np.errstate(invalid="ignore"):
+        low_enough = own < np.float32(s.max_height_m)
+        rise = (own > np.float32(s.min_height_m) + tc) & low_enough
+    keep = (np.isfinite(own_level) & ~structure & ~tiny
+            & (count(rise) >= s.min_rise_fraction * total))
+    keep[0] = False
+    kc = keep[c]
+    fg = np.zeros(height.shape, bool)
+    fg.ravel()[idx[kc & low_enough]] = True
+    own_height = np.full(height.shape, np.nan, np.float32)
+    own_height.ravel()[idx[kc]] = own[kc]
+    for sup in supports:  # support pixels: their height above their own surface (about 0)
+        own_height[sup.mask] = (height[sup.mask] - np.float32(sup.level))
+    groups = np.zeros(height.shape, np.int32)
+    groups.ravel()[idx[kc]] = group[c[kc]]
+    verdict_of = np.select([keep, structure, np.isnan(own_level)],
+                           [Verdict.OBJECT, Verdict.STRUCTURE, Verdict.UNSUPPORTED],
+                           Verdict.FLAT).astype(np.uint8)
+    verdict = np.zeros(height.shape, np.uint8)
+    verdict.ravel()[idx] = verdict_of[c]
+    return SupportedObjects(fg, own_height, groups, verdict)
+
+
+def _plane_axes(up: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Two unit axes (2, 3) spanning the plane perpendicular to ``up``."""
+    a = np.array([1.0, 0.0, 0.0]) if abs(up[0]) < 0.9 else np.array([0.0, 0.0, 1.0])
+    e1 = np.cross(up, a)
+    e1 /= np.linalg.norm(e1)
+    return np.stack([e1, np.cross(up, e1)])
+
+
+def _tie_floating(points: NDArray[np.float32], comp: NDArray[np.int32], n: int,
+                  floating: NDArray[np.bool_], own_level: NDArray[np.float64],
+                  group: NDArray[np.int64], supports: list[Support], up: NDArray[np.float64],
+                  s: ObjectsSettings) -> None:
+    """Give floating components the support whose extent they hang over (in place), and
+    group each with the standing components whose footprint overlaps its own.
+
+    Footprints are cells of ``footprint_cell_m`` on the plane perpendicular to ``up``.
+    """
+    was_floating = floating.copy()
+    lowest = min(sup.level for sup in supports)
+    axes = _plane_axes(up).astype(np.float32)
+    pts = points.reshape(-1, 3)
+    cell = np.float32(s.footprint_cell_m)
+    flat = comp.ravel()
+    obj_idx = np.flatnonzero(flat > 0)
+    obj_ab = pts[obj_idx] @ axes.T / cell  # plane coordinates of component pixels, in cells
+    obj_ok = np.isfinite(obj_ab).all(axis=1)
+    obj_idx, obj_ab = obj_idx[obj_ok], obj_ab[obj_ok]
+    obj_comp = flat[obj_idx].astype(np.int64)
+    for sup in sorted(supports, key=lambda x: -x.level):  # the highest support first
+        sel = floating[obj_comp]
+        if not sel.any():
+            break
+        sup_pts = pts[np.flatnonzero(sup.mask.ravel())[::_HULL_SAMPLE]]
+        sup_pts = sup_pts[np.isfinite(sup_pts).all(axis=1)]
+        if len(sup_pts) < 3:
+            continue
+        foot = (sup_pts @ axes.T / cell).astype(np.float32)
+        if sup.level == lowest:  # the lowest support runs on under the camera (it stands on it)
+            foot = np.concatenate([foot, np.zeros((1, 2), np.float32)])
+        hull = cv2.convexHull(foot)
+        # the centroid of each floating component, in plane cells
+        cnt = np.maximum(np.bincount(obj_comp[sel], minlength=n), 1)
+        ca = np.bincount(obj_comp[sel], weights=obj_ab[sel, 0], minlength=n) / cnt
+        cb = np.bincount(obj_comp[sel], weights=obj_ab[sel, 1], minlength=n) / cnt
+        for i in np.flatnonzero(floating).tolist():
+            if cv2.pointPolygonTest(hull, (float(ca[i]), float(cb[i])), False) >= 0:
+                own_level[i] = sup.level
+                floating[i] = False
+    # group each formerly floating component with the components whose footprints overlap
+    # its own (a seat over its chair's legs) on the same support; standing components are
+    # never grouped with each other
+    hanging = was_floating & np.isfinite(own_level)
+    if not hanging.any():
+        return
+    sel = np.isfinite(own_level)[obj_comp]
+    ij = np.floor(obj_ab[sel]).astype(np.int64)
+    ij -= ij.min(axis=0)
+    key = ij[:, 0] * (int(ij[:, 1].max()) + 1) + ij[:, 1]
+    c = obj_comp[sel]
+    # one code per (cell, component), a hanging component first within its cell
+    code = np.unique((key * 2 + (~hanging[c]).astype(np.int64)) * n + c)
+    cell_of, rest = np.divmod(code, 2 * n)
+    member = rest % n
+    _, first = np.unique(cell_of, return_index=True)
+    owner = np.repeat(member[first], np.diff(np.append(first, len(code))))
+    link = ((owner != member) & hanging[owner] & (own_level[owner] == own_level[member]))
+    pairs = np.unique(owner[link] * n + member[link])
+    for a, b in zip((pairs // n).tolist(), (pairs % n).tolist(), strict=True):
+        _union(group, a, b)
+    while True:  # path compression for every component at once
+        nxt = group[group]
+        if np.array_equal(nxt, group):
+            break
+        group[:] = nxt
+
+
+def _find(parent: NDArray[np.int64], i: int) -> int:
+    while parent[i] != i:
+        parent[i] = parent[parent[i]]
+        i = int(parent[i])
+    return i
+
+
+def _union(parent: NDArray[np.int64], a: int, b: int) -> None:
+    ra, rb = _find(parent, a), _find(parent, b)
+    if ra != rb:
+        parent[max(ra, rb)] = min(ra, rb)

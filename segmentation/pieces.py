@@ -1,0 +1,152 @@
+"""Pieces to objects: the watershed's regions of one 3D component are merged unless the
+evidence says two objects.
+
+The distance-transform markers split a component at every neck, so a mug's rim, a drill's
+handle or a chair's back come out as pieces of their own.  Two pieces of one component
+(see :mod:`segmentation.objects3d`) stay apart only when both stand on the support (each has
+its own foot) and the boundary between them runs mostly along a depth step or a concave
+crease, or their colors differ; otherwise the smaller piece joins the neighbour it shares
+the most boundary with.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+from scipy import ndimage
+
+__all__ = ["merge_pieces"]
+
+
+
+def _find(parent: NDArray[np.int64], i: int) -> int:
+    while parent[i] != i:
+        parent[i] = parent[parent[i]]
+        i = int(parent[i])
+    return i
+
+
+def _pairs(lab: NDArray[np.int32], ev: NDArray[np.bool_]) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """Unique neighbour pairs (a < b) of labels 1 or 2 pixels apart (across a 1-px watershed
+    line), with their counts and the counts at evidence pixels: returns (pairs (m, 2),
+    counts (m, 2))."""
+    codes = []
+    evid = []
+    n1 = int(lab.max()) + 1
+    for d in (1, 2):
+        for a, b, ea, eb in ((lab[:, :-d], lab[:, d:], ev[:, :-d], ev[:, d:]),
+                             (lab[:-d, :], lab[d:, :], ev[:-d, :], ev[d:, :])):
+            m = (a > 0) & (b > 0) & (a != b)
+            lo = np.minimum(a[m], b[m]).astype(np.int64)
+            hi = np.maximum(a[m], b[m]).astype(np.int64)
+            codes.append(lo * n1 + hi)
+            evid.append(ea[m] | eb[m])
+    code = np.concatenate(codes)
+    if len(code) == 0:
+        return np.zeros((0, 2), np.int64), np.zeros((0, 2), np.int64)
+    uniq, inv = np.unique(code, return_inverse=True)
+    cnt = np.bincount(inv, minlength=len(uniq))
+    ecnt = np.bincount(inv, weights=np.concatenate(evid).astype(np.float64), minlength=len(uniq))
+    return (np.stack([uniq // n1, uniq % n1], axis=1),
+            np.stack([cnt, ecnt.astype(np.int64)], axis=1))
+
+
+def merge_pieces(labels: NDArray[np.int32], n: int, groups: NDArray[np.int32],
+                 own_height: NDArray[np.float32], evidence: NDArray[np.bool_],
+                 bgr: NDArray[np.uint8], *, foot_height_m: float, min_evidence: float,
+                 min_color_lab: float) -> NDArray[np.int32]:
+    """A lookup table over labels 0..n merging the pieces of each component (0 stays 0).
+
+    ``labels`` are the regions 1..n on the depth-analysis grid, ``groups`` the component
+    group of every grid pixel (0: none), ``own_height`` the height above the pixel's own
+    support, ``evidence`` the depth steps and creases, ``bgr`` the color on the same grid.
+    Pieces of no component (color cues) are never merged.
+    """
+    lut = np.arange(n + 1, dtype=np.int32)
+    if n < 2:
+        return lut
+    in_comp = (labels > 0) & (groups > 0)
+    lab_c = labels[in_comp].astype(np.int64)
+    grp_c = groups[in_comp].astype(np.int64)
+    if len(lab_c) == 0:
+        return lut
+    # each piece's group: the group holding most of its component pixels
+    g1 = int(grp_c.max()) + 1
+    uniq, cnt = np.unique(lab_c * g1 + grp_c, return_counts=True)
+    order = np.lexsort((-cnt, uniq // g1))
+    best = np.zeros(n + 1, np.int64)
+    first = np.unique(uniq[order] // g1, return_index=True)[1]
+    best[uniq[order][first] // g1] = uniq[order][first] % g1
+    per_group = np.bincount(best[1:], minlength=g1)
+    per_group[0] = 0
+    if per_group.max(initial=0) < 2:
+        return lut  # no component holds two pieces
+    # a piece stands when it reaches down to its group's bottom (a ball touches the table
+    # out of sight, so the bottom is where its group's depth ends, not the table itself)
+    meas = in_comp & np.isfinite(own_height)
+    bottom = np.full(n + 1, np.inf)
+    present = np.unique(labels[meas])
+    if len(present):
+        bottom[present] = ndimage.minimum(own_height[meas], labels[meas], present)
+    g_bottom = np.full(g1, np.inf)
+    ndimage_order = np.argsort(bottom, kind="stable")[::-1]  # the lowest written last
+    g_bottom[best[ndimage_order]] = bottom[ndimage_order]
+    stands = bottom <= np.maximum(g_bottom[best], 0.0) + foot_height_m
+    size = np.bincount(labels.ravel(), minlength=n + 1).astype(np.int64)
+    mean = _mean_lab(labels, bgr, n, size)
+    pairs, counts = _pairs(labels, evidence)
+    parent = np.arange(n + 1, dtype=np.int64)
+    same = (best[pairs[:, 0]] > 0) & (best[pairs[:, 0]] == best[pairs[:, 1]])
+    # strongest boundaries first, so a floating piece joins the neighbour it shares most with
+    for k in np.argsort(-counts[:, 0], kind="stable").tolist():
+        if not same[k]:
+            continue
+        ra, rb = _find(parent, int(pairs[k, 0])), _find(parent, int(pairs[k, 1]))
+        total, ev = int(counts[k, 0]), int(counts[k, 1])
+        if stands[ra] and stands[rb] and (
+                ev >= min_evidence * total
+                or float(np.linalg.norm(mean[ra] - mean[rb])) >= min_color_lab):
+            continue  # two objects: each stands, and depth or color separates them
+        if ra != rb:
+            keep, drop = (ra, rb) if size[ra] >= size[rb] else (rb, ra)
+            parent[drop] = keep
+            mean[keep] = (mean[keep] * size[keep] + mean[drop] * size[drop]) / max(
+                size[keep] + size[drop], 1)
+            size[keep] += size[drop]
+            stands[keep] |= stands[drop]
+    # a piece without a foot and without a neighbour of its group (a chair's seat over its
+    # legs, the depth of the post between them missing) joins the group's largest piece
+    roots = _roots(parent)
+    for g in np.flatnonzero(per_group >= 2).tolist():
+        members = np.unique(roots[np.flatnonzero(best == g)])
+        if len(members) < 2:
+            continue
+        main = int(members[np.argmax(size[members] * (1 + stands[members]))])
+        for r in members.tolist():
+            if r != main and not stands[r]:
+                parent[r] = main
+    _, dense = np.unique(_roots(parent)[1:], return_inverse=True)
+    lut[1:] = (dense + 1).astype(np.int32)
+    return lut
+
+
+def _mean_lab(labels: NDArray[np.int32], bgr: NDArray[np.uint8], n: int,
+              size: NDArray[np.int64]) -> NDArray[np.float64]:
+    """Mean color of each label 0..n in Lab (L 0-100): the BGR means, converted."""
+    flat = labels.ravel()
+    pix = bgr.reshape(-1, 3) if bgr.flags.c_contiguous else np.ascontiguousarray(bgr).reshape(-1, 3)
+    sums = np.stack([np.bincount(flat, weights=pix[:, ch], minlength=n + 1) for ch in range(3)], axis=1)
+    means = (sums / np.maximum(size, 1)[:, None]).astype(np.float32) / np.float32(255.0)
+    lab = cv2.cvtColor(means.reshape(-1, 1, 3), cv2.COLOR_BGR2Lab).reshape(-1, 3)
+    return np.asarray(lab, np.float64)
+
+
+def _roots(parent: NDArray[np.int64]) -> NDArray[np.int64]:
+    """The root of every element of a union-find forest (pointer jumping, vectorised)."""
+    roots = parent.copy()
+    while True:
+        nxt = roots[roots]
+        if np.array_equal(nxt, roots):
+            return roots
+        roots = nxt
