@@ -24,6 +24,7 @@ from segmentation.supports import Support
 __all__ = ["ObjectsSettings", "SupportedObjects", "Verdict", "objects_on_supports"]
 
 _K3 = np.ones((3, 3), np.uint8)
+_FOOT_STEP = 2  # footprints and centroids are taken on every second pixel in each direction
 _HULL_SAMPLE = 4  # a support's extent (convex hull) is taken from every 4th of its pixels
 
 
@@ -60,6 +61,10 @@ class ObjectsSettings:
     max_below_fraction: float = 0.05
     """A component with more than this share of its pixels below a support's level does not
     stand on it (a chair in front of a desk reaches below the desk top)."""
+    under_fraction: float = 0.5
+    """A standing component with at least this share of its footprint under a hanging one is
+    part of it (the legs under a chair's seat); lower joins objects that stand beside each
+    other under a shared overhang."""
     min_rise_fraction: float = 0.1
     """Share of a component's pixels that must stand higher than ``min_height_m`` above its
     support; lower keeps flat patches of noise, higher loses low objects."""
@@ -75,6 +80,8 @@ class SupportedObjects:
     own_height: NDArray[np.float32]
     components: NDArray[np.int32]
     verdict: NDArray[np.uint8]
+    parts: NDArray[np.int32]
+    """The 3D component of every object pixel (0: none); ``components`` groups them."""
 
 
 def objects_on_supports(points: NDArray[np.float32], up: NDArray[np.float64],
@@ -146,12 +153,14 @@ def objects_on_supports(points: NDArray[np.float32], up: NDArray[np.float64],
         own_height[sup.mask] = (height[sup.mask] - np.float32(sup.level))
     groups = np.zeros(height.shape, np.int32)
     groups.ravel()[idx[kc]] = group[c[kc]]
+    parts = np.zeros(height.shape, np.int32)
+    parts.ravel()[idx[kc]] = c[kc]
     verdict_of = np.select([keep, structure, np.isnan(own_level)],
                            [Verdict.OBJECT, Verdict.STRUCTURE, Verdict.UNSUPPORTED],
                            Verdict.FLAT).astype(np.uint8)
     verdict = np.zeros(height.shape, np.uint8)
     verdict.ravel()[idx] = verdict_of[c]
-    return SupportedObjects(fg, own_height, groups, verdict)
+    return SupportedObjects(fg, own_height, groups, verdict, parts)
 
 
 def _plane_axes(up: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -176,8 +185,11 @@ def _tie_floating(points: NDArray[np.float32], comp: NDArray[np.int32], n: int,
     axes = _plane_axes(up).astype(np.float32)
     pts = points.reshape(-1, 3)
     cell = np.float32(s.footprint_cell_m)
+    # footprints are coarse (cells of centimetres): every _FOOT_STEP-th pixel is enough
+    sub = np.zeros(comp.shape, bool)
+    sub[::_FOOT_STEP, ::_FOOT_STEP] = True
     flat = comp.ravel()
-    obj_idx = np.flatnonzero(flat > 0)
+    obj_idx = np.flatnonzero((flat > 0) & sub.ravel())
     obj_ab = pts[obj_idx] @ axes.T / cell  # plane coordinates of component pixels, in cells
     obj_ok = np.isfinite(obj_ab).all(axis=1)
     obj_idx, obj_ab = obj_idx[obj_ok], obj_ab[obj_ok]
@@ -202,9 +214,10 @@ def _tie_floating(points: NDArray[np.float32], comp: NDArray[np.int32], n: int,
             if cv2.pointPolygonTest(hull, (float(ca[i]), float(cb[i])), False) >= 0:
                 own_level[i] = sup.level
                 floating[i] = False
-    # group each formerly floating component with the components whose footprints overlap
-    # its own (a seat over its chair's legs) on the same support; standing components are
-    # never grouped with each other
+    # tie each formerly floating component to the component whose footprint overlaps its own
+    # most (a seat over its chair's legs) on the same support: a standing one if any, else a
+    # larger hanging one; and to the standing components that lie mostly under it (the other
+    # legs).  Two standing components that merely touch it are not joined through it.
     hanging = was_floating & np.isfinite(own_level)
     if not hanging.any():
         return
@@ -212,17 +225,32 @@ def _tie_floating(points: NDArray[np.float32], comp: NDArray[np.int32], n: int,
     ij = np.floor(obj_ab[sel]).astype(np.int64)
     ij -= ij.min(axis=0)
     key = ij[:, 0] * (int(ij[:, 1].max()) + 1) + ij[:, 1]
-    c = obj_comp[sel]
-    # one code per (cell, component), a hanging component first within its cell
-    code = np.unique((key * 2 + (~hanging[c]).astype(np.int64)) * n + c)
-    cell_of, rest = np.divmod(code, 2 * n)
-    member = rest % n
-    _, first = np.unique(cell_of, return_index=True)
-    owner = np.repeat(member[first], np.diff(np.append(first, len(code))))
-    link = ((owner != member) & hanging[owner] & (own_level[owner] == own_level[member]))
-    pairs = np.unique(owner[link] * n + member[link])
-    for a, b in zip((pairs // n).tolist(), (pairs % n).tolist(), strict=True):
-        _union(group, a, b)
+    cells = np.unique(key * n + obj_comp[sel])  # one code per (cell, component)
+    cell_of, member = np.divmod(cells, n)
+    starts = np.flatnonzero(np.diff(np.concatenate([[-1], cell_of])) != 0)
+    sizes = np.diff(np.append(starts, len(cells)))
+    shared: dict[tuple[int, int], int] = {}
+    for st in starts[sizes > 1].tolist():  # cells holding two or more components
+        end = st + int(sizes[np.searchsorted(starts, st)])
+        comps = member[st:end].tolist()
+        for h in comps:
+            if hanging[h]:
+                for o in comps:
+                    if o != h and own_level[o] == own_level[h]:
+                        shared[(h, o)] = shared.get((h, o), 0) + 1
+    size = np.bincount(obj_comp, minlength=n)
+    n_cells = np.bincount(member, minlength=n)
+    best: dict[int, tuple[int, int, int]] = {}  # hanging -> (standing?, shared cells, parent)
+    for (h, o), cnt in shared.items():
+        if not hanging[o] and cnt >= s.under_fraction * n_cells[o]:
+            _union(group, h, o)  # a post under the hanging part: a chair's leg under its seat
+        rank = (0 if hanging[o] else 1, cnt, o)
+        if hanging[o] and size[o] <= size[h]:
+            continue  # a hanging parent must be larger: no cycles
+        if h not in best or rank > best[h]:
+            best[h] = rank
+    for h, (_, _, o) in best.items():
+        _union(group, h, o)
     while True:  # path compression for every component at once
         nxt = group[group]
         if np.array_equal(nxt, group):

@@ -27,39 +27,49 @@ def _find(parent: NDArray[np.int64], i: int) -> int:
     return i
 
 
-def _pairs(lab: NDArray[np.int32], ev: NDArray[np.bool_]) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+def _pairs(lab: NDArray[np.int32], ev: NDArray[np.bool_], height: NDArray[np.float32],
+           ) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.float64]]:
     """Unique neighbour pairs (a < b) of labels 1 or 2 pixels apart (across a 1-px watershed
-    line), with their counts and the counts at evidence pixels: returns (pairs (m, 2),
-    counts (m, 2))."""
+    line): returns the pairs (m, 2), their counts and the counts at evidence pixels (m, 2),
+    and the lowest height along each pair's boundary (m,)."""
     codes = []
     evid = []
+    low = []
+    hh = np.where(np.isfinite(height), height, np.float32(np.inf)).astype(np.float32)
     n1 = int(lab.max()) + 1
     for d in (1, 2):
-        for a, b, ea, eb in ((lab[:, :-d], lab[:, d:], ev[:, :-d], ev[:, d:]),
-                             (lab[:-d, :], lab[d:, :], ev[:-d, :], ev[d:, :])):
+        for a, b, ea, eb, ha, hb in (
+                (lab[:, :-d], lab[:, d:], ev[:, :-d], ev[:, d:], hh[:, :-d], hh[:, d:]),
+                (lab[:-d, :], lab[d:, :], ev[:-d, :], ev[d:, :], hh[:-d, :], hh[d:, :])):
             m = (a > 0) & (b > 0) & (a != b)
             lo = np.minimum(a[m], b[m]).astype(np.int64)
             hi = np.maximum(a[m], b[m]).astype(np.int64)
             codes.append(lo * n1 + hi)
             evid.append(ea[m] | eb[m])
+            low.append(np.minimum(ha[m], hb[m]))
     code = np.concatenate(codes)
     if len(code) == 0:
-        return np.zeros((0, 2), np.int64), np.zeros((0, 2), np.int64)
+        return np.zeros((0, 2), np.int64), np.zeros((0, 2), np.int64), np.zeros(0)
     uniq, inv = np.unique(code, return_inverse=True)
     cnt = np.bincount(inv, minlength=len(uniq))
     ecnt = np.bincount(inv, weights=np.concatenate(evid).astype(np.float64), minlength=len(uniq))
+    lowest = np.full(len(uniq), np.inf)
+    np.minimum.at(lowest, inv, np.concatenate(low).astype(np.float64))
     return (np.stack([uniq // n1, uniq % n1], axis=1),
-            np.stack([cnt, ecnt.astype(np.int64)], axis=1))
+            np.stack([cnt, ecnt.astype(np.int64)], axis=1), lowest)
 
 
 def merge_pieces(labels: NDArray[np.int32], n: int, groups: NDArray[np.int32],
-                 own_height: NDArray[np.float32], evidence: NDArray[np.bool_],
+                 parts: NDArray[np.int32], own_height: NDArray[np.float32],
+                 evidence: NDArray[np.bool_],
                  bgr: NDArray[np.uint8], *, foot_height_m: float, min_evidence: float,
                  min_color_lab: float) -> NDArray[np.int32]:
     """A lookup table over labels 0..n merging the pieces of each component (0 stays 0).
 
-    ``labels`` are the regions 1..n on the depth-analysis grid, ``groups`` the component
-    group of every grid pixel (0: none), ``own_height`` the height above the pixel's own
+    ``labels`` are the regions 1..n on the depth-analysis grid, ``groups`` the object group
+    of every grid pixel (0: none) and ``parts`` its 3D component: pieces of one group but of
+    different components (a chair's seat and its legs) are one object; pieces of one
+    component are two objects only on the evidence above.  ``own_height`` the height above the pixel's own
     support, ``evidence`` the depth steps and creases, ``bgr`` the color on the same grid.
     Pieces of no component (color cues) are never merged.
     """
@@ -72,12 +82,9 @@ def merge_pieces(labels: NDArray[np.int32], n: int, groups: NDArray[np.int32],
     if len(lab_c) == 0:
         return lut
     # each piece's group: the group holding most of its component pixels
+    best = _majority(labels[in_comp], groups[in_comp], n)
+    part = _majority(labels[in_comp], parts[in_comp], n)
     g1 = int(grp_c.max()) + 1
-    uniq, cnt = np.unique(lab_c * g1 + grp_c, return_counts=True)
-    order = np.lexsort((-cnt, uniq // g1))
-    best = np.zeros(n + 1, np.int64)
-    first = np.unique(uniq[order] // g1, return_index=True)[1]
-    best[uniq[order][first] // g1] = uniq[order][first] % g1
     per_group = np.bincount(best[1:], minlength=g1)
     per_group[0] = 0
     if per_group.max(initial=0) < 2:
@@ -92,10 +99,11 @@ def merge_pieces(labels: NDArray[np.int32], n: int, groups: NDArray[np.int32],
     g_bottom = np.full(g1, np.inf)
     ndimage_order = np.argsort(bottom, kind="stable")[::-1]  # the lowest written last
     g_bottom[best[ndimage_order]] = bottom[ndimage_order]
-    stands = bottom <= np.maximum(g_bottom[best], 0.0) + foot_height_m
+    foot_at = np.maximum(g_bottom, 0.0) + foot_height_m
+    stands = bottom <= foot_at[best]
     size = np.bincount(labels.ravel(), minlength=n + 1).astype(np.int64)
     mean = _mean_lab(labels, bgr, n, size)
-    pairs, counts = _pairs(labels, evidence)
+    pairs, counts, boundary_low = _pairs(labels, evidence, own_height)
     parent = np.arange(n + 1, dtype=np.int64)
     same = (best[pairs[:, 0]] > 0) & (best[pairs[:, 0]] == best[pairs[:, 1]])
     # strongest boundaries first, so a floating piece joins the neighbour it shares most with
@@ -104,7 +112,11 @@ def merge_pieces(labels: NDArray[np.int32], n: int, groups: NDArray[np.int32],
             continue
         ra, rb = _find(parent, int(pairs[k, 0])), _find(parent, int(pairs[k, 1]))
         total, ev = int(counts[k, 0]), int(counts[k, 1])
-        if stands[ra] and stands[rb] and (
+        # two objects side by side: one 3D component, each piece stands, and the boundary
+        # between them reaches down to the foot (a leg meets its chair's seat high up)
+        side_by_side = (part[pairs[k, 0]] == part[pairs[k, 1]] and stands[ra] and stands[rb]
+                        and boundary_low[k] <= foot_at[best[pairs[k, 0]]])
+        if side_by_side and (
                 ev >= min_evidence * total
                 or float(np.linalg.norm(mean[ra] - mean[rb])) >= min_color_lab):
             continue  # two objects: each stands, and depth or color separates them
@@ -116,7 +128,8 @@ def merge_pieces(labels: NDArray[np.int32], n: int, groups: NDArray[np.int32],
             size[keep] += size[drop]
             stands[keep] |= stands[drop]
     # a piece without a foot and without a neighbour of its group (a chair's seat over its
-    # legs, the depth of the post between them missing) joins the group's largest piece
+    # legs, the depth of the post between them missing), or of another 3D component of the
+    # group (a leg), joins the group's largest piece
     roots = _roots(parent)
     for g in np.flatnonzero(per_group >= 2).tolist():
         members = np.unique(roots[np.flatnonzero(best == g)])
@@ -124,11 +137,24 @@ def merge_pieces(labels: NDArray[np.int32], n: int, groups: NDArray[np.int32],
             continue
         main = int(members[np.argmax(size[members] * (1 + stands[members]))])
         for r in members.tolist():
-            if r != main and not stands[r]:
+            if r != main and (not stands[r] or part[r] != part[main]):
                 parent[r] = main
     _, dense = np.unique(_roots(parent)[1:], return_inverse=True)
     lut[1:] = (dense + 1).astype(np.int32)
     return lut
+
+
+def _majority(labels: NDArray[np.int32], values: NDArray[np.int32], n: int) -> NDArray[np.int64]:
+    """The most frequent value under each label 1..n (0 where a label has none)."""
+    out = np.zeros(n + 1, np.int64)
+    if len(labels) == 0:
+        return out
+    v1 = int(values.max()) + 1
+    uniq, cnt = np.unique(labels.astype(np.int64) * v1 + values, return_counts=True)
+    order = np.lexsort((-cnt, uniq // v1))
+    first = np.unique(uniq[order] // v1, return_index=True)[1]
+    out[uniq[order][first] // v1] = uniq[order][first] % v1
+    return out
 
 
 def _mean_lab(labels: NDArray[np.int32], bgr: NDArray[np.uint8], n: int,

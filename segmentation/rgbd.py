@@ -16,6 +16,7 @@
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass
 from typing import Any
 
@@ -24,6 +25,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from segmentation.colorcues import color_markers
+from segmentation.colorpath import color_regions
 from segmentation.fragments import merge_fragments
 from segmentation.objects3d import ObjectsSettings, objects_on_supports
 from segmentation.pieces import merge_pieces
@@ -35,9 +37,12 @@ from segmentation.supports import find_supports, organized_points
 
 __all__ = ["Backdrop", "RgbdResult", "RgbdSettings", "segment_rgbd"]
 
+logger = logging.getLogger(__name__)
+
 _K3 = np.ones((3, 3), np.uint8)
 _K5 = np.ones((5, 5), np.uint8)
 _BRIDGE = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5))  # hole gaps bridged inside objects
+_SLOPE_RATIO = 2.0  # a step is this many times the depth change beside it (else a slope)
 _SPECK_DIVISOR = 4  # 3D components under a quarter of the smallest object area are specks
 _WINDOW_RING_PX = 2  # sure background kept around the watershed's window (its outer ring is lost)
 
@@ -59,25 +64,50 @@ class RgbdResult:
     regions: Regions
     plane: Plane | None
     backdrop: Backdrop | None = None
+    note: str = ""
+    """Why the regions came from the color path (depth says nothing), else empty."""
+
+
+def _axis_steps(zz: NDArray[np.float32], ok: NDArray[np.bool_], jump: NDArray[np.float32],
+                ratio: float) -> NDArray[np.bool_]:
+    """Steps along the last axis: the central difference over [x-1, x+1] exceeds ``jump`` and
+    ``ratio`` times both differences beside it ([x-3, x-1], [x+1, x+3]; 0 where those lack
+    depth).  A surface seen at a grazing angle changes depth as fast beside a pixel as across
+    it; a step (or a 2-px ramp of mixed pixels) does not."""
+    out = np.zeros(zz.shape, bool)
+    if zz.shape[-1] < 7:
+        return out
+    c = zz[..., 2:] - zz[..., :-2]  # c[x - 1] = z[x + 1] - z[x - 1]
+    c_ok = ok[..., 2:] & ok[..., :-2]
+    mid = np.abs(c[..., 2:-2])  # for x in 3 .. w-4
+    side = np.zeros_like(mid)
+    for lo, hi in ((0, -4), (4, None)):
+        d = np.abs(c[..., lo:hi]) * c_ok[..., lo:hi]
+        side = np.maximum(side, d)
+    out[..., 3:-3] = c_ok[..., 2:-2] & (mid > jump[..., 3:-3]) & (mid > np.float32(ratio) * side)
+    return out
 
 
 def _depth_edges(z: NDArray[np.float32], valid: NDArray[np.bool_], s: RgbdSettings) -> NDArray[np.bool_]:
     """Pixels at a depth step larger than the noise-scaled jump.
 
-    Valid pixels compare with their 3x3 neighbours; pixels without depth compare the valid
-    depths across a 5x5 window, so a 1-2 px band of holes along an occluding edge still
-    separates the surfaces on either side (and is never bridged).
+    Along rows and columns, a step is a jump in depth across a pixel that the depth beside it
+    does not show (:func:`_axis_steps`): a floor far away or a chair seat seen at a grazing
+    angle changes depth fast from pixel to pixel but is one surface.  Pixels without depth
+    compare the valid depths across a 5x5 window, so a 1-2 px band of holes along an
+    occluding edge still separates the surfaces on either side (and is never bridged).
     """
+    zz = np.where(valid, z, np.float32(0)).astype(np.float32)
+    jump = (np.float32(s.edge_jump_m) + np.float32(s.plane.noise_k) * zz * zz).astype(np.float32)
+    out = _axis_steps(zz, valid, jump, _SLOPE_RATIO)
+    out |= _axis_steps(zz.T, valid.T, jump.T, _SLOPE_RATIO).T
     lo = np.where(valid, z, np.float32(np.inf)).astype(np.float32)
-    hi = np.where(valid, z, np.float32(0)).astype(np.float32)
-    out = np.zeros(z.shape, bool)
-    for kernel, where in ((_K3, valid), (_K5, ~valid)):
-        zmin = np.asarray(cv2.erode(lo, kernel), np.float32)
-        zmax = np.asarray(cv2.dilate(hi, kernel), np.float32)
-        jump = np.float32(s.edge_jump_m) + np.float32(s.plane.noise_k) * zmax * zmax
-        with np.errstate(invalid="ignore"):
-            out |= where & np.isfinite(zmin) & ((zmax - zmin) > jump)
-    return out
+    zmin = np.asarray(cv2.erode(lo, _K5), np.float32)
+    zmax = np.asarray(cv2.dilate(zz, _K5), np.float32)
+    holes = np.float32(s.edge_jump_m) + np.float32(s.plane.noise_k) * zmax * zmax
+    with np.errstate(invalid="ignore"):
+        out |= ~valid & np.isfinite(zmin) & ((zmax - zmin) > holes)
+    return out  # a step marks the pixel on either side of it
 
 
 def _jump(z: NDArray[np.float32], s: RgbdSettings) -> NDArray[np.float32]:
@@ -214,6 +244,7 @@ def segment_rgbd(frame: Frame, *, settings: RgbdSettings | None = None,
     min_area = max(1, round(s.min_area_fraction * h * w))
     height: NDArray[np.float32] | None = None
     groups: NDArray[np.int32] | None = None
+    parts: NDArray[np.int32] | None = None
     if plane is not None:
         height = height_map(z, intr, plane)
         tol = plane_tolerance(z, s.plane)
@@ -245,6 +276,7 @@ def segment_rgbd(frame: Frame, *, settings: RgbdSettings | None = None,
                 support = support | sup.mask
             height = objs.own_height
             groups = objs.components
+            parts = objs.parts
     else:
         above = _fallback_foreground(valid, edges, s)
         support = valid & ~above
@@ -264,6 +296,9 @@ def segment_rgbd(frame: Frame, *, settings: RgbdSettings | None = None,
         debug.update(grid_bgr=np.ascontiguousarray(bgr[:: s.depth_step, :: s.depth_step]),
                      valid=valid, edges=edges | creases, foreground=fg > 0, markers=markers)
     if k == 0:
+        why = _no_depth_relief(valid, plane, s)
+        if why:
+            return _color_path(frame, bgr, plane, why, s)
         return RgbdResult(Regions.empty(frame.shape, "rgbd"), plane, backdrop)
     near_fg = cv2.dilate((fg | (markers > 0)).astype(np.uint8), _K3,
                          iterations=s.unknown_band_px) > 0
@@ -289,10 +324,10 @@ def segment_rgbd(frame: Frame, *, settings: RgbdSettings | None = None,
     grid = np.ascontiguousarray(pieces[:: s.depth_step, :: s.depth_step])
     gh, gw = grid.shape
     hwin = None if height is None else height[ys, xs][:gh, :gw]
-    if groups is not None and hwin is not None:
+    if groups is not None and parts is not None and hwin is not None:
         if debug is not None:
             debug.update(pieces=grid, window_grid=(xs.start, ys.start))
-        obj_lut = merge_pieces(grid, k, groups[ys, xs][:gh, :gw], hwin,
+        obj_lut = merge_pieces(grid, k, groups[ys, xs][:gh, :gw], parts[ys, xs][:gh, :gw], hwin,
                                (edges | creases)[ys, xs][:gh, :gw], bgr_win[:: s.depth_step, :: s.depth_step],
                                foot_height_m=s.foot_height_m, min_evidence=s.split_min_evidence,
                                min_color_lab=s.split_min_color_lab)
@@ -320,6 +355,32 @@ def segment_rgbd(frame: Frame, *, settings: RgbdSettings | None = None,
             & (regions.areas <= s.max_area_fraction * total)
             & (regions.valid_depth >= s.min_valid_fraction))
     return RgbdResult(regions if bool(keep.all()) else regions.select(keep), plane, backdrop)
+
+
+def _no_depth_relief(valid: NDArray[np.bool_], plane: Plane | None, s: RgbdSettings) -> str:
+    """Why the depth cannot show objects ("" when it can): too little of it, or one plane."""
+    share = float(valid.mean())
+    if share < s.color_path_min_valid:
+        return f"{share:.0%} of the pixels have depth in range"
+    if plane is not None and plane.inlier_fraction >= s.color_path_flat_fraction:
+        return f"the depth is one plane ({plane.inlier_fraction:.0%} of the points)"
+    return ""
+
+
+def _color_path(frame: Frame, bgr: NDArray[np.uint8], plane: Plane | None, why: str,
+                s: RgbdSettings) -> RgbdResult:
+    """Regions from color alone (a flat scene, or no depth): the color-driven watershed."""
+    labels, n = color_regions(bgr, settings=s.color)
+    logger.info("%s: %s; %d regions from color", frame.source, why, n)
+    if labels.shape != frame.shape:
+        labels = np.asarray(cv2.resize(labels, (frame.shape[1], frame.shape[0]),
+                                       interpolation=cv2.INTER_NEAREST), np.int32)
+    regions = Regions.from_labels(labels, valid=frame.valid_depth(),
+                                  margin=round(s.margin_fraction * frame.shape[1]), preset="rgbd")
+    total = float(frame.shape[0] * frame.shape[1])
+    keep = (regions.areas >= s.min_area_fraction * total) & (regions.areas <= s.max_area_fraction * total)
+    return RgbdResult(regions if bool(keep.all()) else regions.select(keep), plane, None,
+                      note=f"{why}: regions from color")
 
 
 def _backdrop(z: NDArray[np.float32], intr: Intrinsics, above: NDArray[np.bool_], plane: Plane,

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from segmentation.colorpath import ColorPathSettings
 from segmentation.errors import ValidationError
 from segmentation.plane import PlaneSettings
 from segmentation.seed import ORIGINAL_MARGIN_FRACTION
@@ -118,6 +119,15 @@ class RgbdSettings:
     """The support-plane search."""
     supports: SupportSettings = field(default_factory=SupportSettings)
     """The search for further supports (a table top above the floor, the floor below it)."""
+    color_path_min_valid: float = 0.05
+    """With less than this share of pixels with depth in range, and no object found in depth,
+    the frame is segmented by color alone; higher falls back sooner on patchy sensors."""
+    color_path_flat_fraction: float = 0.9
+    """...and so it is when one plane holds this share of the depth points (a flat scene:
+    coins, cards or papers on a table, or a sensor that returns a flat plane); lower also
+    segments half-empty tables by color, with the wood grain's false positives."""
+    color: ColorPathSettings = field(default_factory=ColorPathSettings)
+    """The color-driven watershed of that path."""
 
     def __post_init__(self) -> None:
         if not 0 <= self.min_depth_m < self.max_depth_m:
@@ -140,6 +150,9 @@ class RgbdSettings:
                 ("merge_max_lab", self.merge_max_lab >= 0, "a Lab distance >= 0")):
             if not ok:
                 raise ValidationError(name, getattr(self, name), accepted)
+        for name in ("color_path_min_valid", "color_path_flat_fraction"):
+            if not 0 <= getattr(self, name) <= 1:
+                raise ValidationError(name, getattr(self, name), "0 <= f <= 1")
         if self.backdrop_reuse_frames < 0:
             raise ValidationError("backdrop_reuse_frames", self.backdrop_reuse_frames, "an integer >= 0")
         if not 0 <= self.min_valid_fraction <= 1:

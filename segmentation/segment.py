@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from enum import StrEnum
+from typing import Any
 
 from segmentation.errors import ValidationError
 from segmentation.frame import Frame
@@ -45,8 +46,13 @@ class SegmentSettings:
 
 
 def segment(frame: Frame, *, preset: Preset | str | None = None,
-            settings: SegmentSettings | None = None, prior: Plane | None = None) -> Regions:
-    """Segment ``frame`` into object regions with ``preset`` (default: the settings' preset)."""
+            settings: SegmentSettings | None = None, prior: Plane | None = None,
+            debug: dict[str, Any] | None = None) -> Regions:
+    """Segment ``frame`` into object regions with ``preset`` (default: the settings' preset).
+
+    With ``debug`` (a dict), the ``rgbd`` preset stores its intermediate stages in it
+    (:func:`segmentation.debugviews.stage_pictures` draws them).
+    """
     s = settings or SegmentSettings()
     try:
         p = Preset(preset) if preset is not None else s.preset
@@ -55,7 +61,7 @@ def segment(frame: Frame, *, preset: Preset | str | None = None,
                               "one of " + ", ".join(x.value for x in Preset)) from err
     if p is Preset.SEED:
         return seed_watershed(frame.bgr(), settings=s.seed, valid_depth=frame.valid_depth())
-    return segment_rgbd(frame, settings=s.rgbd, prior=prior).regions
+    return segment_rgbd(frame, settings=s.rgbd, prior=prior, debug=debug).regions
 
 
 class Segmenter:

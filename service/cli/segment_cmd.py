@@ -10,7 +10,8 @@ from typing import Any
 
 import cv2
 
-from segmentation.annotate import annotate
+from segmentation.annotate import annotate, encode_png
+from segmentation.debugviews import stage_pictures
 from segmentation.errors import ConfigError
 from segmentation.frame import Frame, Intrinsics
 from segmentation.loaders import load_frame, read_color, read_intrinsics
@@ -46,6 +47,10 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument("--annotate", type=Path, default=None, metavar="OUT.png",
                    help="write the color image with boxes and distances; the effective config is "
                    "saved beside it as OUT.config.toml")
+    p.add_argument("--debug", type=Path, default=None, metavar="DIR",
+                   help="write a picture of every stage (support surfaces, 3D components, "
+                   "foreground, markers, pieces, final labels) and the effective config into DIR: "
+                   "see why an object was missed and which setting to change (docs/segmentation.md)")
     p.set_defaults(handler=run)
 
 
@@ -92,6 +97,26 @@ def _intrinsics(text: str, color: Path) -> Intrinsics:
     return Intrinsics.parse(text, width=w, height=h)
 
 
+def write_stage_pictures(folder: Path, frame: Frame, regions: Regions, stages: dict[str, Any],
+                         config: dict[str, Any]) -> list[Path]:
+    """The stage pictures of one frame as PNG files in ``folder`` (made if missing), with the
+    effective config beside them; returns the files written."""
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise ConfigError(f"--debug {folder}: cannot create the folder ({err})") from err
+    written = []
+    for name, img in stage_pictures(frame, regions, stages).items():
+        path = folder / f"{name}.png"
+        data = encode_png(img)
+        if data is None:
+            raise ConfigError(f"--debug {folder}: OpenCV cannot encode the {name} picture")
+        atomic_write_bytes(path, data)
+        written.append(path)
+    save_toml(folder / "config.toml", config)
+    return written
+
+
 def distance_text(d: float) -> str:
     return "no depth" if math.isnan(d) else f"{d:.2f} m"
 
@@ -100,8 +125,12 @@ def run(args: argparse.Namespace) -> int:
     seg_s, mea_s = load_settings(args.config, args.preset)
     frame: Frame = load_frame(args.color, args.depth, unit=args.depth_unit,
                               intrinsics=_intrinsics(args.intrinsics, args.color))
-    regions = segment(frame, settings=seg_s)
+    stages: dict[str, Any] | None = {} if args.debug is not None else None
+    regions = segment(frame, settings=seg_s, debug=stages)
     m = measure(frame, regions, settings=mea_s)
+    if args.debug is not None and stages is not None:
+        write_stage_pictures(args.debug, frame, regions, stages,
+                             {"segment": to_mapping(seg_s), "measure": to_mapping(mea_s)})
     result = regions_json(regions, m)
     if args.annotate is not None:
         texts = [f"#{i} {distance_text(d)}" for i, d in enumerate(m.distance_m)]
