@@ -18,6 +18,7 @@ from enum import IntEnum
 import cv2
 import numpy as np
 from numpy.typing import NDArray
+from scipy import ndimage
 
 from segmentation.supports import Support
 
@@ -61,6 +62,9 @@ class ObjectsSettings:
     max_below_fraction: float = 0.05
     """A component with more than this share of its pixels below a support's level does not
     stand on it (a chair in front of a desk reaches below the desk top)."""
+    post_max_width_m: float = 0.1
+    """A component standing under an elevated support's extent, lower than its top and at
+    most this wide, is one of its legs; wider keeps fewer objects stored under tables."""
     under_fraction: float = 0.5
     """A standing component with at least this share of its footprint under a hanging one is
     part of it (the legs under a chair's seat); lower joins objects that stand beside each
@@ -132,11 +136,13 @@ def objects_on_supports(points: NDArray[np.float32], up: NDArray[np.float64],
             touch = near & (np.abs(rel) < np.float32(s.structure_tol_m))
             rises = rel > np.float32(s.min_height_m) + tc
             structure |= (count(touch) >= s.min_contact_px) & (count(rises) < s.min_contact_px)
+    if len(supports) > 1:  # a table's legs and its other posts, under its top
+        structure |= _posts(points, height, comp, n, own_level, supports, up, s)
     floating = np.isnan(own_level) & ~structure & ~tiny
     floating[0] = False
     group = np.arange(n)
     if floating.any():  # above a support's extent (a prism), not touching it: a chair's seat
-        _tie_floating(points, comp, n, floating, own_level, group, supports, up, s)
+        _tie_floating(points, height, comp, n, floating, own_level, group, supports, up, s)
     own = (hc - own_level[c]).astype(np.float32)
     with np.errstate(invalid="ignore"):
         low_enough = own < np.float32(s.max_height_m)
@@ -171,7 +177,60 @@ def _plane_axes(up: NDArray[np.float64]) -> NDArray[np.float64]:
     return np.stack([e1, np.cross(up, e1)])
 
 
-def _tie_floating(points: NDArray[np.float32], comp: NDArray[np.int32], n: int,
+def _hull(points: NDArray[np.float32], sup: Support, axes: NDArray[np.float32],
+          *, with_camera: bool) -> NDArray[np.float32] | None:
+    """A support's extent: the convex hull of its points in plane coordinates (metres), with
+    the camera's foot when the support runs on under the camera."""
+    pts = points.reshape(-1, 3)[np.flatnonzero(sup.mask.ravel())[::_HULL_SAMPLE]]
+    pts = pts[np.isfinite(pts).all(axis=1)]
+    if len(pts) < 3:
+        return None
+    foot = (pts @ axes.T).astype(np.float32)
+    if with_camera:
+        foot = np.concatenate([foot, np.zeros((1, 2), np.float32)])
+    return np.asarray(cv2.convexHull(foot), np.float32)
+
+
+def _posts(points: NDArray[np.float32], height: NDArray[np.float32], comp: NDArray[np.int32],
+           n: int, own_level: NDArray[np.float64], supports: list[Support],
+           up: NDArray[np.float64], s: ObjectsSettings) -> NDArray[np.bool_]:
+    """Components that stand under an elevated support's extent, narrower than
+    ``post_max_width_m`` and lower than its top: its legs (a table's back legs, seen below
+    its top, do not touch it in the image)."""
+    out = np.zeros(n, bool)
+    axes = _plane_axes(up).astype(np.float32)
+    flat = comp.ravel()
+    idx = np.flatnonzero(flat > 0)
+    ab = points.reshape(-1, 3)[idx] @ axes.T
+    ok = np.isfinite(ab).all(axis=1)
+    idx, ab = idx[ok], ab[ok]
+    c = flat[idx]
+    if len(c) == 0:
+        return out
+    labels = np.arange(n)
+    lo_a, hi_a = ndimage.minimum(ab[:, 0], c, labels), ndimage.maximum(ab[:, 0], c, labels)
+    lo_b, hi_b = ndimage.minimum(ab[:, 1], c, labels), ndimage.maximum(ab[:, 1], c, labels)
+    width = np.nan_to_num(np.maximum(np.asarray(hi_a) - lo_a, np.asarray(hi_b) - lo_b), nan=np.inf)
+    top = np.nan_to_num(np.asarray(ndimage.maximum(height.ravel()[idx], c, labels)), nan=np.inf)
+    cnt = np.maximum(np.bincount(c, minlength=n), 1)
+    ca = np.bincount(c, weights=ab[:, 0], minlength=n) / cnt
+    cb = np.bincount(c, weights=ab[:, 1], minlength=n) / cnt
+    lowest = min(sup.level for sup in supports)
+    for sup in supports:
+        if sup.level <= lowest:
+            continue
+        cand = np.flatnonzero(np.isfinite(own_level) & (own_level < sup.level)
+                              & (width <= s.post_max_width_m) & (top < sup.level + s.structure_tol_m))
+        hull = _hull(points, sup, axes, with_camera=False) if len(cand) else None
+        for i in ([] if hull is None else cand.tolist()):
+            if cv2.pointPolygonTest(hull, (float(ca[i]), float(cb[i])), False) >= 0:
+                out[i] = True
+    out[0] = False
+    return out
+
+
+def _tie_floating(points: NDArray[np.float32], height: NDArray[np.float32],
+                  comp: NDArray[np.int32], n: int,
                   floating: NDArray[np.bool_], own_level: NDArray[np.float64],
                   group: NDArray[np.int64], supports: list[Support], up: NDArray[np.float64],
                   s: ObjectsSettings) -> None:
@@ -194,6 +253,7 @@ def _tie_floating(points: NDArray[np.float32], comp: NDArray[np.int32], n: int,
     obj_ok = np.isfinite(obj_ab).all(axis=1)
     obj_idx, obj_ab = obj_idx[obj_ok], obj_ab[obj_ok]
     obj_comp = flat[obj_idx].astype(np.int64)
+    hc_obj = height.ravel()[obj_idx]
     for sup in sorted(supports, key=lambda x: -x.level):  # the highest support first
         sel = floating[obj_comp]
         if not sel.any():
@@ -210,7 +270,11 @@ def _tie_floating(points: NDArray[np.float32], comp: NDArray[np.int32], n: int,
         cnt = np.maximum(np.bincount(obj_comp[sel], minlength=n), 1)
         ca = np.bincount(obj_comp[sel], weights=obj_ab[sel, 0], minlength=n) / cnt
         cb = np.bincount(obj_comp[sel], weights=obj_ab[sel, 1], minlength=n) / cnt
-        for i in np.flatnonzero(floating).tolist():
+        # ...and above it: a chair pushed under a desk hangs over the floor, not the desk
+        sel_h = hc_obj[sel] < np.float32(sup.level - s.structure_tol_m)
+        below = np.bincount(obj_comp[sel][sel_h], minlength=n)
+        over = below <= s.max_below_fraction * cnt
+        for i in np.flatnonzero(floating & over).tolist():
             if cv2.pointPolygonTest(hull, (float(ca[i]), float(cb[i])), False) >= 0:
                 own_level[i] = sup.level
                 floating[i] = False

@@ -20,6 +20,9 @@ __all__ = ["merge_pieces"]
 
 
 
+_COLOR_SCALE_LAB = 10.0  # a color difference this large (Lab) halves a boundary's pull
+
+
 def _find(parent: NDArray[np.int64], i: int) -> int:
     while parent[i] != i:
         parent[i] = parent[parent[i]]
@@ -27,36 +30,29 @@ def _find(parent: NDArray[np.int64], i: int) -> int:
     return i
 
 
-def _pairs(lab: NDArray[np.int32], ev: NDArray[np.bool_], height: NDArray[np.float32],
-           ) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.float64]]:
+def _pairs(lab: NDArray[np.int32], ev: NDArray[np.bool_]) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
     """Unique neighbour pairs (a < b) of labels 1 or 2 pixels apart (across a 1-px watershed
-    line): returns the pairs (m, 2), their counts and the counts at evidence pixels (m, 2),
-    and the lowest height along each pair's boundary (m,)."""
+    line), with their counts and the counts at evidence pixels: returns (pairs (m, 2),
+    counts (m, 2))."""
     codes = []
     evid = []
-    low = []
-    hh = np.where(np.isfinite(height), height, np.float32(np.inf)).astype(np.float32)
     n1 = int(lab.max()) + 1
     for d in (1, 2):
-        for a, b, ea, eb, ha, hb in (
-                (lab[:, :-d], lab[:, d:], ev[:, :-d], ev[:, d:], hh[:, :-d], hh[:, d:]),
-                (lab[:-d, :], lab[d:, :], ev[:-d, :], ev[d:, :], hh[:-d, :], hh[d:, :])):
+        for a, b, ea, eb in ((lab[:, :-d], lab[:, d:], ev[:, :-d], ev[:, d:]),
+                             (lab[:-d, :], lab[d:, :], ev[:-d, :], ev[d:, :])):
             m = (a > 0) & (b > 0) & (a != b)
             lo = np.minimum(a[m], b[m]).astype(np.int64)
             hi = np.maximum(a[m], b[m]).astype(np.int64)
             codes.append(lo * n1 + hi)
             evid.append(ea[m] | eb[m])
-            low.append(np.minimum(ha[m], hb[m]))
     code = np.concatenate(codes)
     if len(code) == 0:
-        return np.zeros((0, 2), np.int64), np.zeros((0, 2), np.int64), np.zeros(0)
+        return np.zeros((0, 2), np.int64), np.zeros((0, 2), np.int64)
     uniq, inv = np.unique(code, return_inverse=True)
     cnt = np.bincount(inv, minlength=len(uniq))
     ecnt = np.bincount(inv, weights=np.concatenate(evid).astype(np.float64), minlength=len(uniq))
-    lowest = np.full(len(uniq), np.inf)
-    np.minimum.at(lowest, inv, np.concatenate(low).astype(np.float64))
     return (np.stack([uniq // n1, uniq % n1], axis=1),
-            np.stack([cnt, ecnt.astype(np.int64)], axis=1), lowest)
+            np.stack([cnt, ecnt.astype(np.int64)], axis=1))
 
 
 def merge_pieces(labels: NDArray[np.int32], n: int, groups: NDArray[np.int32],
@@ -101,22 +97,26 @@ def merge_pieces(labels: NDArray[np.int32], n: int, groups: NDArray[np.int32],
     g_bottom[best[ndimage_order]] = bottom[ndimage_order]
     foot_at = np.maximum(g_bottom, 0.0) + foot_height_m
     stands = bottom <= foot_at[best]
+    stands0 = stands.copy()  # each piece's own, before merging
     size = np.bincount(labels.ravel(), minlength=n + 1).astype(np.int64)
     mean = _mean_lab(labels, bgr, n, size)
-    pairs, counts, boundary_low = _pairs(labels, evidence, own_height)
+    pairs, counts = _pairs(labels, evidence)
     parent = np.arange(n + 1, dtype=np.int64)
     same = (best[pairs[:, 0]] > 0) & (best[pairs[:, 0]] == best[pairs[:, 1]])
-    # strongest boundaries first, so a floating piece joins the neighbour it shares most with
-    for k in np.argsort(-counts[:, 0], kind="stable").tolist():
+    # long boundaries between like colors first, so a piece without a foot joins the
+    # neighbour it belongs with (a mug's inside its mug, not the can in front of it)
+    dist = np.linalg.norm(mean[pairs[:, 0]] - mean[pairs[:, 1]], axis=1)
+    affinity = counts[:, 0] / (1.0 + dist / _COLOR_SCALE_LAB)
+    for k in np.argsort(-affinity, kind="stable").tolist():
         if not same[k]:
             continue
         ra, rb = _find(parent, int(pairs[k, 0])), _find(parent, int(pairs[k, 1]))
         total, ev = int(counts[k, 0]), int(counts[k, 1])
-        # two objects side by side: one 3D component, each piece stands, and the boundary
-        # between them reaches down to the foot (a leg meets its chair's seat high up)
-        side_by_side = (part[pairs[k, 0]] == part[pairs[k, 1]] and stands[ra] and stands[rb]
-                        and boundary_low[k] <= foot_at[best[pairs[k, 0]]])
-        if side_by_side and (
+        # two objects: each of the two pieces that meet here stands on its own (a chair's seat
+        # does not, so its legs stay with it whatever their color), and a depth step runs
+        # along most of the boundary or their colors differ
+        a, b = int(pairs[k, 0]), int(pairs[k, 1])
+        if stands0[a] and stands0[b] and (
                 ev >= min_evidence * total
                 or float(np.linalg.norm(mean[ra] - mean[rb])) >= min_color_lab):
             continue  # two objects: each stands, and depth or color separates them
