@@ -136,13 +136,14 @@ def objects_on_supports(points: NDArray[np.float32], up: NDArray[np.float64],
             touch = near & (np.abs(rel) < np.float32(s.structure_tol_m))
             rises = rel > np.float32(s.min_height_m) + tc
             structure |= (count(touch) >= s.min_contact_px) & (count(rises) < s.min_contact_px)
+    fp = _Footprints(points, height, comp, n, supports, up)
     if len(supports) > 1:  # a table's legs and its other posts, under its top
-        structure |= _posts(points, height, comp, n, own_level, supports, up, s)
+        structure |= _posts(fp, own_level, supports, s)
     floating = np.isnan(own_level) & ~structure & ~tiny
     floating[0] = False
     group = np.arange(n)
     if floating.any():  # above a support's extent (a prism), not touching it: a chair's seat
-        _tie_floating(points, height, comp, n, floating, own_level, group, supports, up, s)
+        _tie_floating(fp, floating, own_level, group, supports, s)
     own = (hc - own_level[c]).astype(np.float32)
     with np.errstate(invalid="ignore"):
         low_enough = own < np.float32(s.max_height_m)
@@ -177,107 +178,109 @@ def _plane_axes(up: NDArray[np.float64]) -> NDArray[np.float64]:
     return np.stack([e1, np.cross(up, e1)])
 
 
-def _hull(points: NDArray[np.float32], sup: Support, axes: NDArray[np.float32],
-          *, with_camera: bool) -> NDArray[np.float32] | None:
-    """A support's extent: the convex hull of its points in plane coordinates (metres), with
-    the camera's foot when the support runs on under the camera."""
-    pts = points.reshape(-1, 3)[np.flatnonzero(sup.mask.ravel())[::_HULL_SAMPLE]]
-    pts = pts[np.isfinite(pts).all(axis=1)]
-    if len(pts) < 3:
-        return None
-    foot = (pts @ axes.T).astype(np.float32)
-    if with_camera:
-        foot = np.concatenate([foot, np.zeros((1, 2), np.float32)])
-    return np.asarray(cv2.convexHull(foot), np.float32)
+class _Footprints:
+    """Component pixels on the plane perpendicular to 'up' (every ``_FOOT_STEP``-th pixel:
+    footprints are coarse), and each support's extent there, computed once."""
+
+    def __init__(self, points: NDArray[np.float32], height: NDArray[np.float32],
+                 comp: NDArray[np.int32], n: int, supports: list[Support],
+                 up: NDArray[np.float64]) -> None:
+        self.axes = _plane_axes(up).astype(np.float32)
+        self.points = points.reshape(-1, 3)
+        sub = np.zeros(comp.shape, bool)
+        sub[::_FOOT_STEP, ::_FOOT_STEP] = True
+        flat = comp.ravel()
+        idx = np.flatnonzero((flat > 0) & sub.ravel())
+        ab = self.points[idx] @ self.axes.T  # plane coordinates (m)
+        ok = np.isfinite(ab).all(axis=1)
+        self.ab, idx = ab[ok], idx[ok]
+        self.comp = flat[idx].astype(np.int64)
+        self.height = height.ravel()[idx]
+        self.n = n
+        self.lowest = min(sup.level for sup in supports)
+        self._hulls: dict[int, NDArray[np.float32] | None] = {}
+
+    def hull(self, sup: Support) -> NDArray[np.float32] | None:
+        """The support's extent: the convex hull of its points, with the camera's foot when it
+        is the lowest support (that runs on under the camera, which stands on it)."""
+        key = id(sup)
+        if key not in self._hulls:
+            pts = self.points[np.flatnonzero(sup.mask.ravel())[::_HULL_SAMPLE]]
+            pts = pts[np.isfinite(pts).all(axis=1)]
+            hull = None
+            if len(pts) >= 3:
+                foot = (pts @ self.axes.T).astype(np.float32)
+                if sup.level == self.lowest:
+                    foot = np.concatenate([foot, np.zeros((1, 2), np.float32)])
+                hull = np.asarray(cv2.convexHull(foot), np.float32)
+            self._hulls[key] = hull
+        return self._hulls[key]
+
+    def centroids(self, sel: NDArray[np.bool_]) -> tuple[NDArray[np.float64], NDArray[np.float64],
+                                                         NDArray[np.int64]]:
+        """Per component: the mean plane coordinates of its selected pixels, and their count."""
+        c = self.comp[sel]
+        cnt = np.bincount(c, minlength=self.n)
+        safe = np.maximum(cnt, 1)
+        return (np.bincount(c, weights=self.ab[sel, 0], minlength=self.n) / safe,
+                np.bincount(c, weights=self.ab[sel, 1], minlength=self.n) / safe, cnt)
 
 
-def _posts(points: NDArray[np.float32], height: NDArray[np.float32], comp: NDArray[np.int32],
-           n: int, own_level: NDArray[np.float64], supports: list[Support],
-           up: NDArray[np.float64], s: ObjectsSettings) -> NDArray[np.bool_]:
+def _inside(hull: NDArray[np.float32] | None, ca: NDArray[np.float64], cb: NDArray[np.float64],
+            cand: NDArray[np.int64]) -> list[int]:
+    """The candidates whose centroid lies in ``hull``."""
+    if hull is None:
+        return []
+    return [i for i in cand.tolist()
+            if cv2.pointPolygonTest(hull, (float(ca[i]), float(cb[i])), False) >= 0]
+
+
+def _posts(fp: _Footprints, own_level: NDArray[np.float64], supports: list[Support],
+           s: ObjectsSettings) -> NDArray[np.bool_]:
     """Components that stand under an elevated support's extent, narrower than
     ``post_max_width_m`` and lower than its top: its legs (a table's back legs, seen below
     its top, do not touch it in the image)."""
-    out = np.zeros(n, bool)
-    axes = _plane_axes(up).astype(np.float32)
-    flat = comp.ravel()
-    idx = np.flatnonzero(flat > 0)
-    ab = points.reshape(-1, 3)[idx] @ axes.T
-    ok = np.isfinite(ab).all(axis=1)
-    idx, ab = idx[ok], ab[ok]
-    c = flat[idx]
-    if len(c) == 0:
+    out = np.zeros(fp.n, bool)
+    elevated = [sup for sup in supports if sup.level > fp.lowest]
+    cand = np.flatnonzero(np.isfinite(own_level) & (own_level < max(x.level for x in elevated)))
+    cand = cand[cand > 0]
+    if len(cand) == 0:
         return out
-    labels = np.arange(n)
-    lo_a, hi_a = ndimage.minimum(ab[:, 0], c, labels), ndimage.maximum(ab[:, 0], c, labels)
-    lo_b, hi_b = ndimage.minimum(ab[:, 1], c, labels), ndimage.maximum(ab[:, 1], c, labels)
-    width = np.nan_to_num(np.maximum(np.asarray(hi_a) - lo_a, np.asarray(hi_b) - lo_b), nan=np.inf)
-    top = np.nan_to_num(np.asarray(ndimage.maximum(height.ravel()[idx], c, labels)), nan=np.inf)
-    cnt = np.maximum(np.bincount(c, minlength=n), 1)
-    ca = np.bincount(c, weights=ab[:, 0], minlength=n) / cnt
-    cb = np.bincount(c, weights=ab[:, 1], minlength=n) / cnt
-    lowest = min(sup.level for sup in supports)
-    for sup in supports:
-        if sup.level <= lowest:
-            continue
-        cand = np.flatnonzero(np.isfinite(own_level) & (own_level < sup.level)
-                              & (width <= s.post_max_width_m) & (top < sup.level + s.structure_tol_m))
-        hull = _hull(points, sup, axes, with_camera=False) if len(cand) else None
-        for i in ([] if hull is None else cand.tolist()):
-            if cv2.pointPolygonTest(hull, (float(ca[i]), float(cb[i])), False) >= 0:
-                out[i] = True
-    out[0] = False
+    c = fp.comp
+    lo_a, hi_a = (np.asarray(f(fp.ab[:, 0], c, cand)) for f in (ndimage.minimum, ndimage.maximum))
+    lo_b, hi_b = (np.asarray(f(fp.ab[:, 1], c, cand)) for f in (ndimage.minimum, ndimage.maximum))
+    width = np.nan_to_num(np.maximum(hi_a - lo_a, hi_b - lo_b), nan=np.inf)
+    top = np.nan_to_num(np.asarray(ndimage.maximum(fp.height, c, cand)), nan=np.inf)
+    ca, cb, _ = fp.centroids(np.ones(len(c), bool))
+    for sup in elevated:
+        ok = cand[(own_level[cand] < sup.level) & (width <= s.post_max_width_m)
+                  & (top < sup.level + s.structure_tol_m)]
+        out[_inside(fp.hull(sup), ca, cb, ok)] = True
     return out
 
 
-def _tie_floating(points: NDArray[np.float32], height: NDArray[np.float32],
-                  comp: NDArray[np.int32], n: int,
-                  floating: NDArray[np.bool_], own_level: NDArray[np.float64],
-                  group: NDArray[np.int64], supports: list[Support], up: NDArray[np.float64],
-                  s: ObjectsSettings) -> None:
+def _tie_floating(fp: _Footprints, floating: NDArray[np.bool_], own_level: NDArray[np.float64],
+                  group: NDArray[np.int64], supports: list[Support], s: ObjectsSettings) -> None:
     """Give floating components the support whose extent they hang over (in place), and
     group each with the standing components whose footprint overlaps its own.
 
-    Footprints are cells of ``footprint_cell_m`` on the plane perpendicular to ``up``.
+    Footprints are cells of ``footprint_cell_m`` on the plane perpendicular to 'up'.
     """
     was_floating = floating.copy()
-    lowest = min(sup.level for sup in supports)
-    axes = _plane_axes(up).astype(np.float32)
-    pts = points.reshape(-1, 3)
-    cell = np.float32(s.footprint_cell_m)
-    # footprints are coarse (cells of centimetres): every _FOOT_STEP-th pixel is enough
-    sub = np.zeros(comp.shape, bool)
-    sub[::_FOOT_STEP, ::_FOOT_STEP] = True
-    flat = comp.ravel()
-    obj_idx = np.flatnonzero((flat > 0) & sub.ravel())
-    obj_ab = pts[obj_idx] @ axes.T / cell  # plane coordinates of component pixels, in cells
-    obj_ok = np.isfinite(obj_ab).all(axis=1)
-    obj_idx, obj_ab = obj_idx[obj_ok], obj_ab[obj_ok]
-    obj_comp = flat[obj_idx].astype(np.int64)
-    hc_obj = height.ravel()[obj_idx]
+    n = fp.n
+    obj_comp = fp.comp
     for sup in sorted(supports, key=lambda x: -x.level):  # the highest support first
         sel = floating[obj_comp]
         if not sel.any():
             break
-        sup_pts = pts[np.flatnonzero(sup.mask.ravel())[::_HULL_SAMPLE]]
-        sup_pts = sup_pts[np.isfinite(sup_pts).all(axis=1)]
-        if len(sup_pts) < 3:
-            continue
-        foot = (sup_pts @ axes.T / cell).astype(np.float32)
-        if sup.level == lowest:  # the lowest support runs on under the camera (it stands on it)
-            foot = np.concatenate([foot, np.zeros((1, 2), np.float32)])
-        hull = cv2.convexHull(foot)
-        # the centroid of each floating component, in plane cells
-        cnt = np.maximum(np.bincount(obj_comp[sel], minlength=n), 1)
-        ca = np.bincount(obj_comp[sel], weights=obj_ab[sel, 0], minlength=n) / cnt
-        cb = np.bincount(obj_comp[sel], weights=obj_ab[sel, 1], minlength=n) / cnt
+        ca, cb, cnt = fp.centroids(sel)
         # ...and above it: a chair pushed under a desk hangs over the floor, not the desk
-        sel_h = hc_obj[sel] < np.float32(sup.level - s.structure_tol_m)
-        below = np.bincount(obj_comp[sel][sel_h], minlength=n)
-        over = below <= s.max_below_fraction * cnt
-        for i in np.flatnonzero(floating & over).tolist():
-            if cv2.pointPolygonTest(hull, (float(ca[i]), float(cb[i])), False) >= 0:
-                own_level[i] = sup.level
-                floating[i] = False
+        low = sel & (fp.height < np.float32(sup.level - s.structure_tol_m))
+        below = np.bincount(obj_comp[low], minlength=n)
+        over = np.flatnonzero(floating & (below <= s.max_below_fraction * np.maximum(cnt, 1)))
+        for i in _inside(fp.hull(sup), ca, cb, over):
+            own_level[i] = sup.level
+            floating[i] = False
     # tie each formerly floating component to the component whose footprint overlaps its own
     # most (a seat over its chair's legs) on the same support: a standing one if any, else a
     # larger hanging one; and to the standing components that lie mostly under it (the other
@@ -286,7 +289,7 @@ def _tie_floating(points: NDArray[np.float32], height: NDArray[np.float32],
     if not hanging.any():
         return
     sel = np.isfinite(own_level)[obj_comp]
-    ij = np.floor(obj_ab[sel]).astype(np.int64)
+    ij = np.floor(fp.ab[sel] / np.float32(s.footprint_cell_m)).astype(np.int64)
     ij -= ij.min(axis=0)
     key = ij[:, 0] * (int(ij[:, 1].max()) + 1) + ij[:, 1]
     cells = np.unique(key * n + obj_comp[sel])  # one code per (cell, component)

@@ -99,7 +99,7 @@ def merge_pieces(labels: NDArray[np.int32], n: int, groups: NDArray[np.int32],
     stands = bottom <= foot_at[best]
     stands0 = stands.copy()  # each piece's own, before merging
     size = np.bincount(labels.ravel(), minlength=n + 1).astype(np.int64)
-    mean = _mean_lab(labels, bgr, n, size)
+    mean = _mean_lab(labels, bgr, n)
     pairs, counts = _pairs(labels, evidence)
     parent = np.arange(n + 1, dtype=np.int64)
     same = (best[pairs[:, 0]] > 0) & (best[pairs[:, 0]] == best[pairs[:, 1]])
@@ -157,13 +157,13 @@ def _majority(labels: NDArray[np.int32], values: NDArray[np.int32], n: int) -> N
     return out
 
 
-def _mean_lab(labels: NDArray[np.int32], bgr: NDArray[np.uint8], n: int,
-              size: NDArray[np.int64]) -> NDArray[np.float64]:
+def _mean_lab(labels: NDArray[np.int32], bgr: NDArray[np.uint8], n: int) -> NDArray[np.float64]:
     """Mean color of each label 0..n in Lab (L 0-100): the BGR means, converted."""
     flat = labels.ravel()
-    pix = bgr.reshape(-1, 3) if bgr.flags.c_contiguous else np.ascontiguousarray(bgr).reshape(-1, 3)
+    size = np.maximum(np.bincount(flat, minlength=n + 1), 1)
+    pix = np.ascontiguousarray(bgr).reshape(-1, 3)
     sums = np.stack([np.bincount(flat, weights=pix[:, ch], minlength=n + 1) for ch in range(3)], axis=1)
-    means = (sums / np.maximum(size, 1)[:, None]).astype(np.float32) / np.float32(255.0)
+    means = (sums / size[:, None]).astype(np.float32) / np.float32(255.0)
     lab = cv2.cvtColor(means.reshape(-1, 1, 3), cv2.COLOR_BGR2Lab).reshape(-1, 3)
     return np.asarray(lab, np.float64)
 

@@ -23,6 +23,7 @@ _DEGENERATE = 1e-9  # cross products smaller than this come from (nearly) collin
 _REFINE_ROUNDS = 2  # least-squares refinements of the RANSAC winner
 _EXTENT_PERCENTILE = 5.0  # a backdrop's extent is measured between these percentiles
 _BACKDROP_DENSER = 3  # the backdrop search samples this much denser (walls may be thin strips)
+_MAX_BEHIND = 0.05  # a backdrop has at most this fraction of the points above the table behind it
 _COVERAGE_BIN_M = 0.05  # a backdrop's coverage is counted in bins this wide along it
 
 
@@ -187,12 +188,10 @@ def _ransac(pts: NDArray[np.float64], tol: NDArray[np.float32], s: PlaneSettings
 def find_backdrop(
     depth: NDArray[np.float32], intr: Intrinsics, mask: NDArray[np.bool_], support: Plane, *,
     settings: PlaneSettings | None = None, min_points: int, min_extent_m: float, max_cos: float,
-    min_coverage: float = 0.0, max_behind: float = 0.05,
+    min_coverage: float = 0.0,
 ) -> Plane | None:
     """A wall-like plane among ``mask`` pixels: nearly perpendicular to ``support``, with at
-    least ``min_points`` sampled inliers spanning ``min_extent_m`` along the support, and at
-    most ``max_behind`` of the mask's points behind it (a wall has the room in front of it;
-    a doorway shows a little of the next room)."""
+    least ``min_points`` sampled inliers spanning ``min_extent_m`` along the support."""
     s = settings or PlaneSettings()
     pts = _grid_points(depth, intr, max(1, s.sample_step // _BACKDROP_DENSER), mask)
     if len(pts) < max(3, min_points):
@@ -207,7 +206,7 @@ def find_backdrop(
     if abs(float(n @ ns)) > max_cos:
         return None
     behind = pts @ n + plane.offset < -tol  # a wall has (almost) nothing behind it
-    if behind.mean() > max_behind:
+    if behind.mean() > _MAX_BEHIND:
         return None
     along = np.cross(ns, n)
     along /= max(float(np.linalg.norm(along)), _DEGENERATE)

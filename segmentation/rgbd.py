@@ -54,8 +54,6 @@ class Backdrop:
 
     wall: Plane | None
     age: int = 0
-    walls: tuple[Plane, ...] = ()
-    """The room's walls besides it (wide vertical planes standing on the floor)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -260,10 +258,9 @@ def segment_rgbd(frame: Frame, *, settings: RgbdSettings | None = None,
         else:  # a wall behind the table: its inliers are background too
             backdrop = _backdrop(z, intr, above, plane, prior_backdrop, s)
             on_wall = np.zeros(z.shape, bool)
-            for wall in (backdrop.wall, *backdrop.walls):
-                if wall is not None:
-                    with np.errstate(invalid="ignore"):
-                        on_wall |= valid & (np.abs(height_map(z, intr, wall)) < tol)
+            if backdrop.wall is not None:
+                with np.errstate(invalid="ignore"):
+                    on_wall = valid & (np.abs(height_map(z, intr, backdrop.wall)) < tol)
             supports = find_supports(z, valid, intr, plane, height, settings=s.supports,
                                      plane_settings=s.plane, jump=_jump(z, s))
             objs = objects_on_supports(organized_points(z, intr), np.asarray(plane.normal),
@@ -323,8 +320,7 @@ def segment_rgbd(frame: Frame, *, settings: RgbdSettings | None = None,
     # (index -1 reads a table's last entry, a 0)
     ws_lut = np.zeros(k + 3, np.int32)
     ws_lut[2:k + 2] = np.arange(1, k + 1, dtype=np.int32)
-    pieces = np.take(ws_lut, ws)
-    grid = np.ascontiguousarray(pieces[:: s.depth_step, :: s.depth_step])
+    grid = np.take(ws_lut, ws[:: s.depth_step, :: s.depth_step])
     gh, gw = grid.shape
     hwin = None if height is None else height[ys, xs][:gh, :gw]
     if groups is not None and parts is not None and hwin is not None:
@@ -392,25 +388,11 @@ def _backdrop(z: NDArray[np.float32], intr: Intrinsics, above: NDArray[np.bool_]
     (the support plane was reused) and it is younger than ``backdrop_reuse_frames``, else a
     new search."""
     if plane.reused and prior is not None and prior.age < s.backdrop_reuse_frames:
-        return Backdrop(prior.wall, prior.age + 1, prior.walls)
+        return Backdrop(prior.wall, prior.age + 1)
     wall = find_backdrop(z, intr, above, plane, settings=s.plane, min_points=s.backdrop_min_points,
                          min_extent_m=s.backdrop_min_extent_m, max_cos=s.backdrop_max_cos,
                          min_coverage=s.backdrop_min_coverage)
-    rest = above.copy()
-    if wall is not None:
-        with np.errstate(invalid="ignore"):
-            rest &= ~(np.abs(height_map(z, intr, wall)) < plane_tolerance(z, s.plane))
-    walls: list[Plane] = []
-    for _ in range(s.room_walls):  # a room's walls: wide, and a doorway may show what is behind
-        w = find_backdrop(z, intr, rest, plane, settings=s.plane, min_points=s.backdrop_min_points,
-                          min_extent_m=s.room_wall_min_extent_m, max_cos=s.backdrop_max_cos,
-                          min_coverage=s.backdrop_min_coverage, max_behind=s.room_wall_max_behind)
-        if w is None:
-            break
-        walls.append(w)
-        with np.errstate(invalid="ignore"):
-            rest &= ~(np.abs(height_map(z, intr, w)) < plane_tolerance(z, s.plane))
-    return Backdrop(wall, 0, tuple(walls))
+    return Backdrop(wall)
 
 
 def _watershed_window(seeds: NDArray[np.int32], step: int, shape: tuple[int, int],

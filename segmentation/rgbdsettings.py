@@ -101,13 +101,6 @@ class RgbdSettings:
     backdrop_min_coverage: float = 0.8
     """...and its points must fill this share of its extent (in 5 cm bins); lower accepts
     walls seen through gaps, and objects standing in a row as a wall."""
-    room_walls: int = 2
-    """Besides the wall behind the table, up to this many walls of the room are searched for
-    (and their points taken as background); each search costs ~0.5 ms, 0 turns it off."""
-    room_wall_min_extent_m: float = 1.5
-    """...each spanning at least this wide (m); lower takes a wardrobe's front for a wall."""
-    room_wall_max_behind: float = 0.3
-    """...with at most this share of the points behind it (a doorway shows the next room)."""
     merge_max_area_ratio: float = 0.0
     """A region at most this share of the size of a neighbour that surrounds it (and has its
     colour) is a fragment of it and merged into it.  0 (the default) never merges; 0.25
