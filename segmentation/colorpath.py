@@ -1,21 +1,19 @@
 """The color path: the items of a flat scene (coins, cards, papers) found from color alone.
 
-Used where depth says nothing (no valid depth, a constant depth, no relief).  Sizes are fractions
-of the image size ``sqrt(H * W)`` (areas of ``H * W``), so one set of settings serves 384x303 and
-1920x1080 alike; the analysis runs at an integer downscale to about ``work_size``.
+Used where depth says nothing.  Sizes are fractions of the image size ``sqrt(H * W)`` (areas of
+``H * W``), so one set of settings serves 384x303 and 1920x1080 alike; the analysis runs at an
+integer downscale to about ``work_size`` pixels.
 
-1. Light Gaussian blur, Lab color.
-2. Table model: the table is the class holding the border of the image (or of ``within``).  On a
-   coarse grid, from the border ring inwards, each pass fits a quadratic lighting surface plus a
-   masked Gaussian mean of its residual to the cells believed table, then keeps the cells within
-   ``contrast`` robust deviations; the Gaussian narrows pass by pass, so the model follows ramps,
-   vignetting and soft shading but never an item (cells straddling an edge never join it).
-3. Foreground = pixels farther (Lab) from the model than the table's own pixels allow: darker,
-   lighter or another hue; cut halfway up strong edges; holes filled (a coin's relief, a card's
-   print); opened to drop specks.
-4. Markers = cores of local distance-transform peaks (one per item: touching coins part at their
-   neck), grown to their nearest-core share of the blob; sure background = the complement of the
-   dilated foreground; ``cv2.watershed`` on the blurred color image decides the band between.
+1. Light blur, Lab.  2. Table model: the table holds the border of the image (or of ``within``);
+   on a coarse grid, from the border ring inwards, each pass fits a quadratic lighting surface
+   plus a masked Gaussian mean of its residual to the table cells and keeps the cells within
+   ``contrast`` robust deviations, the Gaussian narrowing pass by pass: it follows ramps,
+   vignetting and soft shading, never an item (cells straddling an edge never join it).
+3. Foreground = pixels farther (Lab) from the model than the table's own pixels allow (darker,
+   lighter or another hue), cut halfway up strong edges, holes filled, opened.
+4. Markers = cores of local distance-transform peaks (touching coins part at their neck), grown
+   to their nearest-core share of the blob; sure background = outside the dilated foreground;
+   ``cv2.watershed`` on the blurred color image decides the band between.
 5. Regions are kept when their area fits and they stand out from the table right around them.
 """
 
@@ -52,7 +50,7 @@ class ColorPathSettings:
     """Pre-blur sigma (fraction of image size); more smooths texture, blurs gaps between items."""
     background_scale: float = 0.015
     """Last pass's Gaussian (fraction of the grid); smaller follows shading, swallows faint items."""
-    background_passes: int = 6
+    background_passes: int = 4
     """Passes of the background model; more converges on stronger shading, each costs ~0.2 ms."""
     contrast: float = 3.0
     """Robust deviations of the table (plus the floor) an item differs by; lower finds fainter items."""
@@ -198,6 +196,10 @@ def _markers(fg: NDArray[np.uint8], window: int, s: ColorPathSettings) -> tuple[
         return markers, k - 1
     flat = markers.ravel()
     seeds = np.flatnonzero(flat)
+    blob_of = np.zeros(k, np.intp)
+    blob_of[flat[seeds]] = np.asarray(blobs, np.intp).ravel()[seeds]
+    if np.bincount(blob_of[1:]).max() < 2:  # no blob holds two items: nothing to split
+        return markers, k - 1
     reach = np.zeros(k, np.float32)
     np.maximum.at(reach, flat[seeds], dist.ravel()[seeds])
     gap, nearest = cv2.distanceTransformWithLabels((markers == 0).view(np.uint8), cv2.DIST_L2, 5,
@@ -227,34 +229,29 @@ def _stand_out(ws: NDArray[np.int32], n: int, lab: NDArray[np.float32], model: N
                       / np.maximum(np.linalg.norm(inner - under, axis=1), 1e-6), np.float64)
 
 
-def _check(bgr: Any, within: Any) -> tuple[NDArray[np.uint8], NDArray[np.bool_] | None]:
+def color_regions(bgr: NDArray[np.uint8], *, settings: ColorPathSettings | None = None,
+                  within: NDArray[np.bool_] | None = None) -> tuple[NDArray[np.int32], int]:
+    """The items of a flat scene from color: a label image and their number.
+
+    Parameters
+    ----------
+    bgr : (H, W, 3) uint8 BGR image.
+    settings : the thresholds (default :class:`ColorPathSettings`).
+    within : optional (H, W) bool mask (a table's extent); outside it all is background.
+
+    Returns
+    -------
+    labels : (H, W) int32, 0 background and 1..n the items (all 0 when nothing is found).
+    n : the number of items (0 when nothing is found: never an error).
+    """
     if not (isinstance(bgr, np.ndarray) and bgr.dtype == np.uint8 and bgr.ndim == 3
             and bgr.shape[2] == 3 and bgr.shape[0] > 0 and bgr.shape[1] > 0):
         raise ValidationError("bgr", describe(bgr), "an (H, W, 3) uint8 BGR image")
     if within is not None and not (isinstance(within, np.ndarray) and within.dtype == np.bool_
                                    and within.shape == bgr.shape[:2]):
         raise ValidationError("within", describe(within), f"a bool mask of shape {bgr.shape[:2]}")
-    return np.ascontiguousarray(bgr), None if within is None else np.ascontiguousarray(within)
-
-
-def color_regions(bgr: NDArray[np.uint8], *, settings: ColorPathSettings | None = None,
-                  within: NDArray[np.bool_] | None = None) -> tuple[NDArray[np.int32], int]:
-    """The items of a flat scene from color: a label image and the number of items.
-
-    Parameters
-    ----------
-    bgr : (H, W, 3) uint8 BGR image.
-    settings : the thresholds (default :class:`ColorPathSettings`).
-    within : optional (H, W) bool mask (a table's extent): items are looked for inside it only,
-        pixels outside are background.
-
-    Returns
-    -------
-    labels : (H, W) int32, 0 background and 1..n the items.
-    n : the number of items (0 when nothing is found, never an error).
-    """
     s = settings or ColorPathSettings()
-    image, inside = _check(bgr, within)
+    image, inside = np.ascontiguousarray(bgr), None if within is None else np.ascontiguousarray(within)
     h, w = image.shape[:2]
     none = np.zeros((h, w), np.int32), 0
     step = max(1, round(float(np.sqrt(h * w)) / s.work_size))  # integer: OpenCV's fast area path
@@ -273,7 +270,7 @@ def color_regions(bgr: NDArray[np.uint8], *, settings: ColorPathSettings | None 
     model = np.asarray(cv2.resize(fit[0], (ww, wh), interpolation=cv2.INTER_LINEAR), np.float32)
     fg = _foreground(lab, model, fit[1], win, sigma, s)
     disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (_odd(s.opening_fraction * size),) * 2)
-    fg = cv2.morphologyEx(_fill_holes(fg) & win, cv2.MORPH_OPEN, disc)
+    fg = np.asarray(cv2.morphologyEx(_fill_holes(fg) & win, cv2.MORPH_OPEN, disc), np.uint8)
     markers, k = _markers(fg, _odd(s.core_window_fraction * size), s)
     if k == 0:
         return none

@@ -17,6 +17,7 @@
 from __future__ import annotations
 
 import logging
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -33,7 +34,7 @@ from segmentation.frame import Frame, Intrinsics
 from segmentation.plane import Plane, find_backdrop, find_plane, height_map, plane_tolerance
 from segmentation.regions import Regions, label_counts, label_lut
 from segmentation.rgbdsettings import RgbdSettings
-from segmentation.supports import find_supports, organized_points
+from segmentation.supports import find_supports, organized_points, up_from_pose
 
 __all__ = ["Backdrop", "RgbdResult", "RgbdSettings", "segment_rgbd"]
 
@@ -69,7 +70,7 @@ class RgbdResult:
 
 
 def _axis_steps(zz: NDArray[np.float32], ok: NDArray[np.bool_], jump: NDArray[np.float32],
-                ratio: float) -> NDArray[np.bool_]:
+                ratio: float, far_side_only: bool = False) -> NDArray[np.bool_]:
     """Steps along the last axis: the central difference over [x-1, x+1] exceeds ``jump`` and
     ``ratio`` times both differences beside it ([x-3, x-1], [x+1, x+3]; 0 where those lack
     depth).  A surface seen at a grazing angle changes depth as fast beside a pixel as across
@@ -84,7 +85,12 @@ def _axis_steps(zz: NDArray[np.float32], ok: NDArray[np.bool_], jump: NDArray[np
     for lo, hi in ((0, -4), (4, None)):
         d = np.abs(c[..., lo:hi]) * c_ok[..., lo:hi]
         side = np.maximum(side, d)
-    out[..., 3:-3] = c_ok[..., 2:-2] & (mid > jump[..., 3:-3]) & (mid > np.float32(ratio) * side)
+    step = c_ok[..., 2:-2] & (mid > jump[..., 3:-3]) & (mid > np.float32(ratio) * side)
+    if far_side_only:  # the pixel on the far side of the step only: the nearer object keeps
+        # its outline (a chair's thin legs survive), the 1-px line still parts the surfaces
+        centre = zz[..., 3:-3]
+        step &= 2 * centre > zz[..., 2:-4] + zz[..., 4:-2]
+    out[..., 3:-3] = step
     return out
 
 
@@ -248,7 +254,7 @@ def segment_rgbd(frame: Frame, *, settings: RgbdSettings | None = None,
     if plane is not None:
         height = height_map(z, intr, plane)
         tol = plane_tolerance(z, s.plane)
-        is_support = -plane.normal[1] >= s.support_min_up
+        is_support = _is_support(plane, up_from_pose(frame.pose), s)
         top = np.float32(s.max_height_m if is_support else np.inf)
         with np.errstate(invalid="ignore"):
             support = valid & (np.abs(height) < tol)
@@ -354,6 +360,16 @@ def segment_rgbd(frame: Frame, *, settings: RgbdSettings | None = None,
             & (regions.areas <= s.max_area_fraction * total)
             & (regions.valid_depth >= s.min_valid_fraction))
     return RgbdResult(regions if bool(keep.all()) else regions.select(keep), plane, backdrop)
+
+
+def _is_support(plane: Plane, up: NDArray[np.float64] | None, s: RgbdSettings) -> bool:
+    """Whether objects stand on ``plane`` (a table, a floor) rather than before it (a wall):
+    its normal is gravity's 'up' (from the frame's pose) within ``pose_up_max_deg``, or,
+    without a pose, points up the image."""
+    n = np.asarray(plane.normal, np.float64)
+    if up is not None:
+        return float(n @ up) >= math.cos(math.radians(s.pose_up_max_deg))
+    return -float(n[1]) >= s.support_min_up
 
 
 def _no_depth_relief(valid: NDArray[np.bool_], plane: Plane | None, s: RgbdSettings) -> str:

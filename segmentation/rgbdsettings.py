@@ -91,6 +91,9 @@ class RgbdSettings:
     """A plane whose normal points up the image (-y) at least this much is a support (table,
     floor) that objects stand on; a steeper one is a backdrop (wall) that they stand before.
     Assumes the camera is not rolled more than about 75 degrees."""
+    pose_up_max_deg: float = 25.0
+    """With a camera pose (world z up), a plane whose normal lies within this angle of 'up'
+    is a support, whatever the camera's roll; wider takes ramps and sloped tables too."""
     backdrop_min_points: int = 40
     """A wall behind the table needs this many sampled points above the table; fewer finds
     small walls and risks removing a large box face."""

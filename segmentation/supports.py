@@ -49,7 +49,7 @@ class SupportSettings:
     """Height histogram bin; finer parts close levels, coarser merges a shelf with its stack."""
     min_level_fraction: float = 0.01
     """A level needs this share of the horizontal pixels; lower finds small shelves and noise."""
-    min_area_m2: float = 0.2
+    min_area_m2: float = 0.3
     """A horizontal patch covering at least this much (m²) is a support; smaller ones are parts
     of objects (a chair seat, a box lid).  Lower finds small side tables and may take a chair
     seat for a table."""
@@ -63,9 +63,9 @@ class SupportSettings:
                                   "an angle in degrees, 0 < a < 90")
         if self.normal_window_px < 1:
             raise ValidationError("supports.normal_window_px", self.normal_window_px, "an integer >= 1")
-        if self.level_bin_m <= 0 or self.min_area_m2 <= 0:
-            raise ValidationError("supports.level_bin_m/min_area_m2",
-                                  (self.level_bin_m, self.min_area_m2), "both > 0")
+        for name in ("level_bin_m", "min_area_m2"):
+            if getattr(self, name) <= 0:
+                raise ValidationError(f"supports.{name}", getattr(self, name), "a number > 0")
         for name in ("min_level_fraction", "min_seed_fraction"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ValidationError(f"supports.{name}", getattr(self, name), "0 <= f <= 1")
@@ -178,7 +178,9 @@ def find_supports(z: NDArray[np.float32], valid: NDArray[np.bool_], intr: Intrin
     min_count = max(settings.min_level_fraction * float(horiz.sum()), 4.0)
     inner = hist[1:-1]
     peaks = (np.flatnonzero((inner >= min_count) & (inner >= hist[:-2]) & (inner > hist[2:])) + 1)
-    area_px = _pixel_area(zc, ic, 1.0)
+    # the area each grid pixel covers on a horizontal surface: z² / (fx fy), divided by the
+    # cosine between its viewing ray and 'up' (a surface seen obliquely covers more)
+    area_px = _pixel_area(zc, ic, 1.0) / np.maximum(_ray_cosine(ic, up), np.float32(_MIN_VIEW_COSINE))
     out = [dominant]
     levels = [0.0]
     for i in sorted(peaks.tolist(), key=lambda k: -hist[k]):
@@ -188,15 +190,13 @@ def find_supports(z: NDArray[np.float32], valid: NDArray[np.bool_], intr: Intrin
             continue
         with np.errstate(invalid="ignore"):
             at_level = vc & ~taken & (np.abs(hc - np.float32(level)) < tc)
-        n, comp, stats, cents = cv2.connectedComponentsWithStats(at_level.view(np.uint8), connectivity=8)
+        n, comp, stats, _ = cv2.connectedComponentsWithStats(at_level.view(np.uint8), connectivity=8)
         if n <= 1:
             continue
         flat = comp.ravel()
         total = stats[:, cv2.CC_STAT_AREA].astype(np.float64)
         seeds = np.bincount(flat, weights=horiz.ravel().astype(np.float64), minlength=n)
         area = np.bincount(flat, weights=area_px.ravel().astype(np.float64), minlength=n)
-        # a horizontal patch seen obliquely covers more than its pixels facing the camera would
-        area = area / np.maximum(_view_cosine(cents, ic, up), _MIN_VIEW_COSINE)
         keep = (seeds >= settings.min_seed_fraction * total) & (area >= settings.min_area_m2)
         keep[0] = False
         if not keep.any():
@@ -212,11 +212,11 @@ def find_supports(z: NDArray[np.float32], valid: NDArray[np.bool_], intr: Intrin
     return out
 
 
-def _view_cosine(centroids: NDArray[np.float64], intr: Intrinsics,
-                 up: NDArray[np.float64]) -> NDArray[np.float64]:
-    """|cos| between 'up' and the viewing ray through each component's centroid (x, y)."""
-    c = np.asarray(centroids, np.float64)
-    ray = np.stack([(c[:, 0] - intr.cx) / intr.fx, (c[:, 1] - intr.cy) / intr.fy,
-                    np.ones(len(c))], axis=1)
-    ray /= np.linalg.norm(ray, axis=1, keepdims=True)
-    return np.asarray(np.abs(ray @ up), np.float64)
+def _ray_cosine(intr: Intrinsics, up: NDArray[np.float64]) -> NDArray[np.float32]:
+    """|cos| between 'up' and every pixel's viewing ray, (h, w)."""
+    xn = (np.arange(intr.width, dtype=np.float32) - np.float32(intr.cx)) / np.float32(intr.fx)
+    yn = (np.arange(intr.height, dtype=np.float32) - np.float32(intr.cy)) / np.float32(intr.fy)
+    u = up.astype(np.float32)
+    dot = u[0] * xn[None, :] + u[1] * yn[:, None] + u[2]
+    norm = np.sqrt(xn[None, :] ** 2 + yn[:, None] ** 2 + 1.0)
+    return np.asarray(np.abs(dot) / norm, np.float32)
