@@ -44,40 +44,40 @@ _ONES3 = np.ones((1, 3), np.float32)
 
 @dataclass(frozen=True, slots=True, kw_only=True)
 class ColorPathSettings:
-    """Settings of the color path (defaults suit items of 1/40 to 1/3 of the image across)."""
+    """Settings of the color path (defaults suit items of 1/30 to 1/3 of the image across)."""
 
     blur_fraction: float = 0.005
-    """Pre-blur sigma (fraction of image size); more smooths texture, blurs gaps between items."""
+    """Pre-blur sigma (fraction of image size); more smooths table texture, merges nearly touching items."""
     background_scale: float = 0.015
-    """Last pass's Gaussian (fraction of the grid); smaller follows shading, swallows faint items."""
+    """Last pass's Gaussian (fraction of the grid); smaller follows shading closer, swallows faint items."""
     background_passes: int = 4
-    """Passes of the background model; more converges on stronger shading, each costs ~0.2 ms."""
+    """Passes of the table model; more converge on harsher shading, each costs ~0.2 ms."""
     contrast: float = 3.0
-    """Robust deviations of the table (plus the floor) an item differs by; lower finds fainter items."""
+    """Items differ from the table by this many robust deviations (+ floor); lower finds fainter ones."""
     contrast_floor: float = 4.0
-    """Lab units added to that threshold; lower makes a uniform table more sensitive to noise."""
+    """Lab units added to that threshold; lower makes a uniform table oversensitive to noise."""
     mixed_spread: float = 2.0
-    """Cells spreading this times the border's spread never join the table; lower guards faint items."""
+    """Cells spreading this times the border's stay out of the model; lower guards faint items."""
     edge_fraction: float = 0.5
-    """Edges at this fraction of the nearby item contrast; higher thins necks and pits items, 0 off."""
+    """Item edges sit at this fraction of the nearby contrast; higher thins necks and pits items; 0 off."""
     opening_fraction: float = 0.01
     """Opening diameter (fraction of image size); larger removes more specks and thin parts."""
     core_fraction: float = 0.6
-    """Cores reach this fraction of the local peak distance; higher splits touching items readily."""
+    """Cores reach this part of the local peak distance; higher parts touching items, splits odd shapes."""
     core_window_fraction: float = 0.15
-    """Local-peak window (fraction of size), ~an item; larger merges small items into big ones."""
+    """Local-peak window (fraction of size), about an item; larger merges small items into big neighbours."""
     marker_growth: float = 0.5
-    """Cores grow by this times their peak distance; more splits same-colored items by shape."""
+    """Cores grow by this times their peak distance; more parts same-colored items by shape, less by color."""
     band_fraction: float = 0.015
-    """Band the watershed decides (fraction of size); wider recovers faint edges, leaks more."""
+    """Band the watershed decides (fraction of size); wider recovers faint edges and leaks more."""
     edge_contrast: float = 0.7
-    """A region's difference from the table around it over that from the model; lower keeps shading."""
+    """Least ratio of a region's contrast to its surroundings over that to the model; lower keeps shading."""
     min_area_fraction: float = 1e-3
     """Regions smaller than this fraction of the image are dropped (noise vs small items)."""
     max_area_fraction: float = 0.25
     """Regions larger than this fraction of the image (or of ``within``) are background."""
     work_size: int = 320
-    """Analysis image size (px, an integer downscale of the frame); smaller is faster, coarser."""
+    """Size (px) the analysis is downscaled to, in integer steps; smaller is faster, misses small items."""
 
     def __post_init__(self) -> None:
         for name, (lo, hi) in _RANGES.items():

@@ -72,18 +72,20 @@ class RgbdResult:
 def _axis_steps(zz: NDArray[np.float32], ok: NDArray[np.bool_], jump: NDArray[np.float32],
                 ratio: float, far_side_only: bool = False) -> NDArray[np.bool_]:
     """Steps along the last axis: the central difference over [x-1, x+1] exceeds ``jump`` and
-    ``ratio`` times both differences beside it ([x-3, x-1], [x+1, x+3]; 0 where those lack
-    depth).  A surface seen at a grazing angle changes depth as fast beside a pixel as across
-    it; a step (or a 2-px ramp of mixed pixels) does not."""
+    ``ratio`` times the differences beside it ([x-3, x-1], [x+1, x+3]) that run the same way
+    (0 where those lack depth).  A surface seen at a grazing angle changes depth as fast, and
+    the same way, beside a pixel as across it; a step (or a 2-px ramp of mixed pixels) does
+    not, nor does a post 1-3 px wide, whose far side turns back."""
     out = np.zeros(zz.shape, bool)
     if zz.shape[-1] < 7:
         return out
     c = zz[..., 2:] - zz[..., :-2]  # c[x - 1] = z[x + 1] - z[x - 1]
     c_ok = ok[..., 2:] & ok[..., :-2]
-    mid = np.abs(c[..., 2:-2])  # for x in 3 .. w-4
+    signed = c[..., 2:-2]  # for x in 3 .. w-4
+    mid = np.abs(signed)
     side = np.zeros_like(mid)
-    for lo, hi in ((0, -4), (4, None)):
-        d = np.abs(c[..., lo:hi]) * c_ok[..., lo:hi]
+    for lo, hi in ((0, -4), (4, None)):  # a slope goes on the same way; a thin post turns back
+        d = np.where(c_ok[..., lo:hi], c[..., lo:hi] * np.sign(signed), np.float32(0))
         side = np.maximum(side, d)
     step = c_ok[..., 2:-2] & (mid > jump[..., 3:-3]) & (mid > np.float32(ratio) * side)
     if far_side_only:  # the pixel on the far side of the step only: the nearer object keeps

@@ -51,7 +51,7 @@ class RgbdSettings:
     lower accepts blobs at the edge of the view, and far background."""
     min_area_fraction: float = 3e-4
     """Regions smaller than this fraction of the image are dropped (noise vs small objects)."""
-    max_area_fraction: float = 0.25
+    max_area_fraction: float = 0.5
     """Regions larger than this fraction are background surfaces, not objects."""
     min_valid_fraction: float = 0.1
     """Regions with less valid depth than this cannot be measured and are dropped."""
