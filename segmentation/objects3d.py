@@ -109,7 +109,8 @@ def objects_on_supports(points: NDArray[np.float32], up: NDArray[np.float64],
     with np.errstate(invalid="ignore"):
         candidate = (valid & ~on_support & ~background & ~edges
                      & (height > np.float32(lowest + s.min_height_m) + tol))
-    n, comp = cv2.connectedComponents(candidate.view(np.uint8), connectivity=4)
+    n, comp_any = cv2.connectedComponents(candidate.view(np.uint8), connectivity=4)
+    comp = np.asarray(comp_any, np.int32)
     idx = np.flatnonzero(candidate)  # the work below runs on candidate pixels only
     c = comp.ravel()[idx]
     hc = height.ravel()[idx]
@@ -306,18 +307,18 @@ def _tie_floating(fp: _Footprints, floating: NDArray[np.bool_], own_level: NDArr
                     if o != h and own_level[o] == own_level[h]:
                         shared[(h, o)] = shared.get((h, o), 0) + 1
     size = np.bincount(obj_comp, minlength=n)
-    n_cells = np.bincount(member, minlength=n)
+    n_cells: NDArray[np.int64] = np.bincount(member, minlength=n)
     best: dict[int, tuple[int, int, int]] = {}  # hanging -> (standing?, shared cells, parent)
-    for (h, o), cnt in shared.items():
-        if not hanging[o] and cnt >= s.under_fraction * n_cells[o]:
-            _union(group, h, o)  # a post under the hanging part: a chair's leg under its seat
-        rank = (0 if hanging[o] else 1, cnt, o)
-        if hanging[o] and size[o] <= size[h]:
+    for (hk, ok), n_shared in shared.items():
+        if not hanging[ok] and n_shared >= s.under_fraction * int(n_cells[ok]):
+            _union(group, hk, ok)  # a post under the hanging part: a chair's leg under its seat
+        rank = (0 if hanging[ok] else 1, n_shared, int(ok))
+        if hanging[ok] and size[ok] <= size[hk]:
             continue  # a hanging parent must be larger: no cycles
-        if h not in best or rank > best[h]:
-            best[h] = rank
-    for h, (_, _, o) in best.items():
-        _union(group, h, o)
+        if hk not in best or rank > best[hk]:
+            best[hk] = rank
+    for child, (_, _, parent) in best.items():
+        _union(group, child, parent)
     while True:  # path compression for every component at once
         nxt = group[group]
         if np.array_equal(nxt, group):

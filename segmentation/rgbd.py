@@ -28,9 +28,9 @@ from numpy.typing import NDArray
 from segmentation.colorcues import color_markers
 from segmentation.colorpath import color_regions
 from segmentation.fragments import merge_fragments
+from segmentation.frame import Frame, Intrinsics
 from segmentation.objects3d import ObjectsSettings, objects_on_supports
 from segmentation.pieces import merge_pieces
-from segmentation.frame import Frame, Intrinsics
 from segmentation.plane import Plane, find_backdrop, find_plane, height_map, plane_tolerance
 from segmentation.regions import Regions, label_counts, label_lut
 from segmentation.rgbdsettings import RgbdSettings

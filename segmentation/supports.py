@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+
 import cv2
 import numpy as np
 from numpy.typing import NDArray
@@ -163,7 +164,10 @@ def find_supports(z: NDArray[np.float32], valid: NDArray[np.bool_], intr: Intrin
     if not settings.enabled:
         return [dominant]
     c = _COARSE
-    zc, vc, hc, tc = (np.ascontiguousarray(a[::c, ::c]) for a in (z, valid, height, tol))
+    zc = np.ascontiguousarray(z[::c, ::c])
+    vc = np.ascontiguousarray(valid[::c, ::c])
+    hc = np.ascontiguousarray(height[::c, ::c])
+    tc = np.ascontiguousarray(tol[::c, ::c])
     ic = Intrinsics(intr.fx / c, intr.fy / c, intr.cx / c, intr.cy / c, zc.shape[1], zc.shape[0])
     up = np.asarray(plane.normal, np.float64)
     taken = np.ascontiguousarray(on_plane[::c, ::c])

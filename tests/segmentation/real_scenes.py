@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from segmentation.frame import Frame, Intrinsics
-from segmentation.loaders import load_frame
+from segmentation.loaders import load_frame, read_color
 
 DATA = Path(__file__).resolve().parent.parent / "data"
 LABELS = DATA / "real_scenes" / "labels"
@@ -63,12 +63,7 @@ class LabeledObject:
 def load_scene(name: str) -> Frame:
     """The real frame ``name`` of :data:`SCENES` as a :class:`Frame` (depth in metres)."""
     color, depth, unit, (fx, fy, cx, cy) = SCENES[name]
-    import cv2  # local: only to read the size
-
-    img = cv2.imread(str(DATA / color), cv2.IMREAD_COLOR)
-    if img is None:
-        raise FileNotFoundError(DATA / color)
-    h, w = img.shape[:2]
+    h, w = read_color(DATA / color).shape[:2]
     return load_frame(DATA / color, DATA / depth, unit=unit,
                       intrinsics=Intrinsics(fx, fy, cx, cy, w, h), source=name)
 
@@ -90,7 +85,6 @@ def truth_depth(frame: Frame, obj: LabeledObject, *, window: int = 5) -> float:
     has them (objects that do not fill their box: chairs, rings), else of the central half of
     its box."""
     d = np.asarray(frame.depth, np.float64)
-    h, w = d.shape
     if obj.probes:
         r = window // 2
         vals = np.concatenate([d[max(py - r, 0):py + r + 1, max(px - r, 0):px + r + 1].ravel()

@@ -25,11 +25,11 @@ def _room() -> tuple[Frame, np.ndarray, list[str]]:
     table (the floor is the dominant plane), three objects on the table, a chair and a bin
     on the floor."""
     top = 0.5
-    boxes = table(0.0, 1.7, width=0.8, depth=0.6, height=top) + [
-        Box(-0.25, -0.10, top, top + 0.15, 1.60, 1.75, (30, 160, 30), "box"),
-        Box(0.0, 0.07, top, top + 0.12, 1.55, 1.62, (200, 60, 60), "can"),
-        Box(0.15, 0.30, top, top + 0.08, 1.75, 1.85, (30, 200, 220), "book"),
-    ] + chair(-1.0, 2.2) + [Box(0.7, 0.95, 0.0, 0.3, 1.3, 1.55, (160, 60, 160), "bin")]
+    boxes = [*table(0.0, 1.7, width=0.8, depth=0.6, height=top),
+             Box(-0.25, -0.10, top, top + 0.15, 1.60, 1.75, (30, 160, 30), "box"),
+             Box(0.0, 0.07, top, top + 0.12, 1.55, 1.62, (200, 60, 60), "can"),
+             Box(0.15, 0.30, top, top + 0.08, 1.75, 1.85, (30, 200, 220), "book"),
+             *chair(-1.0, 2.2), Box(0.7, 0.95, 0.0, 0.3, 1.3, 1.55, (160, 60, 160), "bin")]
     return render(boxes, camera_height=1.1, pitch_deg=30)
 
 
@@ -59,9 +59,9 @@ def test_objects_on_a_table_with_the_floor_below() -> None:
     """The table top is the dominant plane; the floor below it is a second support; the
     table's front edge and legs are its structure."""
     top = 0.75
-    boxes = table(0.0, 1.2, width=2.2, depth=1.2, height=top) + [
-        Box(-0.2, -0.05, top, top + 0.2, 1.0, 1.1, (30, 160, 30), "box"),
-        Box(0.1, 0.18, top, top + 0.12, 0.95, 1.03, (200, 60, 60), "can")]
+    boxes = [*table(0.0, 1.2, width=2.2, depth=1.2, height=top),
+             Box(-0.2, -0.05, top, top + 0.2, 1.0, 1.1, (30, 160, 30), "box"),
+             Box(0.1, 0.18, top, top + 0.12, 0.95, 1.03, (200, 60, 60), "can")]
     frame, truth, names = render(boxes, camera_height=1.4, pitch_deg=45)
     result = segment_rgbd(frame)
     assert result.plane is not None and abs(result.plane.offset - (1.4 - top)) < 0.05
@@ -74,8 +74,8 @@ def test_objects_on_a_table_with_the_floor_below() -> None:
 def test_a_pose_gives_gravity_whatever_the_roll(roll_deg: float) -> None:
     """Rolled 90 degrees, the floor's normal points along the image's x axis: only the
     frame's pose tells that it is a floor to stand on (and not a wall)."""
-    frame, truth, names = render([Box(-0.15, 0.15, 0.0, 0.3, 1.6, 1.9, (40, 160, 40), "box")],
-                                 camera_height=1.2, pitch_deg=35)
+    frame, truth, _ = render([Box(-0.15, 0.15, 0.0, 0.3, 1.6, 1.9, (40, 160, 40), "box")],
+                             camera_height=1.2, pitch_deg=35)
     t, r = math.radians(35), math.radians(roll_deg)
     x_c, y_c, z_c = (np.array(v, np.float64) for v in
                      ((1, 0, 0), (0, -math.sin(t), -math.cos(t)), (0, math.cos(t), -math.sin(t))))

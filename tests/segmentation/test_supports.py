@@ -42,7 +42,7 @@ def _supports(frame: Frame, settings: SupportSettings | None = None) -> list[tup
 def test_a_table_top_above_the_floor_is_a_second_support() -> None:
     frame, _, _ = render(table(0.0, 1.8, width=1.0, depth=0.7, height=0.72),
                          camera_height=1.3, pitch_deg=35)
-    (floor, floor_area), *rest = _supports(frame)
+    (_, floor_area), *rest = _supports(frame)
     assert floor_area > 1.0
     assert len(rest) == 1
     level, area = rest[0]
