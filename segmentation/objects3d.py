@@ -282,18 +282,21 @@ def _tie_floating(fp: _Footprints, floating: NDArray[np.bool_], own_level: NDArr
         for i in _inside(fp.hull(sup), ca, cb, over):
             own_level[i] = sup.level
             floating[i] = False
-    # tie each formerly floating component to the component whose footprint overlaps its own
-    # most (a seat over its chair's legs) on the same support: a standing one if any, else a
-    # larger hanging one; and to the standing components that lie mostly under it (the other
-    # legs).  Two standing components that merely touch it are not joined through it.
+    # tie each formerly floating component, on the same support, to the standing components
+    # that lie mostly under it (a seat to its chair's legs or base), and to a larger hanging
+    # component it lies mostly over (a chair's back to its seat).  Standing components that
+    # merely touch its footprint (a chair under a wall of monitors) are not joined to it.
     hanging = was_floating & np.isfinite(own_level)
     if not hanging.any():
         return
     sel = np.isfinite(own_level)[obj_comp]
-    ij = np.floor(fp.ab[sel] / np.float32(s.footprint_cell_m)).astype(np.int64)
-    ij -= ij.min(axis=0)
-    key = ij[:, 0] * (int(ij[:, 1].max()) + 1) + ij[:, 1]
-    cells = np.unique(key * n + obj_comp[sel])  # one code per (cell, component)
+    ij = np.floor(fp.ab[sel] / np.float32(s.footprint_cell_m)).astype(np.int64) + 1
+    ij -= ij.min(axis=0) - 1
+    comp_sel = obj_comp[sel]
+    width = int(ij[:, 1].max()) + 2
+    key = ij[:, 0] * width + ij[:, 1]
+    cells = np.unique(key * n + comp_sel)  # one code per (cell, component)
+    n_cells: NDArray[np.int64] = np.bincount(cells % n, minlength=n)
     cell_of, member = np.divmod(cells, n)
     starts = np.flatnonzero(np.diff(np.concatenate([[-1], cell_of])) != 0)
     sizes = np.diff(np.append(starts, len(cells)))
@@ -307,17 +310,16 @@ def _tie_floating(fp: _Footprints, floating: NDArray[np.bool_], own_level: NDArr
                     if o != h and own_level[o] == own_level[h]:
                         shared[(h, o)] = shared.get((h, o), 0) + 1
     size = np.bincount(obj_comp, minlength=n)
-    n_cells: NDArray[np.int64] = np.bincount(member, minlength=n)
-    best: dict[int, tuple[int, int, int]] = {}  # hanging -> (standing?, shared cells, parent)
+    best: dict[int, tuple[int, int]] = {}  # hanging -> (shared cells, larger hanging parent)
     for (hk, ok), n_shared in shared.items():
-        if not hanging[ok] and n_shared >= s.under_fraction * int(n_cells[ok]):
-            _union(group, hk, ok)  # a post under the hanging part: a chair's leg under its seat
-        rank = (0 if hanging[ok] else 1, n_shared, int(ok))
-        if hanging[ok] and size[ok] <= size[hk]:
-            continue  # a hanging parent must be larger: no cycles
-        if hk not in best or rank > best[hk]:
-            best[hk] = rank
-    for child, (_, _, parent) in best.items():
+        if not hanging[ok]:
+            if n_shared >= s.under_fraction * int(n_cells[ok]):
+                _union(group, hk, ok)  # a post under the hanging part: a chair's leg, its base
+        elif size[ok] > size[hk] and n_shared >= s.under_fraction * int(n_cells[hk]):
+            rank = (n_shared, int(ok))  # a part over a larger hanging part: a chair's back
+            if hk not in best or rank > best[hk]:
+                best[hk] = rank
+    for child, (_, parent) in best.items():
         _union(group, child, parent)
     while True:  # path compression for every component at once
         nxt = group[group]
