@@ -1,20 +1,32 @@
-"""Segmentation and measurement speed, in one run, at 640x480 and 1920x1080.
+"""Segmentation and measurement speed, in one run: the labelled real frames, then generated
+scenes at 640x480 and 1920x1080.
 
-Prints ms per frame of each preset, of the measurement step and of the original
+Prints, for each labelled real frame of the real-scene suite (tests/data/real_scenes), the
+ms of each preset (fastest of ``--repeat`` runs, the presets interleaved so a slow spell of
+the machine falls on both) and their median over the frames with the ratio rgbd/seed; with
+``--baseline REV`` (a git revision, e.g. the commit before a change) the same figures for
+that revision's code, timed in a process of its own against the same seed preset (which
+both revisions share), so the two ratios compare without the machine's drift.  Then ms per
+frame of each preset on generated scenes, of the measurement step and of the original
 per-pixel Python distance loop (the reference), with the ratios:
 
-    python bench/segmentation.py [--scenes 8] [--repeat 5]
+    python bench/segmentation.py [--scenes 8] [--repeat 5] [--baseline 525fe85]
 
-Goals (issue 2): rgbd at 640x480 no slower than 1.5x seed; measurement >= 1000x faster
-than the per-pixel loop.  Frames are generated tabletop scenes with 4-8 objects.
+Goals: issue 14, rgbd on the real frames no slower than before it (12-15 ms at 640x480 on
+the development machine, rgbd/seed 0.88 there); issue 2, rgbd at 640x480 no slower than
+1.5x seed on generated scenes, measurement >= 1000x faster than the per-pixel loop.
 """
 
 from __future__ import annotations
 
 import argparse
 import functools
+import json
+import os
 import statistics
+import subprocess
 import sys
+import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -33,6 +45,97 @@ from segmentation.segment import Segmenter, segment
 from segmentation.synthetic import SceneConfig, generate_scene, generate_sequence
 
 SIZES = ((640, 480), (1920, 1080))
+ROOT = Path(__file__).resolve().parent.parent
+
+# timed in a process with a baseline revision's code on sys.path: frames from .npz files
+_BASELINE_TIMER = """
+import json, sys, time
+import numpy as np
+from segmentation.frame import Frame, Intrinsics
+from segmentation.segment import segment
+out = {}
+for path in sys.argv[2:]:
+    d = np.load(path)
+    f = Frame(d["color"], d["depth"], Intrinsics(*d["k"].tolist(), d["depth"].shape[1],
+              d["depth"].shape[0]))
+    best = {"rgbd": 1e9, "seed": 1e9}
+    for p in best:
+        segment(f, preset=p)
+    for _ in range(int(sys.argv[1])):
+        for p in best:
+            t = time.perf_counter(); segment(f, preset=p)
+            best[p] = min(best[p], (time.perf_counter() - t) * 1000.0)
+    out[path] = best
+print(json.dumps(out))
+"""
+
+
+def time_real_frames(repeat: int) -> dict[str, dict[str, float]]:
+    """Fastest ms of each preset on every labelled real frame, the presets interleaved."""
+    from tests.segmentation.real_scenes import SCENES, load_scene
+
+    out: dict[str, dict[str, float]] = {}
+    for name in SCENES:
+        frame = load_scene(name)
+        best = {"rgbd": float("inf"), "seed": float("inf")}
+        for p in best:
+            segment(frame, preset=p)  # warm
+        for _ in range(repeat):
+            for p in best:
+                t = time.perf_counter()
+                segment(frame, preset=p)
+                best[p] = min(best[p], (time.perf_counter() - t) * 1000.0)
+        out[name] = best
+    return out
+
+
+def time_baseline(rev: str, repeat: int) -> dict[str, dict[str, float]]:
+    """The same figures for revision ``rev``'s code (its own process, the same frames)."""
+    from tests.segmentation.real_scenes import SCENES, load_scene
+
+    with tempfile.TemporaryDirectory() as tmp:
+        tree = Path(tmp) / "tree"
+        tree.mkdir()
+        archive = subprocess.run(["git", "-C", str(ROOT), "archive", rev, "segmentation"],
+                                 check=True, capture_output=True).stdout
+        subprocess.run(["tar", "-x", "-C", str(tree)], input=archive, check=True)
+        paths = []
+        for name in SCENES:
+            f = load_scene(name)
+            i = f.intrinsics
+            path = Path(tmp) / f"{name}.npz"
+            np.savez(path, color=f.bgr(), depth=f.depth, k=np.array([i.fx, i.fy, i.cx, i.cy]))
+            paths.append(str(path))
+        env = dict(os.environ, PYTHONPATH=str(tree))
+        res = subprocess.run([sys.executable, "-c", _BASELINE_TIMER, str(repeat), *paths],
+                             check=True, capture_output=True, text=True, env=env, cwd=tmp)
+        times = json.loads(res.stdout)
+        return {name: times[p] for name, p in zip(SCENES, paths, strict=True)}
+
+
+def print_real(times: dict[str, dict[str, float]], base: dict[str, dict[str, float]] | None,
+               rev: str) -> None:
+    head = f"{'real frame':<12} {'rgbd ms':>8} {'seed ms':>8} {'rgbd/seed':>9}"
+    if base is not None:
+        head += f" | {rev[:10] + ' rgbd':>16} {'seed':>6} {'rgbd/seed':>9}"
+    print(head)
+    for name, t in times.items():
+        line = f"{name:<12} {t['rgbd']:8.2f} {t['seed']:8.2f} {t['rgbd'] / t['seed']:8.2f}x"
+        if base is not None:
+            b = base[name]
+            line += f" | {b['rgbd']:16.2f} {b['seed']:6.2f} {b['rgbd'] / b['seed']:8.2f}x"
+        print(line)
+
+    def med(d: dict[str, dict[str, float]], p: str) -> float:
+        return statistics.median(v[p] for v in d.values())
+
+    r, s = med(times, "rgbd"), med(times, "seed")
+    line = f"{'median':<12} {r:8.2f} {s:8.2f} {r / s:8.2f}x"
+    if base is not None:
+        br, bs = med(base, "rgbd"), med(base, "seed")
+        line += (f" | {br:16.2f} {bs:6.2f} {br / bs:8.2f}x   this code / {rev[:10]}: "
+                 f"{(r / s) / (br / bs):.2f}x (by the ratios to seed)")
+    print(line, flush=True)
 
 
 def per_pixel_loop(frame: Frame, regions: Regions) -> list[float]:
@@ -111,7 +214,13 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
     ap.add_argument("--scenes", type=int, default=8, help="generated scenes per size")
     ap.add_argument("--repeat", type=int, default=5, help="timing repeats (best is kept)")
+    ap.add_argument("--baseline", default=None, metavar="REV",
+                    help="also time this git revision's segmentation on the real frames")
     args = ap.parse_args()
+    sys.path.insert(0, str(ROOT))  # tests.segmentation.real_scenes: the labelled frames
+    base = time_baseline(args.baseline, args.repeat) if args.baseline else None
+    print_real(time_real_frames(args.repeat), base, args.baseline or "")
+    print()
     print(f"{'size':>10} {'seed ms':>8} {'rgbd ms':>8} {'rgbd/seed':>9} {'rgbd video ms':>13} "
           f"{'measure ms':>10} {'loop ms':>9} {'loop/measure':>12} {'regions':>7}")
     for w, h in SIZES:

@@ -31,7 +31,11 @@ def color_markers(bgr: NDArray[np.uint8], step: int, support: NDArray[np.bool_],
     """Markers where depth is missing and the color is not the support's (black, shiny objects)."""
     # specks and 1-px bands of missing depth cannot seed an object (the opening below would
     # erase them) and lie inside the watershed's band anyway: skip their color test
-    blobs = cv2.morphologyEx(holes.view(np.uint8), cv2.MORPH_OPEN, _K3) > 0
+    blobs = cv2.morphologyEx(holes.view(np.uint8), cv2.MORPH_OPEN, _K3)
+    # beside the depth foreground (not a new object) or touching the border (the world
+    # beyond the sensor's range): never a cue, so not worth a color test
+    blobs[cv2.dilate(fg, _K3, iterations=2) > 0] = 0
+    blobs = _off_border(blobs)
     cue = color_outliers(bgr, step, support, blobs, color_distance=color_distance)
     if not cue.any():
         return np.zeros(cue.shape, np.int32), 0, cue
@@ -54,6 +58,17 @@ def color_markers(bgr: NDArray[np.uint8], step: int, support: NDArray[np.bool_],
         if ring.sum() == 0 or on_support[y0:y1, x0:x1][ring].mean() < ring_support:
             big[i] = False
     return np.take(label_lut(nc, big), np.asarray(cmarks, np.int32)), int(big.sum()), cue
+
+
+def _off_border(mask: NDArray[np.uint8]) -> NDArray[np.bool_]:
+    """The blobs of ``mask`` that do not touch the image border."""
+    n, lab = cv2.connectedComponents(mask, connectivity=8)
+    if n <= 1:
+        return np.zeros(mask.shape, bool)
+    keep = np.ones(n, bool)
+    keep[0] = False
+    keep[np.concatenate([lab[0], lab[-1], lab[:, 0], lab[:, -1]])] = False
+    return np.asarray(keep[lab])
 
 
 def block_colors(bgr: NDArray[np.uint8], flat: NDArray[np.intp], grid_w: int,

@@ -20,6 +20,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import ndimage
 
+from segmentation.regions import label_lut
 from segmentation.supports import Support
 
 __all__ = ["ObjectsSettings", "SupportedObjects", "Verdict", "objects_on_supports"]
@@ -159,10 +160,15 @@ def objects_on_supports(points: NDArray[np.float32], up: NDArray[np.float64],
     own_height.ravel()[idx[kc]] = own[kc]
     for sup in supports:  # support pixels: their height above their own surface (about 0)
         own_height[sup.mask] = (height[sup.mask] - np.float32(sup.level))
+    # kept components and their groups numbered densely 1..k (small tables downstream)
+    dense_part = label_lut(n, keep)
+    dense_group = np.zeros(n, np.int32)
+    roots = np.unique(group[keep])
+    dense_group[keep] = np.searchsorted(roots, group[keep]).astype(np.int32) + 1
     groups = np.zeros(height.shape, np.int32)
-    groups.ravel()[idx[kc]] = group[c[kc]]
+    groups.ravel()[idx[kc]] = dense_group[c[kc]]
     parts = np.zeros(height.shape, np.int32)
-    parts.ravel()[idx[kc]] = c[kc]
+    parts.ravel()[idx[kc]] = dense_part[c[kc]]
     verdict_of = np.select([keep, structure, np.isnan(own_level)],
                            [Verdict.OBJECT, Verdict.STRUCTURE, Verdict.UNSUPPORTED],
                            Verdict.FLAT).astype(np.uint8)
@@ -228,12 +234,17 @@ class _Footprints:
 
 
 def _inside(hull: NDArray[np.float32] | None, ca: NDArray[np.float64], cb: NDArray[np.float64],
-            cand: NDArray[np.int64]) -> list[int]:
-    """The candidates whose centroid lies in ``hull``."""
-    if hull is None:
-        return []
-    return [i for i in cand.tolist()
-            if cv2.pointPolygonTest(hull, (float(ca[i]), float(cb[i])), False) >= 0]
+            cand: NDArray[np.int64]) -> NDArray[np.int64]:
+    """The candidates whose centroid lies in the convex ``hull`` (on the same side of every
+    edge; vectorised over candidates and edges)."""
+    if hull is None or len(cand) == 0:
+        return np.zeros(0, np.int64)
+    v = hull.reshape(-1, 2).astype(np.float64)
+    e = np.roll(v, -1, axis=0) - v  # (m, 2) edges
+    px, py = ca[cand][None, :] - v[:, :1], cb[cand][None, :] - v[:, 1:]  # (m, k)
+    cross = e[:, :1] * py - e[:, 1:] * px
+    inside = (cross >= 0).all(axis=0) | (cross <= 0).all(axis=0)
+    return cand[inside]
 
 
 def _posts(fp: _Footprints, own_level: NDArray[np.float64], supports: list[Support],
@@ -279,9 +290,9 @@ def _tie_floating(fp: _Footprints, floating: NDArray[np.bool_], own_level: NDArr
         low = sel & (fp.height < np.float32(sup.level - s.structure_tol_m))
         below = np.bincount(obj_comp[low], minlength=n)
         over = np.flatnonzero(floating & (below <= s.max_below_fraction * np.maximum(cnt, 1)))
-        for i in _inside(fp.hull(sup), ca, cb, over):
-            own_level[i] = sup.level
-            floating[i] = False
+        inside = _inside(fp.hull(sup), ca, cb, over)
+        own_level[inside] = sup.level
+        floating[inside] = False
     # tie each formerly floating component, on the same support, to the standing components
     # that lie mostly under it (a seat to its chair's legs or base), and to a larger hanging
     # component it lies mostly over (a chair's back to its seat).  Standing components that

@@ -73,9 +73,8 @@ def merge_pieces(labels: NDArray[np.int32], n: int, groups: NDArray[np.int32],
     if n < 2:
         return lut
     in_comp = (labels > 0) & (groups > 0)
-    lab_c = labels[in_comp].astype(np.int64)
-    grp_c = groups[in_comp].astype(np.int64)
-    if len(lab_c) == 0:
+    grp_c = groups[in_comp]
+    if len(grp_c) == 0:
         return lut
     # each piece's group: the group holding most of its component pixels
     best = _majority(labels[in_comp], groups[in_comp], n)
@@ -85,9 +84,16 @@ def merge_pieces(labels: NDArray[np.int32], n: int, groups: NDArray[np.int32],
     per_group[0] = 0
     if per_group.max(initial=0) < 2:
         return lut  # no component holds two pieces
+    # only pieces of groups with two or more pieces can merge: work inside their box
+    multi = per_group[best] >= 2
+    multi[0] = False
+    x, y, w, h = cv2.boundingRect(multi[labels].view(np.uint8))
+    crop = (slice(y, y + h), slice(x, x + w))
+    labels = np.where(multi[labels[crop]], labels[crop], 0).astype(np.int32)
+    in_comp, own_height, evidence, bgr = in_comp[crop], own_height[crop], evidence[crop], bgr[crop]
     # a piece stands when it reaches down to its group's bottom (a ball touches the table
     # out of sight, so the bottom is where its group's depth ends, not the table itself)
-    meas = in_comp & np.isfinite(own_height)
+    meas = in_comp & (labels > 0) & np.isfinite(own_height)
     bottom = np.full(n + 1, np.inf)
     present = np.unique(labels[meas])
     if len(present):
@@ -145,15 +151,16 @@ def merge_pieces(labels: NDArray[np.int32], n: int, groups: NDArray[np.int32],
 
 
 def _majority(labels: NDArray[np.int32], values: NDArray[np.int32], n: int) -> NDArray[np.int64]:
-    """The most frequent value under each label 1..n (0 where a label has none)."""
+    """The most frequent value under each label 1..n (0 where a label has none); ``values``
+    are small dense numbers (a joint histogram)."""
     out = np.zeros(n + 1, np.int64)
     if len(labels) == 0:
         return out
     v1 = int(values.max()) + 1
-    uniq, cnt = np.unique(labels.astype(np.int64) * v1 + values, return_counts=True)
-    order = np.lexsort((-cnt, uniq // v1))
-    first = np.unique(uniq[order] // v1, return_index=True)[1]
-    out[uniq[order][first] // v1] = uniq[order][first] % v1
+    joint = np.bincount(labels.astype(np.int64) * v1 + values, minlength=(n + 1) * v1)
+    joint = joint.reshape(n + 1, v1)
+    out[:] = np.argmax(joint, axis=1)
+    out[joint.max(axis=1) == 0] = 0
     return out
 
 
@@ -161,8 +168,8 @@ def _mean_lab(labels: NDArray[np.int32], bgr: NDArray[np.uint8], n: int) -> NDAr
     """Mean color of each label 0..n in Lab (L 0-100): the BGR means, converted."""
     flat = labels.ravel()
     size = np.maximum(np.bincount(flat, minlength=n + 1), 1)
-    pix = np.ascontiguousarray(bgr).reshape(-1, 3)
-    sums = np.stack([np.bincount(flat, weights=pix[:, ch], minlength=n + 1) for ch in range(3)], axis=1)
+    chans = np.ascontiguousarray(bgr.reshape(-1, 3).T, dtype=np.float64)  # 3 contiguous rows
+    sums = np.stack([np.bincount(flat, weights=ch, minlength=n + 1) for ch in chans], axis=1)
     means = (sums / size[:, None]).astype(np.float32) / np.float32(255.0)
     lab = cv2.cvtColor(means.reshape(-1, 1, 3), cv2.COLOR_BGR2Lab).reshape(-1, 3)
     return np.asarray(lab, np.float64)
