@@ -31,11 +31,11 @@ def color_markers(bgr: NDArray[np.uint8], step: int, support: NDArray[np.bool_],
     """Markers where depth is missing and the color is not the support's (black, shiny objects)."""
     # specks and 1-px bands of missing depth cannot seed an object (the opening below would
     # erase them) and lie inside the watershed's band anyway: skip their color test
-    blobs = cv2.morphologyEx(holes.view(np.uint8), cv2.MORPH_OPEN, _K3)
+    opened = np.asarray(cv2.morphologyEx(holes.view(np.uint8), cv2.MORPH_OPEN, _K3), np.uint8)
     # beside the depth foreground (not a new object) or touching the border (the world
     # beyond the sensor's range): never a cue, so not worth a color test
-    blobs[cv2.dilate(fg, _K3, iterations=2) > 0] = 0
-    blobs = _off_border(blobs)
+    opened[cv2.dilate(fg, _K3, iterations=2) > 0] = 0
+    blobs = _off_border(opened)
     cue = color_outliers(bgr, step, support, blobs, color_distance=color_distance)
     if not cue.any():
         return np.zeros(cue.shape, np.int32), 0, cue
