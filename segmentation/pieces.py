@@ -113,9 +113,8 @@ def merge_pieces(labels: NDArray[np.int32], n: int, groups: NDArray[np.int32],
     # neighbour it belongs with (a mug's inside its mug, not the can in front of it)
     dist = np.linalg.norm(mean[pairs[:, 0]] - mean[pairs[:, 1]], axis=1)
     affinity = counts[:, 0] / (1.0 + dist / _COLOR_SCALE_LAB)
-    for k in np.argsort(-affinity, kind="stable").tolist():
-        if not same[k]:
-            continue
+    candidates = np.flatnonzero(same)
+    for k in candidates[np.argsort(-affinity[candidates], kind="stable")].tolist():
         ra, rb = _find(parent, int(pairs[k, 0])), _find(parent, int(pairs[k, 1]))
         total, ev = int(counts[k, 0]), int(counts[k, 1])
         # two objects: each of the two pieces that meet here stands on its own (a chair's seat

@@ -29,7 +29,7 @@ _K3 = np.ones((3, 3), np.uint8)
 _SMOOTH = np.array([1.0, 2.0, 1.0]) / 4.0  # histogram smoothing kernel
 _LEVEL_RANGE_M = 4.0  # levels are searched this far below and above the dominant plane
 _MIN_LEVEL_GAP_M = 0.08  # levels closer than this to one already taken are the same surface
-_COARSE = 4  # the level search runs on every second depth-analysis pixel
+_COARSE = 2  # the level search runs on every second depth-analysis pixel
 _MIN_VIEW_COSINE = 0.05  # grazing views count as this oblique at most (bounded area gain)
 
 
