@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 import cv2
+import numpy as np
 import pytest
 
 from service.cli import main
@@ -73,3 +74,33 @@ def test_console_script_version_and_help() -> None:
     helptext = subprocess.run([sys.executable, "-m", "service", "segment", "--help"],
                               capture_output=True, text=True, check=True, cwd=ROOT).stdout
     assert "--depth-unit" in helptext and "--annotate" in helptext
+
+
+def test_debug_writes_a_picture_of_every_stage(tmp_path: Path,
+                                               capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "stages"
+    assert main([*ARGS, "--debug", str(out)]) == 0
+    assert "(rgbd preset)" in capsys.readouterr().out
+    names = sorted(p.name for p in out.glob("*.png"))
+    assert names == ["1_supports.png", "2_components.png", "3_foreground.png", "4_markers.png",
+                     "5_pieces.png", "6_labels.png"]
+    for p in out.glob("*.png"):
+        img = cv2.imread(str(p))
+        assert img is not None and img.shape == (480, 640, 3), p.name
+    supports = cv2.imread(str(out / "1_supports.png"))
+    color = cv2.resize(cv2.imread(str(DESK_DIR / "1.png")), (640, 480))
+    assert float(np.abs(supports.astype(int) - color).mean()) > 5  # the surfaces are tinted
+    assert 'preset = "rgbd"' in (out / "config.toml").read_text()
+
+
+def test_debug_of_the_seed_preset_shows_its_labels(tmp_path: Path) -> None:
+    out = tmp_path / "seed"
+    assert main([*ARGS, "--preset", "seed", "--debug", str(out)]) == 0
+    assert sorted(p.name for p in out.glob("*.png")) == ["6_labels.png"]
+
+
+def test_debug_folder_that_cannot_be_made(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    assert main([*ARGS, "--debug", str(blocker / "sub")]) == 1
+    assert "--debug" in capsys.readouterr().err
