@@ -19,8 +19,9 @@ from segmentation.measure import Measurements, MeasureSettings, measure
 from segmentation.regions import Regions
 from segmentation.segment import Preset, SegmentSettings, segment
 from segmentation.settings import atomic_write_bytes, from_mapping, load_toml, save_toml, to_mapping
+from segmentation.settings_doc import commented_toml
 
-__all__ = ["regions_json", "register"]
+__all__ = ["example_config", "regions_json", "register"]
 
 
 def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -66,6 +67,18 @@ def load_settings(config: Path | None, preset: str | None) -> tuple[SegmentSetti
     seg = from_mapping(SegmentSettings, seg_data, prefix="segment.")
     mea = from_mapping(MeasureSettings, dict(data.get("measure", {})), prefix="measure.")
     return seg, mea
+
+
+def example_config() -> str:
+    """Every setting of ``segment --config`` with its default and its docstring, as TOML
+    (docs/segmentation.example.toml)."""
+    sub = ("rgbd", "rgbd.plane", "rgbd.supports", "rgbd.color", "seed")
+    seg = commented_toml(SegmentSettings(),
+                         tables={"": "segment", **{p: f"segment.{p}" for p in sub}})
+    mea = commented_toml(MeasureSettings(), tables={"": "measure"})
+    return ("# Every setting of `rgbd-detect segment --config FILE` with its default and its "
+            "trade-off\n# (docs/segmentation.md); generated from the settings' own docstrings.\n\n"
+            + seg + "\n" + mea)
 
 
 def _round(v: float, nd: int = 4) -> float | None:

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from service.cli import main
+from service.cli.segment_cmd import example_config
 from tests.conftest import DESK_DIR
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -40,6 +41,14 @@ def test_annotate_writes_picture_and_effective_config(tmp_path: Path,
     assert img is not None and img.shape == (480, 640, 3)
     saved = (tmp_path / "ann.config.toml").read_text()
     assert 'preset = "seed"' in saved and 'statistic = "trimmed_mean"' in saved
+
+
+def test_example_config_is_every_setting() -> None:
+    example = ROOT / "docs" / "segmentation.example.toml"
+    assert example.read_text() == example_config(), (
+        "docs/segmentation.example.toml is out of date: regenerate it with python -c 'from "
+        "service.cli.segment_cmd import example_config; print(example_config(), end=\"\")' "
+        "> docs/segmentation.example.toml")
 
 
 def test_example_config_loads(capsys: pytest.CaptureFixture[str]) -> None:
