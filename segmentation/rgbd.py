@@ -27,6 +27,14 @@ from numpy.typing import NDArray
 
 from segmentation.colorcues import color_markers
 from segmentation.colorpath import color_regions
+from segmentation.depthmaps import (
+    creases,
+    depth_edges,
+    distance_markers,
+    enclosed,
+    fallback_foreground,
+    step_threshold,
+)
 from segmentation.fragments import merge_fragments
 from segmentation.frame import Frame, Intrinsics
 from segmentation.objects3d import ObjectsSettings, objects_on_supports
@@ -43,7 +51,6 @@ logger = logging.getLogger(__name__)
 _K3 = np.ones((3, 3), np.uint8)
 _K5 = np.ones((5, 5), np.uint8)
 _BRIDGE = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5))  # hole gaps bridged inside objects
-_SLOPE_RATIO = 2.0  # a step is this many times the depth change beside it (else a slope)
 _SPECK_DIVISOR = 4  # 3D components under a quarter of the smallest object area are specks
 _WINDOW_RING_PX = 2  # sure background kept around the watershed's window (its outer ring is lost)
 
@@ -67,136 +74,6 @@ class RgbdResult:
     backdrop: Backdrop | None = None
     note: str = ""
     """Why the regions came from the color path (depth says nothing), else empty."""
-
-
-def _axis_steps(zz: NDArray[np.float32], ok: NDArray[np.bool_], jump: NDArray[np.float32],
-                ratio: float, far_side_only: bool = False) -> NDArray[np.bool_]:
-    """Steps along the last axis: the central difference over [x-1, x+1] exceeds ``jump`` and
-    ``ratio`` times the differences beside it ([x-3, x-1], [x+1, x+3]) that run the same way
-    (0 where those lack depth).  A surface seen at a grazing angle changes depth as fast, and
-    the same way, beside a pixel as across it; a step (or a 2-px ramp of mixed pixels) does
-    not, nor does a post 1-3 px wide, whose far side turns back."""
-    out = np.zeros(zz.shape, bool)
-    if zz.shape[-1] < 7:
-        return out
-    c = zz[..., 2:] - zz[..., :-2]  # c[x - 1] = z[x + 1] - z[x - 1]
-    c_ok = ok[..., 2:] & ok[..., :-2]
-    signed = c[..., 2:-2]  # for x in 3 .. w-4
-    mid = np.abs(signed)
-    side = np.zeros_like(mid)
-    for lo, hi in ((0, -4), (4, None)):  # a slope goes on the same way; a thin post turns back
-        d = np.where(c_ok[..., lo:hi], c[..., lo:hi] * np.sign(signed), np.float32(0))
-        side = np.maximum(side, d)
-    step = c_ok[..., 2:-2] & (mid > jump[..., 3:-3]) & (mid > np.float32(ratio) * side)
-    if far_side_only:  # the pixel on the far side of the step only: the nearer object keeps
-        # its outline (a chair's thin legs survive), the 1-px line still parts the surfaces
-        centre = zz[..., 3:-3]
-        step &= 2 * centre > zz[..., 2:-4] + zz[..., 4:-2]
-    out[..., 3:-3] = step
-    return out
-
-
-def _depth_edges(z: NDArray[np.float32], valid: NDArray[np.bool_], s: RgbdSettings) -> NDArray[np.bool_]:
-    """Pixels at a depth step larger than the noise-scaled jump.
-
-    Along rows and columns, a step is a jump in depth across a pixel that the depth beside it
-    does not show (:func:`_axis_steps`): a floor far away or a chair seat seen at a grazing
-    angle changes depth fast from pixel to pixel but is one surface.  Pixels without depth
-    compare the valid depths across a 5x5 window, so a 1-2 px band of holes along an
-    occluding edge still separates the surfaces on either side (and is never bridged).
-    """
-    zz = np.where(valid, z, np.float32(0)).astype(np.float32)
-    jump = (np.float32(s.edge_jump_m) + np.float32(s.plane.noise_k) * zz * zz).astype(np.float32)
-    out = _axis_steps(zz, valid, jump, _SLOPE_RATIO)
-    out |= _axis_steps(zz.T, valid.T, jump.T, _SLOPE_RATIO).T
-    lo = np.where(valid, z, np.float32(np.inf)).astype(np.float32)
-    zmin = np.asarray(cv2.erode(lo, _K5), np.float32)
-    zmax = np.asarray(cv2.dilate(zz, _K5), np.float32)
-    holes = np.float32(s.edge_jump_m) + np.float32(s.plane.noise_k) * zmax * zmax
-    with np.errstate(invalid="ignore"):
-        out |= ~valid & np.isfinite(zmin) & ((zmax - zmin) > holes)
-    return out  # a step marks the pixel on either side of it
-
-
-def _jump(z: NDArray[np.float32], s: RgbdSettings) -> NDArray[np.float32]:
-    """The noise-scaled depth step that separates surfaces, per pixel (0 where depth is NaN)."""
-    with np.errstate(invalid="ignore"):
-        j = np.float32(s.edge_jump_m) + np.float32(s.plane.noise_k) * z * z
-    return np.nan_to_num(j.astype(np.float32), nan=0.0)
-
-
-def _enclosed(mask: NDArray[np.bool_]) -> NDArray[np.bool_]:
-    """Pixels outside ``mask`` that the border cannot reach (holes of ``mask``): a flood fill."""
-    h, w = mask.shape
-    canvas = np.zeros((h + 2, w + 2), np.uint8)
-    canvas[1:-1, 1:-1] = mask
-    flood = np.zeros((h + 4, w + 4), np.uint8)
-    cv2.floodFill(canvas, flood, (0, 0), 2)
-    return np.asarray(canvas[1:-1, 1:-1] == 0)
-
-
-def _creases(z: NDArray[np.float32], valid: NDArray[np.bool_], s: RgbdSettings) -> NDArray[np.bool_]:
-    """Concave creases: valid pixels farther than the mean of their valid neighbourhood.
-
-    Objects are mostly convex; where two touch without a depth step the surface folds
-    inwards, so creases cut markers apart (not the regions: the watershed still decides).
-    """
-    if s.crease_m <= 0:
-        return np.zeros(z.shape, bool)
-    w = valid.astype(np.float32)
-    zz = np.where(valid, z, np.float32(0)).astype(np.float32)
-    k = (s.crease_window_px, s.crease_window_px)
-    num = np.asarray(cv2.boxFilter(zz, -1, k, normalize=False), np.float32)
-    den = np.asarray(cv2.boxFilter(w, -1, k, normalize=False), np.float32)
-    mean = num / np.maximum(den, np.float32(1))
-    thr = np.float32(s.crease_m) + np.float32(s.plane.noise_k / 3.0) * zz * zz
-    return np.asarray(valid & (den >= k[0] * k[1] // 2) & (zz - mean > thr))
-
-
-def _markers_from_foreground(
-    fg: NDArray[np.uint8], s: RgbdSettings, min_area: int
-) -> tuple[NDArray[np.int32], int]:
-    """Object markers 1..k: cores of local distance-transform peaks.
-
-    A pixel is core when its distance to the blob edge reaches ``core_fraction`` of the
-    largest distance within ``core_window_px`` (a local peak, so a small object touching a
-    big one still gets its own core); cores whose peak is weak against their surroundings
-    (dents of an irregular blob) are dropped and flooded from their neighbours.
-    """
-    n, comp, stats, _ = cv2.connectedComponentsWithStats(fg, connectivity=4)
-    if n <= 1:
-        return np.zeros(fg.shape, np.int32), 0
-    small = stats[:, cv2.CC_STAT_AREA] < min_area
-    small[0] = True
-    dist = np.asarray(cv2.distanceTransform(fg, cv2.DIST_L2, 5), np.float32)
-    window = np.ones((s.core_window_px, s.core_window_px), np.uint8)
-    local = np.asarray(cv2.dilate(dist, window), np.float32)
-    in_small = np.take(small, np.asarray(comp, np.int32))
-    core = (dist >= np.float32(s.core_fraction) * local) & (dist >= 1.0) & ~in_small
-    k, markers = cv2.connectedComponents(core.astype(np.uint8), connectivity=8)
-    if k <= 1:
-        return np.zeros(fg.shape, np.int32), 0
-    cm = np.asarray(markers, np.intp)
-    con = cm > 0
-    core_peak = np.zeros(k, np.float32)
-    np.maximum.at(core_peak, cm[con], dist[con])
-    around = np.full(k, np.inf, np.float32)  # the smallest local peak seen from the core
-    np.minimum.at(around, cm[con], local[con])
-    strong = core_peak >= np.float32(s.strong_core_fraction) * around
-    strong[0] = False
-    return label_lut(k, strong)[cm], int(strong.sum())
-
-
-def _fallback_foreground(valid: NDArray[np.bool_], edges: NDArray[np.bool_],
-                         s: RgbdSettings) -> NDArray[np.bool_]:
-    """No plane: components of valid depth separated by depth steps, minus big surfaces."""
-    body = (valid & ~edges).astype(np.uint8)
-    _, comp, stats, _ = cv2.connectedComponentsWithStats(body, connectivity=4)
-    h, w = valid.shape
-    area = stats[:, cv2.CC_STAT_AREA].astype(np.float64)
-    keep = area <= s.max_area_fraction * h * w
-    keep[0] = False
-    return np.asarray(keep[comp] & (body > 0))
 
 
 def _working(frame: Frame, s: RgbdSettings) -> tuple[NDArray[np.uint8], NDArray[np.float32], Intrinsics]:
@@ -228,6 +105,58 @@ def _up(mask: NDArray[np.uint8], shape: tuple[int, int]) -> NDArray[np.uint8]:
     return np.asarray(cv2.resize(mask, (shape[1], shape[0]), interpolation=cv2.INTER_NEAREST))
 
 
+@dataclass(frozen=True, slots=True)
+class _Foreground:
+    """What depth says on the grid: the object foreground and the support pixels; with a
+    support plane, each pixel's height above its own support and the object groups and 3D
+    components of the object pixels (None without one)."""
+
+    above: NDArray[np.bool_]
+    support: NDArray[np.bool_]
+    height: NDArray[np.float32] | None = None
+    groups: NDArray[np.int32] | None = None
+    parts: NDArray[np.int32] | None = None
+    backdrop: Backdrop | None = None
+
+
+def _depth_foreground(frame: Frame, z: NDArray[np.float32], intr: Intrinsics,
+                      valid: NDArray[np.bool_], plane: Plane | None, edges: NDArray[np.bool_],
+                      min_area: int, prior_backdrop: Backdrop | None, s: RgbdSettings,
+                      debug: dict[str, Any] | None) -> _Foreground:
+    """The foreground: objects on the supports in view (a support plane), points before a
+    wall (a backdrop plane), or depth components minus large surfaces (no plane)."""
+    if plane is None:
+        above = fallback_foreground(valid, edges, s)
+        return _Foreground(above, valid & ~above)
+    height = height_map(z, intr, plane)
+    tol = plane_tolerance(z, s.plane)
+    with np.errstate(invalid="ignore"):
+        support = valid & (np.abs(height) < tol)
+    if not _is_support(plane, up_from_pose(frame.pose), s):  # a backdrop (wall): objects
+        with np.errstate(invalid="ignore"):  # stand before it, not on it
+            return _Foreground(valid & (height > np.float32(s.min_height_m) + tol), support)
+    with np.errstate(invalid="ignore"):
+        above = valid & (height > np.float32(s.min_height_m) + tol) & (height < s.max_height_m)
+    backdrop = _backdrop(z, intr, above, plane, prior_backdrop, s)  # a wall behind the table
+    on_wall = np.zeros(z.shape, bool)
+    if backdrop.wall is not None:
+        with np.errstate(invalid="ignore"):
+            on_wall = valid & (np.abs(height_map(z, intr, backdrop.wall)) < tol)
+    supports = find_supports(z, valid, intr, plane, height, settings=s.supports,
+                             plane_settings=s.plane, jump=step_threshold(z, s))
+    objs = objects_on_supports(organized_points(z, intr), np.asarray(plane.normal), height, valid,
+                               edges, on_wall, supports, tol, settings=ObjectsSettings(
+                                   min_height_m=s.min_height_m, max_height_m=s.max_height_m,
+                                   max_base_height_m=s.max_base_height_m,
+                                   min_component_px=max(1, min_area // _SPECK_DIVISOR)))
+    if debug is not None:
+        debug.update(supports=supports, verdict=objs.verdict, groups=objs.components)
+    for sup in supports[1:]:
+        support = support | sup.mask
+    return _Foreground(objs.foreground, support, objs.own_height, objs.components, objs.parts,
+                       backdrop)
+
+
 def segment_rgbd(frame: Frame, *, settings: RgbdSettings | None = None,
                  prior: Plane | None = None, prior_backdrop: Backdrop | None = None,
                  debug: dict[str, Any] | None = None) -> RgbdResult:
@@ -244,56 +173,20 @@ def segment_rgbd(frame: Frame, *, settings: RgbdSettings | None = None,
     bgr, z_work, intr_work = _working(frame, s)
     z, intr = _subsample(z_work, intr_work, s.depth_step)
     h, w = z.shape
-    backdrop: Backdrop | None = None
     with np.errstate(invalid="ignore"):
         valid = (z >= s.min_depth_m) & (z <= s.max_depth_m)
     plane = find_plane(z, intr, valid, settings=s.plane, prior=prior)
-    edges = _depth_edges(z, valid, s)
+    edges = depth_edges(z, valid, s)
     min_area = max(1, round(s.min_area_fraction * h * w))
-    height: NDArray[np.float32] | None = None
-    groups: NDArray[np.int32] | None = None
-    parts: NDArray[np.int32] | None = None
-    if plane is not None:
-        height = height_map(z, intr, plane)
-        tol = plane_tolerance(z, s.plane)
-        is_support = _is_support(plane, up_from_pose(frame.pose), s)
-        top = np.float32(s.max_height_m if is_support else np.inf)
-        with np.errstate(invalid="ignore"):
-            support = valid & (np.abs(height) < tol)
-            above = valid & (height > np.float32(s.min_height_m) + tol) & (height < top)
-        if not is_support:
-            height = None  # a backdrop (wall): objects need not stand on it
-        else:  # a wall behind the table: its inliers are background too
-            backdrop = _backdrop(z, intr, above, plane, prior_backdrop, s)
-            on_wall = np.zeros(z.shape, bool)
-            if backdrop.wall is not None:
-                with np.errstate(invalid="ignore"):
-                    on_wall = valid & (np.abs(height_map(z, intr, backdrop.wall)) < tol)
-            supports = find_supports(z, valid, intr, plane, height, settings=s.supports,
-                                     plane_settings=s.plane, jump=_jump(z, s))
-            objs = objects_on_supports(organized_points(z, intr), np.asarray(plane.normal),
-                                       height, valid, edges, on_wall, supports, tol,
-                                       settings=ObjectsSettings(
-                                           min_height_m=s.min_height_m, max_height_m=s.max_height_m,
-                                           max_base_height_m=s.max_base_height_m,
-                                           min_component_px=max(1, min_area // _SPECK_DIVISOR)))
-            above = objs.foreground
-            if debug is not None:
-                debug.update(supports=supports, verdict=objs.verdict, groups=objs.components)
-            for sup in supports[1:]:
-                support = support | sup.mask
-            height = objs.own_height
-            groups = objs.components
-            parts = objs.parts
-    else:
-        above = _fallback_foreground(valid, edges, s)
-        support = valid & ~above
+    fgd = _depth_foreground(frame, z, intr, valid, plane, edges, min_area, prior_backdrop, s, debug)
+    above, support, height, groups, parts, backdrop = (
+        fgd.above, fgd.support, fgd.height, fgd.groups, fgd.parts, fgd.backdrop)
     bridged = (cv2.morphologyEx(above.astype(np.uint8), cv2.MORPH_CLOSE, _BRIDGE) > 0) & ~valid
     body = (above | bridged) & ~edges
-    enclosed = _enclosed(body) & ~valid  # depth holes inside an object
-    fg = np.asarray(cv2.morphologyEx((body | enclosed).astype(np.uint8), cv2.MORPH_OPEN, _K3), np.uint8)
-    creases = _creases(z, valid, s)
-    markers, k = _markers_from_foreground(np.where(creases, np.uint8(0), fg).astype(np.uint8), s, min_area)
+    holes = enclosed(body) & ~valid  # depth holes inside an object
+    fg = np.asarray(cv2.morphologyEx((body | holes).astype(np.uint8), cv2.MORPH_OPEN, _K3), np.uint8)
+    folds = creases(z, valid, s)
+    markers, k = distance_markers(np.where(folds, np.uint8(0), fg).astype(np.uint8), s, min_area)
     cmarks, kc, cue = color_markers(bgr, s.depth_step, support, ~valid, fg, min_area=min_area,
                                     color_distance=s.color_distance,
                                     ring_support=s.cue_ring_support)
@@ -302,7 +195,7 @@ def segment_rgbd(frame: Frame, *, settings: RgbdSettings | None = None,
         k += kc
     if debug is not None:
         debug.update(grid_bgr=np.ascontiguousarray(bgr[:: s.depth_step, :: s.depth_step]),
-                     valid=valid, edges=edges | creases, foreground=fg > 0, markers=markers)
+                     valid=valid, edges=edges | folds, foreground=fg > 0, markers=markers)
     if k == 0:
         why = _no_depth_relief(valid, plane, s)
         if why:
@@ -335,7 +228,7 @@ def segment_rgbd(frame: Frame, *, settings: RgbdSettings | None = None,
         if debug is not None:
             debug.update(pieces=grid, window_grid=(xs.start, ys.start))
         obj_lut = merge_pieces(grid, k, groups[ys, xs][:gh, :gw], parts[ys, xs][:gh, :gw], hwin,
-                               (edges | creases)[ys, xs][:gh, :gw], bgr_win[:: s.depth_step, :: s.depth_step],
+                               (edges | folds)[ys, xs][:gh, :gw], bgr_win[:: s.depth_step, :: s.depth_step],
                                foot_height_m=s.foot_height_m, min_evidence=s.split_min_evidence,
                                min_color_lab=s.split_min_color_lab)
         ws_lut = np.take(obj_lut, ws_lut)

@@ -7,10 +7,10 @@ import math
 import numpy as np
 import pytest
 
+from segmentation.depthmaps import step_threshold
 from segmentation.errors import ValidationError
 from segmentation.frame import Frame
 from segmentation.plane import PlaneSettings, find_plane, height_map
-from segmentation.rgbd import _jump
 from segmentation.rgbdsettings import RgbdSettings
 from segmentation.supports import (
     SupportSettings,
@@ -34,7 +34,7 @@ def _supports(frame: Frame, settings: SupportSettings | None = None) -> list[tup
     assert plane is not None
     sups = find_supports(z, valid, intr, plane, height_map(z, intr, plane),
                          settings=settings or SupportSettings(), plane_settings=PlaneSettings(),
-                         jump=_jump(z, s))
+                         jump=step_threshold(z, s))
     assert sups[0].dominant and sups[0].level == 0.0
     return [(x.level, x.area_m2) for x in sups]
 
