@@ -20,6 +20,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import ndimage
 
+from segmentation.errors import ValidationError
 from segmentation.regions import label_lut
 from segmentation.supports import Support
 
@@ -42,14 +43,8 @@ class Verdict(IntEnum):
 
 @dataclass(frozen=True, slots=True, kw_only=True)
 class ObjectsSettings:
-    """How components are tied to supports (the caller validates)."""
+    """How 3D components are tied to the supports they stand on or hang over."""
 
-    min_height_m: float
-    max_height_m: float
-    max_base_height_m: float
-    min_component_px: int = 4
-    """Components of fewer grid pixels are specks, dropped (the caller scales it with the
-    frame's minimum object area)."""
     contact_px: int = 3
     """Image distance (depth-analysis pixels) within which a component touches a support."""
     min_contact_px: int = 3
@@ -74,6 +69,17 @@ class ObjectsSettings:
     """Share of a component's pixels that must stand higher than ``min_height_m`` above its
     support; lower keeps flat patches of noise, higher loses low objects."""
 
+    def __post_init__(self) -> None:
+        for name in ("contact_px", "min_contact_px"):
+            if getattr(self, name) < 1:
+                raise ValidationError(f"objects.{name}", getattr(self, name), "an integer >= 1")
+        for name in ("structure_tol_m", "footprint_cell_m", "post_max_width_m"):
+            if getattr(self, name) <= 0:
+                raise ValidationError(f"objects.{name}", getattr(self, name), "a length > 0 (m)")
+        for name in ("max_below_fraction", "under_fraction", "min_rise_fraction"):
+            if not 0 <= getattr(self, name) <= 1:
+                raise ValidationError(f"objects.{name}", getattr(self, name), "0 <= f <= 1")
+
 
 @dataclass(frozen=True, slots=True, eq=False)
 class SupportedObjects:
@@ -93,9 +99,12 @@ def objects_on_supports(points: NDArray[np.float32], up: NDArray[np.float64],
                         height: NDArray[np.float32], valid: NDArray[np.bool_],
                         edges: NDArray[np.bool_], background: NDArray[np.bool_],
                         supports: list[Support], tol: NDArray[np.float32], *,
-                        settings: ObjectsSettings) -> SupportedObjects:
+                        settings: ObjectsSettings, min_height_m: float, max_height_m: float,
+                        max_base_height_m: float, min_component_px: int) -> SupportedObjects:
     """Components of ``valid`` grid pixels off the supports and ``background``, cut at
-    ``edges``, kept when they stand on a support (see the module docstring).
+    ``edges``, kept when they stand on a support (see the module docstring): rising more
+    than ``min_height_m`` above it (points higher than ``max_height_m`` are background),
+    touching it within ``max_base_height_m`` of its level, of ``min_component_px`` or more.
 
     ``points`` (h, w, 3) is the organized cloud, ``up`` gravity's unit 'up' in the camera frame;
     ``height`` is the height above the dominant plane; supports' levels are on that scale.
@@ -109,7 +118,7 @@ def objects_on_supports(points: NDArray[np.float32], up: NDArray[np.float64],
     lowest = min(sup.level for sup in supports)
     with np.errstate(invalid="ignore"):
         candidate = (valid & ~on_support & ~background & ~edges
-                     & (height > np.float32(lowest + s.min_height_m) + tol))
+                     & (height > np.float32(lowest + min_height_m) + tol))
     n, comp_any = cv2.connectedComponents(candidate.view(np.uint8), connectivity=4)
     comp = np.asarray(comp_any, np.int32)
     idx = np.flatnonzero(candidate)  # the work below runs on candidate pixels only
@@ -117,7 +126,7 @@ def objects_on_supports(points: NDArray[np.float32], up: NDArray[np.float64],
     hc = height.ravel()[idx]
     tc = tol.ravel()[idx]
     total = np.maximum(np.bincount(c, minlength=n), 1)
-    tiny = total < s.min_component_px  # specks: neither objects nor parts worth tying
+    tiny = total < min_component_px  # specks: neither objects nor parts worth tying
 
     def count(m: NDArray[np.bool_]) -> NDArray[np.int64]:
         return np.bincount(c[m], minlength=n)
@@ -130,13 +139,13 @@ def objects_on_supports(points: NDArray[np.float32], up: NDArray[np.float64],
         near = (cv2.dilate(sup.mask.view(np.uint8), ring).ravel()[idx] > 0)
         rel = hc - np.float32(sup.level)
         below = rel < -np.float32(s.structure_tol_m)
-        foot = near & ~below & (rel < np.float32(s.max_base_height_m))
+        foot = near & ~below & (rel < np.float32(max_base_height_m))
         # it stands on this support when it touches it and does not reach below it
         stands = (count(foot) >= s.min_contact_px) & (count(below) <= s.max_below_fraction * total)
         own_level[stands] = sup.level
         if sup.level > lowest:  # an elevated support: its legs and apron meet it at its level
             touch = near & (np.abs(rel) < np.float32(s.structure_tol_m))
-            rises = rel > np.float32(s.min_height_m) + tc
+            rises = rel > np.float32(min_height_m) + tc
             structure |= (count(touch) >= s.min_contact_px) & (count(rises) < s.min_contact_px)
     fp = _Footprints(points, height, comp, n, supports, up)
     if len(supports) > 1:  # a table's legs and its other posts, under its top
@@ -148,8 +157,8 @@ def objects_on_supports(points: NDArray[np.float32], up: NDArray[np.float64],
         _tie_floating(fp, floating, own_level, group, supports, s)
     own = (hc - own_level[c]).astype(np.float32)
     with np.errstate(invalid="ignore"):
-        low_enough = own < np.float32(s.max_height_m)
-        rise = (own > np.float32(s.min_height_m) + tc) & low_enough
+        low_enough = own < np.float32(max_height_m)
+        rise = (own > np.float32(min_height_m) + tc) & low_enough
     keep = (np.isfinite(own_level) & ~structure & ~tiny
             & (count(rise) >= s.min_rise_fraction * total))
     keep[0] = False
@@ -322,10 +331,16 @@ def _tie_floating(fp: _Footprints, floating: NDArray[np.bool_], own_level: NDArr
                         shared[(h, o)] = shared.get((h, o), 0) + 1
     size = np.bincount(obj_comp, minlength=n)
     best: dict[int, tuple[int, int]] = {}  # hanging -> (shared cells, larger hanging parent)
+    ca, cb, _ = fp.centroids(hanging[obj_comp])
+    hulls: dict[int, NDArray[np.float32]] = {}
     for (hk, ok), n_shared in shared.items():
         if not hanging[ok]:
-            if n_shared >= s.under_fraction * int(n_cells[ok]):
-                _union(group, hk, ok)  # a post under the hanging part: a chair's leg, its base
+            if ok not in hulls:
+                pts = fp.ab[obj_comp == ok].astype(np.float32)
+                hulls[ok] = np.asarray(cv2.convexHull(pts), np.float32)
+            above_base = len(_inside(hulls[ok], ca, cb, np.array([hk], np.int64))) > 0
+            if above_base or n_shared >= s.under_fraction * int(n_cells[ok]):
+                _union(group, hk, ok)  # over its posts or base: a chair's seat, legs, star base
         elif size[ok] > size[hk] and n_shared >= s.under_fraction * int(n_cells[hk]):
             rank = (n_shared, int(ok))  # a part over a larger hanging part: a chair's back
             if hk not in best or rank > best[hk]:

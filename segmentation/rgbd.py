@@ -37,7 +37,7 @@ from segmentation.depthmaps import (
 )
 from segmentation.fragments import merge_fragments
 from segmentation.frame import Frame, Intrinsics
-from segmentation.objects3d import ObjectsSettings, objects_on_supports
+from segmentation.objects3d import objects_on_supports
 from segmentation.pieces import merge_pieces
 from segmentation.plane import Plane, find_backdrop, find_plane, height_map, plane_tolerance
 from segmentation.regions import Regions, label_counts, label_lut
@@ -145,10 +145,10 @@ def _depth_foreground(frame: Frame, z: NDArray[np.float32], intr: Intrinsics,
     supports = find_supports(z, valid, intr, plane, height, settings=s.supports,
                              plane_settings=s.plane, jump=step_threshold(z, s))
     objs = objects_on_supports(organized_points(z, intr), np.asarray(plane.normal), height, valid,
-                               edges, on_wall, supports, tol, settings=ObjectsSettings(
-                                   min_height_m=s.min_height_m, max_height_m=s.max_height_m,
-                                   max_base_height_m=s.max_base_height_m,
-                                   min_component_px=max(1, min_area // _SPECK_DIVISOR)))
+                               edges, on_wall, supports, tol, settings=s.objects,
+                               min_height_m=s.min_height_m, max_height_m=s.max_height_m,
+                               max_base_height_m=s.max_base_height_m,
+                               min_component_px=max(1, min_area // _SPECK_DIVISOR))
     if debug is not None:
         debug.update(supports=supports, verdict=objs.verdict, groups=objs.components)
     for sup in supports[1:]:

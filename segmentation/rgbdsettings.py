@@ -6,6 +6,7 @@ from dataclasses import dataclass, field
 
 from segmentation.colorpath import ColorPathSettings
 from segmentation.errors import ValidationError
+from segmentation.objects3d import ObjectsSettings
 from segmentation.plane import PlaneSettings
 from segmentation.seed import ORIGINAL_MARGIN_FRACTION
 from segmentation.supports import SupportSettings
@@ -122,6 +123,8 @@ class RgbdSettings:
     """The support-plane search."""
     supports: SupportSettings = field(default_factory=SupportSettings)
     """The search for further supports (a table top above the floor, the floor below it)."""
+    objects: ObjectsSettings = field(default_factory=ObjectsSettings)
+    """How 3D components are tied to the supports they stand on or hang over."""
     color_path_min_valid: float = 0.05
     """With less than this share of pixels with depth in range, and no object found in depth,
     the frame is segmented by color alone; higher falls back sooner on patchy sensors."""
