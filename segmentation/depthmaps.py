@@ -6,6 +6,8 @@ All take the grid's depth ``z`` (metres, NaN where there is none) and its ``vali
 
 from __future__ import annotations
 
+from typing import Any
+
 import cv2
 import numpy as np
 from numpy.typing import NDArray
@@ -21,30 +23,35 @@ _K5 = np.ones((5, 5), np.uint8)
 _SLOPE_RATIO = 2.0  # a step is this many times the depth change beside it (else a slope)
 
 
+def _along(a: NDArray[Any], axis: int, start: int, stop: int | None) -> NDArray[Any]:
+    """``a[start:stop]`` along ``axis`` (0: rows, contiguous slices; 1: columns)."""
+    return a[start:stop] if axis == 0 else a[:, start:stop]
+
+
 def _axis_steps(zz: NDArray[np.float32], ok: NDArray[np.bool_], jump: NDArray[np.float32],
-                ratio: float, far_side_only: bool = False) -> NDArray[np.bool_]:
-    """Steps along the last axis: the central difference over [x-1, x+1] exceeds ``jump`` and
+                ratio: float, axis: int) -> NDArray[np.bool_]:
+    """Steps along ``axis``: the central difference over [x-1, x+1] exceeds ``jump`` and
     ``ratio`` times the differences beside it ([x-3, x-1], [x+1, x+3]) that run the same way
     (0 where those lack depth).  A surface seen at a grazing angle changes depth as fast, and
     the same way, beside a pixel as across it; a step (or a 2-px ramp of mixed pixels) does
     not, nor does a post 1-3 px wide, whose far side turns back."""
     out = np.zeros(zz.shape, bool)
-    if zz.shape[-1] < 7:
+    if zz.shape[axis] < 7:
         return out
-    c = zz[..., 2:] - zz[..., :-2]  # c[x - 1] = z[x + 1] - z[x - 1]
-    c_ok = ok[..., 2:] & ok[..., :-2]
-    signed = c[..., 2:-2]  # for x in 3 .. w-4
+    # c[x - 1] = z[x + 1] - z[x - 1], 0 where either lacks depth
+    c_ok = _along(ok, axis, 2, None) & _along(ok, axis, 0, -2)
+    c = np.where(c_ok, _along(zz, axis, 2, None) - _along(zz, axis, 0, -2), np.float32(0))
+    signed = _along(c, axis, 2, -2)  # for x in 3 .. n-4
+    left, right = _along(c, axis, 0, -4), _along(c, axis, 4, None)
+    # beside it, the largest change the same way as across it (a thin post turns back: 0)
+    rising = signed >= 0
+    side = np.where(rising, np.maximum(left, right), -np.minimum(left, right))
     mid = np.abs(signed)
-    side = np.zeros_like(mid)
-    for lo, hi in ((0, -4), (4, None)):  # a slope goes on the same way; a thin post turns back
-        d = np.where(c_ok[..., lo:hi], c[..., lo:hi] * np.sign(signed), np.float32(0))
-        side = np.maximum(side, d)
-    step = c_ok[..., 2:-2] & (mid > jump[..., 3:-3]) & (mid > np.float32(ratio) * side)
-    if far_side_only:  # the pixel on the far side of the step only: the nearer object keeps
-        # its outline (a chair's thin legs survive), the 1-px line still parts the surfaces
-        centre = zz[..., 3:-3]
-        step &= 2 * centre > zz[..., 2:-4] + zz[..., 4:-2]
-    out[..., 3:-3] = step
+    step = (mid > _along(jump, axis, 3, -3)) & (mid > np.float32(ratio) * side)
+    if axis == 0:
+        out[3:-3] = step
+    else:
+        out[:, 3:-3] = step
     return out
 
 
@@ -59,8 +66,8 @@ def depth_edges(z: NDArray[np.float32], valid: NDArray[np.bool_], s: RgbdSetting
     """
     zz = np.where(valid, z, np.float32(0)).astype(np.float32)
     jump = (np.float32(s.edge_jump_m) + np.float32(s.plane.noise_k) * zz * zz).astype(np.float32)
-    out = _axis_steps(zz, valid, jump, _SLOPE_RATIO)
-    out |= _axis_steps(zz.T, valid.T, jump.T, _SLOPE_RATIO).T
+    out = _axis_steps(zz, valid, jump, _SLOPE_RATIO, 1)
+    out |= _axis_steps(zz, valid, jump, _SLOPE_RATIO, 0)
     lo = np.where(valid, z, np.float32(np.inf)).astype(np.float32)
     zmin = np.asarray(cv2.erode(lo, _K5), np.float32)
     zmax = np.asarray(cv2.dilate(zz, _K5), np.float32)

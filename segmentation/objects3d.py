@@ -28,7 +28,7 @@ __all__ = ["ObjectsSettings", "SupportedObjects", "Verdict", "objects_on_support
 
 _K3 = np.ones((3, 3), np.uint8)
 _FOOT_STEP = 2  # footprints and centroids are taken on every second pixel in each direction
-_HULL_SAMPLE = 4  # a support's extent (convex hull) is taken from every 4th of its pixels
+_HULL_STEP = 2  # a support's extent (convex hull) is taken on every 2nd pixel each way
 
 
 class Verdict(IntEnum):
@@ -147,13 +147,15 @@ def objects_on_supports(points: NDArray[np.float32], up: NDArray[np.float64],
             touch = near & (np.abs(rel) < np.float32(s.structure_tol_m))
             rises = rel > np.float32(min_height_m) + tc
             structure |= (count(touch) >= s.min_contact_px) & (count(rises) < s.min_contact_px)
-    fp = _Footprints(points, height, comp, n, supports, up)
+    fp: _Footprints | None = None  # made when first needed
     if len(supports) > 1:  # a table's legs and its other posts, under its top
+        fp = _Footprints(points, height, comp, n, supports, up)
         structure |= _posts(fp, own_level, supports, s)
     floating = np.isnan(own_level) & ~structure & ~tiny
     floating[0] = False
     group = np.arange(n)
     if floating.any():  # above a support's extent (a prism), not touching it: a chair's seat
+        fp = fp or _Footprints(points, height, comp, n, supports, up)
         _tie_floating(fp, floating, own_level, group, supports, s)
     own = (hc - own_level[c]).astype(np.float32)
     with np.errstate(invalid="ignore"):
@@ -221,7 +223,9 @@ class _Footprints:
         is the lowest support (that runs on under the camera, which stands on it)."""
         key = id(sup)
         if key not in self._hulls:
-            pts = self.points[np.flatnonzero(sup.mask.ravel())[::_HULL_SAMPLE]]
+            sub = np.zeros(sup.mask.shape, bool)  # a support's extent from a coarse grid of it
+            sub[::_HULL_STEP, ::_HULL_STEP] = True
+            pts = self.points[np.flatnonzero((sup.mask & sub).ravel())]
             pts = pts[np.isfinite(pts).all(axis=1)]
             hull = None
             if len(pts) >= 3:

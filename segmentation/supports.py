@@ -189,6 +189,10 @@ def find_supports(z: NDArray[np.float32], valid: NDArray[np.bool_], intr: Intrin
     levels = [0.0]
     for i in sorted(peaks.tolist(), key=lambda k: -hist[k]):
         near = horiz & (hc >= bins[max(i - 1, 0)]) & (hc < bins[min(i + 2, len(bins) - 1)])
+        # a support's seeds are min_seed_fraction of it at least: too few to reach min_area_m2
+        # (box lids, a seat) are not worth the search
+        if float(area_px[near].sum()) < settings.min_seed_fraction * settings.min_area_m2:
+            continue
         level = float(np.median(hc[near]))
         if min(abs(level - v) for v in levels) < _MIN_LEVEL_GAP_M:
             continue
