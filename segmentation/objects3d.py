@@ -28,7 +28,6 @@ __all__ = ["ObjectsSettings", "SupportedObjects", "Verdict", "objects_on_support
 
 _K3 = np.ones((3, 3), np.uint8)
 _FOOT_STEP = 2  # footprints and centroids are taken on every second pixel in each direction
-_HULL_STEP = 2  # a support's extent (convex hull) is taken on every 2nd pixel each way
 
 
 class Verdict(IntEnum):
@@ -223,9 +222,15 @@ class _Footprints:
         is the lowest support (that runs on under the camera, which stands on it)."""
         key = id(sup)
         if key not in self._hulls:
-            sub = np.zeros(sup.mask.shape, bool)  # a support's extent from a coarse grid of it
-            sub[::_HULL_STEP, ::_HULL_STEP] = True
-            pts = self.points[np.flatnonzero((sup.mask & sub).ravel())]
+            # a plane's points map to it by a projective map, which keeps convex hulls: the
+            # hull of the support's image outline, its vertices taken to the plane, is its extent
+            contours, _ = cv2.findContours(sup.mask.view(np.uint8), cv2.RETR_EXTERNAL,
+                                           cv2.CHAIN_APPROX_SIMPLE)
+            pts = np.zeros((0, 3), np.float32)
+            if contours:
+                outline = np.asarray(cv2.convexHull(np.concatenate(contours)), np.int64).reshape(-1, 2)
+                width = sup.mask.shape[1]
+                pts = self.points[outline[:, 1] * width + outline[:, 0]]
             pts = pts[np.isfinite(pts).all(axis=1)]
             hull = None
             if len(pts) >= 3:
