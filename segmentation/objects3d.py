@@ -136,7 +136,7 @@ def objects_on_supports(points: NDArray[np.float32], up: NDArray[np.float64],
     ring = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))
     for sup in sorted(supports, key=lambda x: x.level):  # higher supports win
         near = (cv2.dilate(sup.mask.view(np.uint8), ring).ravel()[idx] > 0)
-        rel = hc - np.float32(sup.level)
+        rel = sup.heights(height).ravel()[idx]
         below = rel < -np.float32(s.structure_tol_m)
         foot = near & ~below & (rel < np.float32(max_base_height_m))
         # it stands on this support when it touches it and does not reach below it
@@ -156,7 +156,10 @@ def objects_on_supports(points: NDArray[np.float32], up: NDArray[np.float64],
     if floating.any():  # above a support's extent (a prism), not touching it: a chair's seat
         fp = fp or _Footprints(points, height, comp, n, supports, up)
         _tie_floating(fp, floating, own_level, group, supports, s)
-    own = (hc - own_level[c]).astype(np.float32)
+    own = np.full(len(c), np.nan, np.float32)  # height above each component's own support
+    for sup in supports:
+        on = own_level[c] == sup.level
+        own[on] = sup.heights(height).ravel()[idx[on]]
     with np.errstate(invalid="ignore"):
         low_enough = own < np.float32(max_height_m)
         rise = (own > np.float32(min_height_m) + tc) & low_enough
@@ -169,7 +172,7 @@ def objects_on_supports(points: NDArray[np.float32], up: NDArray[np.float64],
     own_height = np.full(height.shape, np.nan, np.float32)
     own_height.ravel()[idx[kc]] = own[kc]
     for sup in supports:  # support pixels: their height above their own surface (about 0)
-        own_height[sup.mask] = (height[sup.mask] - np.float32(sup.level))
+        own_height[sup.mask] = sup.heights(height)[sup.mask]
     # kept components and their groups numbered densely 1..k (small tables downstream)
     dense_part = label_lut(n, keep)
     dense_group = np.zeros(n, np.int32)

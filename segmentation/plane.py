@@ -17,7 +17,8 @@ from numpy.typing import NDArray
 from segmentation.errors import ValidationError
 from segmentation.frame import Intrinsics
 
-__all__ = ["Plane", "PlaneSettings", "find_backdrop", "find_plane", "height_map", "plane_tolerance"]
+__all__ = ["Plane", "PlaneSettings", "find_backdrop", "find_plane", "fit_plane_lsq", "height_map",
+           "plane_tolerance"]
 
 _DEGENERATE = 1e-9  # cross products smaller than this come from (nearly) collinear samples
 _REFINE_ROUNDS = 2  # least-squares refinements of the RANSAC winner
@@ -109,6 +110,11 @@ def _fit_lsq(points: NDArray[np.float64], keep: NDArray[np.bool_]) -> tuple[NDAr
     if d < 0:
         n, d = -n, -d
     return n, d
+
+
+def fit_plane_lsq(points: NDArray[np.float64]) -> tuple[NDArray[np.float64], float]:
+    """The least-squares plane (unit n, d with n·p + d = 0, d >= 0) of points (n, 3)."""
+    return _fit_lsq(points, np.ones(len(points), bool))
 
 
 def _orient(n: NDArray[np.float64], d: float) -> tuple[NDArray[np.float64], float]:

@@ -20,7 +20,7 @@ from numpy.typing import NDArray
 
 from segmentation.errors import ValidationError
 from segmentation.frame import Intrinsics
-from segmentation.plane import Plane, PlaneSettings, plane_tolerance
+from segmentation.plane import Plane, PlaneSettings, fit_plane_lsq, height_map, plane_tolerance
 
 __all__ = ["Support", "SupportSettings", "find_supports", "horizontal_mask", "organized_points",
            "up_from_pose"]
@@ -29,6 +29,9 @@ _K3 = np.ones((3, 3), np.uint8)
 _SMOOTH = np.array([1.0, 2.0, 1.0]) / 4.0  # histogram smoothing kernel
 _LEVEL_RANGE_M = 4.0  # levels are searched this far below and above the dominant plane
 _MIN_LEVEL_GAP_M = 0.08  # levels closer than this to one already taken are the same surface
+_MIN_FIT_POINTS = 20  # a support's own plane needs this many pixels
+_FIT_POINTS = 2000  # ...and is fitted to at most this many of them
+_FAR_SEED_SHARE = 0.3  # patches at a level that holds a support need this share of its seed share
 _COARSE = 2  # the level search runs on every second depth-analysis pixel
 _MIN_VIEW_COSINE = 0.05  # grazing views count as this oblique at most (bounded area gain)
 
@@ -81,6 +84,15 @@ class Support:
     mask: NDArray[np.bool_]
     area_m2: float
     dominant: bool = False
+    height: NDArray[np.float32] | None = None
+    """Each grid pixel's height above the support's own plane (None: above the dominant
+    plane less ``level``)."""
+
+    def heights(self, dominant_height: NDArray[np.float32]) -> NDArray[np.float32]:
+        """Heights above this support, given the heights above the dominant plane."""
+        if self.height is not None:
+            return self.height
+        return (dominant_height - np.float32(self.level)).astype(np.float32)
 
 
 def up_from_pose(pose: NDArray[np.float64] | None) -> NDArray[np.float64] | None:
@@ -209,6 +221,11 @@ def find_supports(z: NDArray[np.float32], valid: NDArray[np.bool_], intr: Intrin
         keep[0] = False
         if not keep.any():
             continue
+        # once a level holds a support, its other large patches join it with fewer horizontal
+        # seeds (the far floor behind a table, where depth noise tilts the normals)
+        keep |= (seeds >= _FAR_SEED_SHARE * settings.min_seed_fraction * total) \
+            & (area >= settings.min_area_m2)
+        keep[0] = False
         coarse = keep[comp]
         taken |= coarse
         levels.append(level)
@@ -216,8 +233,36 @@ def find_supports(z: NDArray[np.float32], valid: NDArray[np.bool_], intr: Intrin
         full = cv2.resize(up_mask, (z.shape[1], z.shape[0]), interpolation=cv2.INTER_NEAREST) > 0
         with np.errstate(invalid="ignore"):
             mask = full & valid & ~on_plane & (np.abs(height - np.float32(level)) < tol)
-        out.append(Support(level, mask, float(area[keep].sum())))
+        own = _own_height(z, intr, mask, height, level)
+        with np.errstate(invalid="ignore"):  # its own plane reaches where the dominant plane's
+            grown = valid & ~on_plane & (np.abs(own) < tol)  # tilt has drifted (far floor)
+        out.append(Support(level, _touching(grown, mask), float(area[keep].sum()), height=own))
     return out
+
+
+def _own_height(z: NDArray[np.float32], intr: Intrinsics, mask: NDArray[np.bool_],
+                height: NDArray[np.float32], level: float) -> NDArray[np.float32]:
+    """Heights above a support's own plane, fitted by least squares to its pixels (its level
+    above the dominant plane when the fit fails)."""
+    vs, us = np.nonzero(mask)
+    if len(vs) < _MIN_FIT_POINTS:
+        return (height - np.float32(level)).astype(np.float32)
+    pick = np.linspace(0, len(vs) - 1, min(len(vs), _FIT_POINTS)).astype(np.int64)
+    pts = intr.deproject(us[pick].astype(np.float64), vs[pick].astype(np.float64),
+                         z[vs[pick], us[pick]].astype(np.float64))
+    n, d = fit_plane_lsq(pts)
+    if float(n[1]) > 0:  # orient it up the image, as the dominant support's normal
+        n, d = -n, -d
+    return height_map(z, intr, Plane((float(n[0]), float(n[1]), float(n[2])), d, 1.0))
+
+
+def _touching(grown: NDArray[np.bool_], seed: NDArray[np.bool_]) -> NDArray[np.bool_]:
+    """The connected parts of ``grown`` that hold a pixel of ``seed``."""
+    n, lab = cv2.connectedComponents((grown | seed).view(np.uint8), connectivity=8)
+    hit = np.zeros(n, bool)
+    hit[np.unique(lab[seed])] = True
+    hit[0] = False
+    return np.asarray(hit[lab])
 
 
 def _ray_cosine(intr: Intrinsics, up: NDArray[np.float64]) -> NDArray[np.float32]:
