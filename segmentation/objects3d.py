@@ -122,7 +122,6 @@ def objects_on_supports(points: NDArray[np.float32], up: NDArray[np.float64],
     comp = np.asarray(comp_any, np.int32)
     idx = np.flatnonzero(candidate)  # the work below runs on candidate pixels only
     c = comp.ravel()[idx]
-    hc = height.ravel()[idx]
     tc = tol.ravel()[idx]
     total = np.maximum(np.bincount(c, minlength=n), 1)
     tiny = total < min_component_px  # specks: neither objects nor parts worth tying
