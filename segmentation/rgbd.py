@@ -24,6 +24,7 @@ from typing import Any
 import cv2
 import numpy as np
 from numpy.typing import NDArray
+from scipy import ndimage
 
 from segmentation.colorcues import color_markers
 from segmentation.colorpath import color_regions
@@ -231,6 +232,7 @@ def segment_rgbd(frame: Frame, *, settings: RgbdSettings | None = None,
                                (edges | folds)[ys, xs][:gh, :gw], bgr_win[:: s.depth_step, :: s.depth_step],
                                foot_height_m=s.foot_height_m, min_evidence=s.split_min_evidence,
                                min_color_lab=s.split_min_color_lab)
+        obj_lut = _unmerge_oversized(grid, obj_lut, z[ys, xs][:gh, :gw], intr.fx, s.max_object_width_m)
         ws_lut = np.take(obj_lut, ws_lut)
         grid = np.take(obj_lut, grid)
     n_obj = int(ws_lut.max(initial=0))
@@ -255,6 +257,35 @@ def segment_rgbd(frame: Frame, *, settings: RgbdSettings | None = None,
             & (regions.areas <= s.max_area_fraction * total)
             & (regions.valid_depth >= s.min_valid_fraction))
     return RgbdResult(regions if bool(keep.all()) else regions.select(keep), plane, backdrop)
+
+
+def _unmerge_oversized(grid: NDArray[np.int32], obj_lut: NDArray[np.int32], z: NDArray[np.float32],
+                       fx: float, max_width_m: float) -> NDArray[np.int32]:
+    """``obj_lut`` (pieces 0..k to objects) with every object wider than ``max_width_m`` (its
+    box width at its median depth) split back into its pieces: a body that wide is a room's
+    wall with what touches it (a wardrobe, bins), not one object, and its pieces are better
+    guesses than nothing."""
+    objects = np.take(obj_lut, grid)
+    n_obj = int(obj_lut.max(initial=0))
+    if n_obj == 0:
+        return obj_lut
+    boxes = ndimage.find_objects(objects, max_label=n_obj)
+    big = np.zeros(n_obj + 1, bool)
+    for i, sl in enumerate(boxes):
+        if sl is None:
+            continue
+        zs = z[sl][objects[sl] == i + 1]
+        zs = zs[np.isfinite(zs)]
+        big[i + 1] = len(zs) > 0 and (sl[1].stop - sl[1].start) * float(np.median(zs)) / fx \
+            > max_width_m
+    if not big.any():
+        return obj_lut
+    out = obj_lut.copy()
+    split = np.flatnonzero(big[obj_lut])  # pieces of oversized objects
+    out[split] = n_obj + 1 + np.arange(len(split), dtype=np.int32)
+    _, dense = np.unique(out[1:], return_inverse=True)
+    out[1:] = (dense + 1).astype(np.int32)
+    return out
 
 
 def _is_support(plane: Plane, up: NDArray[np.float64] | None, s: RgbdSettings) -> bool:

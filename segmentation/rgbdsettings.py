@@ -52,6 +52,9 @@ class RgbdSettings:
     lower accepts blobs at the edge of the view, and far background."""
     min_area_fraction: float = 3e-4
     """Regions smaller than this fraction of the image are dropped (noise vs small objects)."""
+    max_object_width_m: float = 2.5
+    """An object wider than this (its box at its median depth) is a room's wall with what
+    touches it, and goes back to its watershed pieces; lower splits sofas and benches."""
     max_area_fraction: float = 0.5
     """Regions larger than this fraction are background surfaces, not objects."""
     min_valid_fraction: float = 0.1
