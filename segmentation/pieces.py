@@ -16,7 +16,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import ndimage
 
-__all__ = ["merge_pieces"]
+__all__ = ["merge_pieces", "merge_by_color"]
 
 
 
@@ -144,6 +144,31 @@ def merge_pieces(labels: NDArray[np.int32], n: int, groups: NDArray[np.int32],
         for r in members.tolist():
             if r != main and (not stands[r] or part[r] != part[main]):
                 parent[r] = main
+    _, dense = np.unique(_roots(parent)[1:], return_inverse=True)
+    lut[1:] = (dense + 1).astype(np.int32)
+    return lut
+
+
+def merge_by_color(labels: NDArray[np.int32], n: int, bgr: NDArray[np.uint8], *,
+                   max_color_lab: float) -> NDArray[np.int32]:
+    """A lookup table over labels 0..n merging neighbours whose mean colors lie within
+    ``max_color_lab`` (Lab) of each other (a wall's pieces), the closest pairs first."""
+    lut = np.arange(n + 1, dtype=np.int32)
+    pairs, _ = _pairs(labels, np.zeros(labels.shape, bool))
+    if len(pairs) == 0:
+        return lut
+    size = np.bincount(labels.ravel(), minlength=n + 1).astype(np.int64)
+    mean = _mean_lab(labels, bgr, n)
+    parent = np.arange(n + 1, dtype=np.int64)
+    dist = np.linalg.norm(mean[pairs[:, 0]] - mean[pairs[:, 1]], axis=1)
+    for k in np.argsort(dist, kind="stable").tolist():
+        ra, rb = _find(parent, int(pairs[k, 0])), _find(parent, int(pairs[k, 1]))
+        if ra == rb or float(np.linalg.norm(mean[ra] - mean[rb])) >= max_color_lab:
+            continue
+        keep, drop = (ra, rb) if size[ra] >= size[rb] else (rb, ra)
+        parent[drop] = keep
+        mean[keep] = (mean[keep] * size[keep] + mean[drop] * size[drop]) / max(size[keep] + size[drop], 1)
+        size[keep] += size[drop]
     _, dense = np.unique(_roots(parent)[1:], return_inverse=True)
     lut[1:] = (dense + 1).astype(np.int32)
     return lut

@@ -39,7 +39,7 @@ from segmentation.depthmaps import (
 from segmentation.fragments import merge_fragments
 from segmentation.frame import Frame, Intrinsics
 from segmentation.objects3d import objects_on_supports
-from segmentation.pieces import merge_pieces
+from segmentation.pieces import merge_by_color, merge_pieces
 from segmentation.plane import Plane, find_backdrop, find_plane, height_map, plane_tolerance
 from segmentation.regions import Regions, label_counts, label_lut
 from segmentation.rgbdsettings import RgbdSettings
@@ -232,7 +232,10 @@ def segment_rgbd(frame: Frame, *, settings: RgbdSettings | None = None,
                                (edges | folds)[ys, xs][:gh, :gw], bgr_win[:: s.depth_step, :: s.depth_step],
                                foot_height_m=s.foot_height_m, min_evidence=s.split_min_evidence,
                                min_color_lab=s.split_min_color_lab)
-        obj_lut = _unmerge_oversized(grid, obj_lut, z[ys, xs][:gh, :gw], intr.fx, s.max_object_width_m)
+        obj_lut = _unmerge_oversized(grid, obj_lut, z[ys, xs][:gh, :gw],
+                                     bgr_win[:: s.depth_step, :: s.depth_step], intr.fx,
+                                     max_width_m=s.max_object_width_m,
+                                     max_color_lab=s.split_min_color_lab)
         ws_lut = np.take(obj_lut, ws_lut)
         grid = np.take(obj_lut, grid)
     n_obj = int(ws_lut.max(initial=0))
@@ -260,7 +263,8 @@ def segment_rgbd(frame: Frame, *, settings: RgbdSettings | None = None,
 
 
 def _unmerge_oversized(grid: NDArray[np.int32], obj_lut: NDArray[np.int32], z: NDArray[np.float32],
-                       fx: float, max_width_m: float) -> NDArray[np.int32]:
+                       bgr: NDArray[np.uint8], fx: float, *, max_width_m: float,
+                       max_color_lab: float) -> NDArray[np.int32]:
     """``obj_lut`` (pieces 0..k to objects) with every object wider than ``max_width_m`` (its
     box width at its median depth) split back into its pieces: a body that wide is a room's
     wall with what touches it (a wardrobe, bins), not one object, and its pieces are better
@@ -283,6 +287,11 @@ def _unmerge_oversized(grid: NDArray[np.int32], obj_lut: NDArray[np.int32], z: N
     out = obj_lut.copy()
     split = np.flatnonzero(big[obj_lut])  # pieces of oversized objects
     out[split] = n_obj + 1 + np.arange(len(split), dtype=np.int32)
+    # ...regrouped by color alone: the wall's pieces one region, the wardrobe's another
+    sub = np.zeros(len(obj_lut), np.int32)
+    sub[split] = np.arange(1, len(split) + 1, dtype=np.int32)
+    by_color = merge_by_color(np.take(sub, grid), len(split), bgr, max_color_lab=max_color_lab)
+    out[split] = n_obj + by_color[1:]
     _, dense = np.unique(out[1:], return_inverse=True)
     out[1:] = (dense + 1).astype(np.int32)
     return out
