@@ -16,7 +16,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import ndimage
 
-__all__ = ["merge_pieces", "merge_by_color"]
+__all__ = ["merge_by_color", "merge_pieces"]
 
 
 
