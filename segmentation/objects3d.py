@@ -12,6 +12,7 @@ stand on nothing while supports are in view (wall and door fragments).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from enum import IntEnum
 
@@ -94,7 +95,7 @@ class SupportedObjects:
     """The 3D component of every object pixel (0: none); ``components`` groups them."""
 
 
-def objects_on_supports(points: NDArray[np.float32], up: NDArray[np.float64],
+def objects_on_supports(points: Callable[[], NDArray[np.float32]], up: NDArray[np.float64],
                         height: NDArray[np.float32], valid: NDArray[np.bool_],
                         edges: NDArray[np.bool_], background: NDArray[np.bool_],
                         supports: list[Support], tol: NDArray[np.float32], *,
@@ -105,7 +106,8 @@ def objects_on_supports(points: NDArray[np.float32], up: NDArray[np.float64],
     than ``min_height_m`` above it (points higher than ``max_height_m`` are background),
     touching it within ``max_base_height_m`` of its level, of ``min_component_px`` or more.
 
-    ``points`` (h, w, 3) is the organized cloud, ``up`` gravity's unit 'up' in the camera frame;
+    ``points()`` gives the organized cloud (h, w, 3) when footprints are needed (it is made
+    only then); ``up`` is gravity's unit 'up' in the camera frame;
     ``height`` is the height above the dominant plane; supports' levels are on that scale.
     ``components`` of the result numbers the objects' groups: components whose footprints
     overlap share a number.
@@ -147,13 +149,13 @@ def objects_on_supports(points: NDArray[np.float32], up: NDArray[np.float64],
             structure |= (count(touch) >= s.min_contact_px) & (count(rises) < s.min_contact_px)
     fp: _Footprints | None = None  # made when first needed
     if len(supports) > 1:  # a table's legs and its other posts, under its top
-        fp = _Footprints(points, height, comp, n, supports, up)
+        fp = _Footprints(points(), height, comp, n, supports, up)
         structure |= _posts(fp, own_level, supports, s)
     floating = np.isnan(own_level) & ~structure & ~tiny
     floating[0] = False
     group = np.arange(n)
     if floating.any():  # above a support's extent (a prism), not touching it: a chair's seat
-        fp = fp or _Footprints(points, height, comp, n, supports, up)
+        fp = fp or _Footprints(points(), height, comp, n, supports, up)
         _tie_floating(fp, floating, own_level, group, supports, s)
     own = np.full(len(c), np.nan, np.float32)  # height above each component's own support
     for sup in supports:

@@ -145,7 +145,7 @@ def _depth_foreground(frame: Frame, z: NDArray[np.float32], intr: Intrinsics,
             on_wall = valid & (np.abs(height_map(z, intr, backdrop.wall)) < tol)
     supports = find_supports(z, valid, intr, plane, height, settings=s.supports,
                              plane_settings=s.plane, jump=step_threshold(z, s))
-    objs = objects_on_supports(organized_points(z, intr), np.asarray(plane.normal), height, valid,
+    objs = objects_on_supports(lambda: organized_points(z, intr), np.asarray(plane.normal), height, valid,
                                edges, on_wall, supports, tol, settings=s.objects,
                                min_height_m=s.min_height_m, max_height_m=s.max_height_m,
                                max_base_height_m=s.max_base_height_m,
