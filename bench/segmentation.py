@@ -6,7 +6,8 @@ ms of each preset (fastest of ``--repeat`` runs, the presets interleaved so a sl
 the machine falls on both) and their median over the frames with the ratio rgbd/seed; with
 ``--baseline REV`` (a git revision, e.g. the commit before a change) the same figures for
 that revision's code, timed in a process of its own against the same seed preset (which
-both revisions share), so the two ratios compare without the machine's drift.  Then ms per
+both revisions share), so the two ratios compare without the machine's drift; "video" is a
+``Segmenter`` given the frame again (a still camera: plane, wall and supports reused).  Then ms per
 frame of each preset on generated scenes, of the measurement step and of the original
 per-pixel Python distance loop (the reference), with the ratios:
 
@@ -77,13 +78,18 @@ def time_real_frames(repeat: int) -> dict[str, dict[str, float]]:
     out: dict[str, dict[str, float]] = {}
     for name in SCENES:
         frame = load_scene(name)
-        best = {"rgbd": float("inf"), "seed": float("inf")}
-        for p in best:
+        best = {"rgbd": float("inf"), "seed": float("inf"), "video": float("inf")}
+        still = Segmenter()  # a still camera: the frame again, plane and supports reused
+        still(frame)
+        for p in ("rgbd", "seed"):
             segment(frame, preset=p)  # warm
         for _ in range(repeat):
             for p in best:
                 t = time.perf_counter()
-                segment(frame, preset=p)
+                if p == "video":
+                    still(frame)
+                else:
+                    segment(frame, preset=p)
                 best[p] = min(best[p], (time.perf_counter() - t) * 1000.0)
         out[name] = best
     return out
@@ -115,12 +121,13 @@ def time_baseline(rev: str, repeat: int) -> dict[str, dict[str, float]]:
 
 def print_real(times: dict[str, dict[str, float]], base: dict[str, dict[str, float]] | None,
                rev: str) -> None:
-    head = f"{'real frame':<12} {'rgbd ms':>8} {'seed ms':>8} {'rgbd/seed':>9}"
+    head = f"{'real frame':<12} {'rgbd ms':>8} {'seed ms':>8} {'rgbd/seed':>9} {'video ms':>8}"
     if base is not None:
         head += f" | {rev[:10] + ' rgbd':>16} {'seed':>6} {'rgbd/seed':>9}"
     print(head)
     for name, t in times.items():
-        line = f"{name:<12} {t['rgbd']:8.2f} {t['seed']:8.2f} {t['rgbd'] / t['seed']:8.2f}x"
+        line = (f"{name:<12} {t['rgbd']:8.2f} {t['seed']:8.2f} {t['rgbd'] / t['seed']:8.2f}x "
+                f"{t['video']:8.2f}")
         if base is not None:
             b = base[name]
             line += f" | {b['rgbd']:16.2f} {b['seed']:6.2f} {b['rgbd'] / b['seed']:8.2f}x"
@@ -130,7 +137,7 @@ def print_real(times: dict[str, dict[str, float]], base: dict[str, dict[str, flo
         return statistics.median(v[p] for v in d.values())
 
     r, s = med(times, "rgbd"), med(times, "seed")
-    line = f"{'median':<12} {r:8.2f} {s:8.2f} {r / s:8.2f}x"
+    line = f"{'median':<12} {r:8.2f} {s:8.2f} {r / s:8.2f}x {med(times, 'video'):8.2f}"
     if base is not None:
         br, bs = med(base, "rgbd"), med(base, "seed")
         line += (f" | {br:16.2f} {bs:6.2f} {br / bs:8.2f}x   this code / {rev[:10]}: "

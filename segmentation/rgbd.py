@@ -43,7 +43,7 @@ from segmentation.pieces import merge_by_color, merge_pieces
 from segmentation.plane import Plane, find_backdrop, find_plane, height_map, plane_tolerance
 from segmentation.regions import Regions, label_counts, label_lut
 from segmentation.rgbdsettings import RgbdSettings
-from segmentation.supports import find_supports, organized_points, up_from_pose
+from segmentation.supports import find_supports, organized_points, reuse_supports, up_from_pose
 
 __all__ = ["Backdrop", "RgbdResult", "RgbdSettings", "segment_rgbd"]
 
@@ -63,6 +63,9 @@ class Backdrop:
 
     wall: Plane | None
     age: int = 0
+    supports: tuple[tuple[float, Plane], ...] | None = None
+    """The further supports searched with it (level above the dominant plane, own plane),
+    reused with it; None: not searched."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -138,13 +141,19 @@ def _depth_foreground(frame: Frame, z: NDArray[np.float32], intr: Intrinsics,
             return _Foreground(valid & (height > np.float32(s.min_height_m) + tol), support)
     with np.errstate(invalid="ignore"):
         above = valid & (height > np.float32(s.min_height_m) + tol) & (height < s.max_height_m)
-    backdrop = _backdrop(z, intr, above, plane, prior_backdrop, s)  # a wall behind the table
+    walls = _backdrop(z, intr, above, plane, prior_backdrop, s)  # a wall behind the table
     on_wall = np.zeros(z.shape, bool)
-    if backdrop.wall is not None:
+    if walls.wall is not None:
         with np.errstate(invalid="ignore"):
-            on_wall = valid & (np.abs(height_map(z, intr, backdrop.wall)) < tol)
-    supports = find_supports(z, valid, intr, plane, height, settings=s.supports,
-                             plane_settings=s.plane, jump=step_threshold(z, s))
+            on_wall = valid & (np.abs(height_map(z, intr, walls.wall)) < tol)
+    if walls.age > 0 and prior_backdrop is not None and prior_backdrop.supports is not None:
+        supports = reuse_supports(z, valid, intr, plane, height, prior_backdrop.supports,
+                                  settings=s.supports, plane_settings=s.plane)  # a still camera
+    else:
+        supports = find_supports(z, valid, intr, plane, height, settings=s.supports,
+                                 plane_settings=s.plane, jump=step_threshold(z, s))
+    backdrop = Backdrop(walls.wall, walls.age,
+                        tuple((x.level, x.plane) for x in supports[1:] if x.plane is not None))
     objs = objects_on_supports(lambda: organized_points(z, intr), np.asarray(plane.normal), height, valid,
                                edges, on_wall, supports, tol, settings=s.objects,
                                min_height_m=s.min_height_m, max_height_m=s.max_height_m,

@@ -23,7 +23,7 @@ from segmentation.frame import Intrinsics
 from segmentation.plane import Plane, PlaneSettings, fit_plane_lsq, height_map, plane_tolerance
 
 __all__ = ["Support", "SupportSettings", "find_supports", "horizontal_mask", "organized_points",
-           "up_from_pose"]
+           "reuse_supports", "up_from_pose"]
 
 _K3 = np.ones((3, 3), np.uint8)
 _SMOOTH = np.array([1.0, 2.0, 1.0]) / 4.0  # histogram smoothing kernel
@@ -87,6 +87,8 @@ class Support:
     height: NDArray[np.float32] | None = None
     """Each grid pixel's height above the support's own plane (None: above the dominant
     plane less ``level``)."""
+    plane: Plane | None = None
+    """The support's own plane (None for the dominant one, and where the fit failed)."""
 
     def heights(self, dominant_height: NDArray[np.float32]) -> NDArray[np.float32]:
         """Heights above this support, given the heights above the dominant plane."""
@@ -233,27 +235,56 @@ def find_supports(z: NDArray[np.float32], valid: NDArray[np.bool_], intr: Intrin
         full = cv2.resize(up_mask, (z.shape[1], z.shape[0]), interpolation=cv2.INTER_NEAREST) > 0
         with np.errstate(invalid="ignore"):
             mask = full & valid & ~on_plane & (np.abs(height - np.float32(level)) < tol)
-        own = _own_height(z, intr, mask, height, level)
+        own_plane = _own_plane(z, intr, mask, up)
+        own = (height - np.float32(level)).astype(np.float32) if own_plane is None \
+            else height_map(z, intr, own_plane)
         with np.errstate(invalid="ignore"):  # its own plane reaches where the dominant plane's
             grown = valid & ~on_plane & (np.abs(own) < tol)  # tilt has drifted (far floor)
-        out.append(Support(level, _touching(grown, mask), float(area[keep].sum()), height=own))
+        out.append(Support(level, _touching(grown, mask), float(area[keep].sum()), height=own,
+                           plane=own_plane))
     return out
 
 
-def _own_height(z: NDArray[np.float32], intr: Intrinsics, mask: NDArray[np.bool_],
-                height: NDArray[np.float32], level: float) -> NDArray[np.float32]:
-    """Heights above a support's own plane, fitted by least squares to its pixels (its level
-    above the dominant plane when the fit fails)."""
+def reuse_supports(z: NDArray[np.float32], valid: NDArray[np.bool_], intr: Intrinsics,
+                   plane: Plane, height: NDArray[np.float32], prior: tuple[tuple[float, Plane], ...],
+                   *, settings: SupportSettings, plane_settings: PlaneSettings) -> list[Support]:
+    """The supports of a video's previous frame (level, own plane) on this frame, while the
+    camera holds still: their pixels found again (the parts of at least ``min_area_m2``),
+    their planes not searched for again."""
+    tol = plane_tolerance(z, plane_settings)
+    with np.errstate(invalid="ignore"):
+        on_plane = valid & (np.abs(height) < tol)
+    area_px = _pixel_area(z, intr, 1.0)
+    out = [Support(0.0, on_plane, float(area_px[on_plane].sum()), dominant=True)]
+    up = np.asarray(plane.normal, np.float64)
+    oblique = area_px / np.maximum(_ray_cosine(intr, up), np.float32(_MIN_VIEW_COSINE))
+    for level, own_plane in prior:
+        own = height_map(z, intr, own_plane)
+        with np.errstate(invalid="ignore"):
+            mask = valid & ~on_plane & (np.abs(own) < tol)
+        n, comp = cv2.connectedComponents(mask.view(np.uint8), connectivity=8)
+        area = np.bincount(comp.ravel(), weights=np.nan_to_num(oblique).ravel(), minlength=n)
+        keep = area >= settings.min_area_m2
+        keep[0] = False
+        mask = np.asarray(keep[comp])
+        out.append(Support(level, mask, float(area[keep].sum()), height=own, plane=own_plane))
+    return out
+
+
+def _own_plane(z: NDArray[np.float32], intr: Intrinsics, mask: NDArray[np.bool_],
+               up: NDArray[np.float64]) -> Plane | None:
+    """A support's own plane, fitted by least squares to its pixels (None with too few), its
+    normal along ``up`` (a table above the camera, seen from below, still has its top up)."""
     vs, us = np.nonzero(mask)
     if len(vs) < _MIN_FIT_POINTS:
-        return (height - np.float32(level)).astype(np.float32)
+        return None
     pick = np.linspace(0, len(vs) - 1, min(len(vs), _FIT_POINTS)).astype(np.int64)
     pts = intr.deproject(us[pick].astype(np.float64), vs[pick].astype(np.float64),
                          z[vs[pick], us[pick]].astype(np.float64))
     n, d = fit_plane_lsq(pts)
-    if float(n[1]) > 0:  # orient it up the image, as the dominant support's normal
+    if float(n @ up) < 0:
         n, d = -n, -d
-    return height_map(z, intr, Plane((float(n[0]), float(n[1]), float(n[2])), d, 1.0))
+    return Plane((float(n[0]), float(n[1]), float(n[2])), d, 1.0)
 
 
 def _touching(grown: NDArray[np.bool_], seed: NDArray[np.bool_]) -> NDArray[np.bool_]:

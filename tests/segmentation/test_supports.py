@@ -12,6 +12,7 @@ from segmentation.errors import ValidationError
 from segmentation.frame import Frame
 from segmentation.plane import PlaneSettings, find_plane, height_map
 from segmentation.rgbdsettings import RgbdSettings
+from segmentation.segment import Segmenter, segment
 from segmentation.supports import (
     SupportSettings,
     find_supports,
@@ -19,6 +20,7 @@ from segmentation.supports import (
     organized_points,
     up_from_pose,
 )
+from tests.conftest import box_iou
 from tests.segmentation.boxworld import Box, render, table
 from tests.segmentation.real_scenes import load_scene
 
@@ -104,3 +106,20 @@ def test_up_from_pose() -> None:
 def test_settings_validation(field: str, value: float) -> None:
     with pytest.raises(ValidationError, match=f"supports.{field}"):
         SupportSettings(**{field: value})  # type: ignore[arg-type]
+
+
+def test_a_video_reuses_its_supports_while_the_camera_holds_still() -> None:
+    """Frame 2 of a still camera: the desk is found again from its plane, not searched for,
+    and the regions are the same as a fresh search gives."""
+    frame = load_scene("tum_office")
+    seg = Segmenter()
+    first = seg(frame)
+    second = seg(frame)
+    assert seg.plane_reuses == 1 and seg.backdrop_searches == 1
+    memory = seg._backdrops[frame.source]
+    assert memory is not None and memory.age == 1 and memory.supports is not None
+    assert [round(level, 1) for level, _ in memory.supports] == [0.7]
+    np.testing.assert_array_equal(first.boxes, segment(frame).boxes)
+    assert abs(len(second) - len(first)) <= 1
+    matched = sum(max(box_iou(b, a) for a in first.boxes) >= 0.9 for b in second.boxes)
+    assert matched >= len(first) - 1
