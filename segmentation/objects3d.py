@@ -65,6 +65,10 @@ class ObjectsSettings:
     """A standing component with at least this share of its footprint under a hanging one is
     part of it (the legs under a chair's seat); lower joins objects that stand beside each
     other under a shared overhang."""
+    over_fraction: float = 0.5
+    """A hanging component with at least this share of its footprint over a larger hanging
+    one is part of it (a chair's back over its seat); lower joins things that hang side by
+    side."""
     min_rise_fraction: float = 0.1
     """Share of a component's pixels that must stand higher than ``min_height_m`` above its
     support; lower keeps flat patches of noise, higher loses low objects."""
@@ -76,7 +80,7 @@ class ObjectsSettings:
         for name in ("structure_tol_m", "footprint_cell_m", "post_max_width_m"):
             if getattr(self, name) <= 0:
                 raise ValidationError(f"objects.{name}", getattr(self, name), "a length > 0 (m)")
-        for name in ("max_below_fraction", "under_fraction", "min_rise_fraction"):
+        for name in ("max_below_fraction", "under_fraction", "over_fraction", "min_rise_fraction"):
             if not 0 <= getattr(self, name) <= 1:
                 raise ValidationError(f"objects.{name}", getattr(self, name), "0 <= f <= 1")
 
@@ -354,7 +358,7 @@ def _tie_floating(fp: _Footprints, floating: NDArray[np.bool_], own_level: NDArr
             above_base = len(_inside(hulls[ok], ca, cb, np.array([hk], np.int64))) > 0
             if above_base or n_shared >= s.under_fraction * int(n_cells[ok]):
                 _union(group, hk, ok)  # over its posts or base: a chair's seat, legs, star base
-        elif size[ok] > size[hk] and n_shared >= s.under_fraction * int(n_cells[hk]):
+        elif size[ok] > size[hk] and n_shared >= s.over_fraction * int(n_cells[hk]):
             rank = (n_shared, int(ok))  # a part over a larger hanging part: a chair's back
             if hk not in best or rank > best[hk]:
                 best[hk] = rank
