@@ -349,19 +349,24 @@ def _tie_floating(fp: _Footprints, floating: NDArray[np.bool_], own_level: NDArr
     size = np.bincount(obj_comp, minlength=n)
     best: dict[int, tuple[int, int]] = {}  # hanging -> (shared cells, larger hanging parent)
     ca, cb, _ = fp.centroids(hanging[obj_comp])
-    hulls: dict[int, NDArray[np.float32]] = {}
+    order = np.argsort(obj_comp, kind="stable")  # each component's pixels, as one slice
+    starts = np.searchsorted(obj_comp[order], np.arange(n + 1))
+    posts: dict[int, list[tuple[int, int]]] = {}  # standing -> [(hanging, shared cells)]
     for (hk, ok), n_shared in shared.items():
         if not hanging[ok]:
-            if ok not in hulls:
-                pts = fp.ab[obj_comp == ok].astype(np.float32)
-                hulls[ok] = np.asarray(cv2.convexHull(pts), np.float32)
-            above_base = len(_inside(hulls[ok], ca, cb, np.array([hk], np.int64))) > 0
-            if above_base or n_shared >= s.under_fraction * int(n_cells[ok]):
-                _union(group, hk, ok)  # over its posts or base: a chair's seat, legs, star base
+            posts.setdefault(ok, []).append((hk, n_shared))
         elif size[ok] > size[hk] and n_shared >= s.over_fraction * int(n_cells[hk]):
             rank = (n_shared, int(ok))  # a part over a larger hanging part: a chair's back
             if hk not in best or rank > best[hk]:
                 best[hk] = rank
+    for ok, hung in posts.items():
+        pts = fp.ab[order[starts[ok]:starts[ok + 1]]].astype(np.float32)
+        hull = np.asarray(cv2.convexHull(pts), np.float32)
+        hks = np.array([hk for hk, _ in hung], np.int64)
+        above_base = set(_inside(hull, ca, cb, hks).tolist())
+        for hk, n_shared in hung:  # over its posts or base: a chair's seat, legs, star base
+            if hk in above_base or n_shared >= s.under_fraction * int(n_cells[ok]):
+                _union(group, hk, ok)
     for child, (_, parent) in best.items():
         _union(group, child, parent)
     while True:  # path compression for every component at once

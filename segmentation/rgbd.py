@@ -244,7 +244,7 @@ def segment_rgbd(frame: Frame, *, settings: RgbdSettings | None = None,
         obj_lut = _unmerge_oversized(grid, obj_lut, z[ys, xs][:gh, :gw],
                                      bgr_win[:: s.depth_step, :: s.depth_step], intr.fx,
                                      max_width_m=s.max_object_width_m,
-                                     max_color_lab=s.split_min_color_lab)
+                                     max_color_lab=s.split_min_color_lab, max_depth_m=s.max_depth_m)
         ws_lut = np.take(obj_lut, ws_lut)
         grid = np.take(obj_lut, grid)
     n_obj = int(ws_lut.max(initial=0))
@@ -273,7 +273,7 @@ def segment_rgbd(frame: Frame, *, settings: RgbdSettings | None = None,
 
 def _unmerge_oversized(grid: NDArray[np.int32], obj_lut: NDArray[np.int32], z: NDArray[np.float32],
                        bgr: NDArray[np.uint8], fx: float, *, max_width_m: float,
-                       max_color_lab: float) -> NDArray[np.int32]:
+                       max_color_lab: float, max_depth_m: float) -> NDArray[np.int32]:
     """``obj_lut`` (pieces 0..k to objects) with every object wider than ``max_width_m`` (its
     box width at its median depth) split back into its pieces: a body that wide is a room's
     wall with what touches it (a wardrobe, bins), not one object, and its pieces are better
@@ -285,8 +285,8 @@ def _unmerge_oversized(grid: NDArray[np.int32], obj_lut: NDArray[np.int32], z: N
     boxes = ndimage.find_objects(objects, max_label=n_obj)
     big = np.zeros(n_obj + 1, bool)
     for i, sl in enumerate(boxes):
-        if sl is None:
-            continue
+        if sl is None or (sl[1].stop - sl[1].start) * max_depth_m / fx <= max_width_m:
+            continue  # too narrow to be that wide even at the farthest depth read
         zs = z[sl][objects[sl] == i + 1]
         zs = zs[np.isfinite(zs)]
         big[i + 1] = len(zs) > 0 and (sl[1].stop - sl[1].start) * float(np.median(zs)) / fx \
