@@ -24,6 +24,7 @@ from scipy import ndimage
 from segmentation.errors import ValidationError
 from segmentation.regions import label_lut
 from segmentation.supports import Support
+from segmentation.unionfind import roots, union
 
 __all__ = ["ObjectsSettings", "SupportedObjects", "Verdict", "objects_on_supports"]
 
@@ -366,24 +367,7 @@ def _tie_floating(fp: _Footprints, floating: NDArray[np.bool_], own_level: NDArr
         above_base = set(_inside(hull, ca, cb, hks).tolist())
         for hk, n_shared in hung:  # over its posts or base: a chair's seat, legs, star base
             if hk in above_base or n_shared >= s.under_fraction * int(n_cells[ok]):
-                _union(group, hk, ok)
+                union(group, hk, ok)
     for child, (_, parent) in best.items():
-        _union(group, child, parent)
-    while True:  # path compression for every component at once
-        nxt = group[group]
-        if np.array_equal(nxt, group):
-            break
-        group[:] = nxt
-
-
-def _find(parent: NDArray[np.int64], i: int) -> int:
-    while parent[i] != i:
-        parent[i] = parent[parent[i]]
-        i = int(parent[i])
-    return i
-
-
-def _union(parent: NDArray[np.int64], a: int, b: int) -> None:
-    ra, rb = _find(parent, a), _find(parent, b)
-    if ra != rb:
-        parent[max(ra, rb)] = min(ra, rb)
+        union(group, child, parent)
+    group[:] = roots(group)

@@ -16,18 +16,13 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import ndimage
 
+from segmentation.unionfind import find, roots
+
 __all__ = ["merge_by_color", "merge_pieces"]
 
 
 
 _COLOR_SCALE_LAB = 10.0  # a color difference this large (Lab) halves a boundary's pull
-
-
-def _find(parent: NDArray[np.int64], i: int) -> int:
-    while parent[i] != i:
-        parent[i] = parent[parent[i]]
-        i = int(parent[i])
-    return i
 
 
 def _pairs(lab: NDArray[np.int32], ev: NDArray[np.bool_]) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
@@ -115,7 +110,7 @@ def merge_pieces(labels: NDArray[np.int32], n: int, groups: NDArray[np.int32],
     affinity = counts[:, 0] / (1.0 + dist / _COLOR_SCALE_LAB)
     candidates = np.flatnonzero(same)
     for k in candidates[np.argsort(-affinity[candidates], kind="stable")].tolist():
-        ra, rb = _find(parent, int(pairs[k, 0])), _find(parent, int(pairs[k, 1]))
+        ra, rb = find(parent, int(pairs[k, 0])), find(parent, int(pairs[k, 1]))
         total, ev = int(counts[k, 0]), int(counts[k, 1])
         # two objects: each of the two pieces that meet here stands on its own (a chair's seat
         # does not, so its legs stay with it whatever their color), and a depth step runs
@@ -135,16 +130,16 @@ def merge_pieces(labels: NDArray[np.int32], n: int, groups: NDArray[np.int32],
     # a piece without a foot and without a neighbour of its group (a chair's seat over its
     # legs, the depth of the post between them missing), or of another 3D component of the
     # group (a leg), joins the group's largest piece
-    roots = _roots(parent)
+    root = roots(parent)
     for g in np.flatnonzero(per_group >= 2).tolist():
-        members = np.unique(roots[np.flatnonzero(best == g)])
+        members = np.unique(root[np.flatnonzero(best == g)])
         if len(members) < 2:
             continue
         main = int(members[np.argmax(size[members] * (1 + stands[members]))])
         for r in members.tolist():
             if r != main and (not stands[r] or part[r] != part[main]):
                 parent[r] = main
-    _, dense = np.unique(_roots(parent)[1:], return_inverse=True)
+    _, dense = np.unique(roots(parent)[1:], return_inverse=True)
     lut[1:] = (dense + 1).astype(np.int32)
     return lut
 
@@ -162,14 +157,14 @@ def merge_by_color(labels: NDArray[np.int32], n: int, bgr: NDArray[np.uint8], *,
     parent = np.arange(n + 1, dtype=np.int64)
     dist = np.linalg.norm(mean[pairs[:, 0]] - mean[pairs[:, 1]], axis=1)
     for k in np.argsort(dist, kind="stable").tolist():
-        ra, rb = _find(parent, int(pairs[k, 0])), _find(parent, int(pairs[k, 1]))
+        ra, rb = find(parent, int(pairs[k, 0])), find(parent, int(pairs[k, 1]))
         if ra == rb or float(np.linalg.norm(mean[ra] - mean[rb])) >= max_color_lab:
             continue
         keep, drop = (ra, rb) if size[ra] >= size[rb] else (rb, ra)
         parent[drop] = keep
         mean[keep] = (mean[keep] * size[keep] + mean[drop] * size[drop]) / max(size[keep] + size[drop], 1)
         size[keep] += size[drop]
-    _, dense = np.unique(_roots(parent)[1:], return_inverse=True)
+    _, dense = np.unique(roots(parent)[1:], return_inverse=True)
     lut[1:] = (dense + 1).astype(np.int32)
     return lut
 
@@ -197,13 +192,3 @@ def _mean_lab(labels: NDArray[np.int32], bgr: NDArray[np.uint8], n: int) -> NDAr
     means = (sums / size[:, None]).astype(np.float32) / np.float32(255.0)
     lab = cv2.cvtColor(means.reshape(-1, 1, 3), cv2.COLOR_BGR2Lab).reshape(-1, 3)
     return np.asarray(lab, np.float64)
-
-
-def _roots(parent: NDArray[np.int64]) -> NDArray[np.int64]:
-    """The root of every element of a union-find forest (pointer jumping, vectorised)."""
-    roots = parent.copy()
-    while True:
-        nxt = roots[roots]
-        if np.array_equal(nxt, roots):
-            return roots
-        roots = nxt
