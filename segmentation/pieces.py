@@ -11,6 +11,8 @@ the most boundary with.
 
 from __future__ import annotations
 
+import math
+
 import cv2
 import numpy as np
 from numpy.typing import NDArray
@@ -109,24 +111,34 @@ def merge_pieces(labels: NDArray[np.int32], n: int, groups: NDArray[np.int32],
     dist = np.linalg.norm(mean[pairs[:, 0]] - mean[pairs[:, 1]], axis=1)
     affinity = counts[:, 0] / (1.0 + dist / _COLOR_SCALE_LAB)
     candidates = np.flatnonzero(same)
+    # the loop runs on Python lists: numpy scalars cost more than the work on them
+    par = parent.tolist()
+    col = mean.tolist()
+    siz = size.tolist()
+    st0 = stands0.tolist()
+    stn = stands.tolist()
+    pr, ct = pairs.tolist(), counts.tolist()
     for k in candidates[np.argsort(-affinity[candidates], kind="stable")].tolist():
-        ra, rb = find(parent, int(pairs[k, 0])), find(parent, int(pairs[k, 1]))
-        total, ev = int(counts[k, 0]), int(counts[k, 1])
+        a, b = pr[k]
+        ra, rb = find(par, a), find(par, b)
+        total, ev = ct[k][0], ct[k][1]
         # two objects: each of the two pieces that meet here stands on its own (a chair's seat
         # does not, so its legs stay with it whatever their color), and a depth step runs
         # along most of the boundary or their colors differ
-        a, b = int(pairs[k, 0]), int(pairs[k, 1])
-        if stands0[a] and stands0[b] and (
-                ev >= min_evidence * total
-                or float(np.linalg.norm(mean[ra] - mean[rb])) >= min_color_lab):
+        if st0[a] and st0[b] and (ev >= min_evidence * total
+                                  or math.dist(col[ra], col[rb]) >= min_color_lab):
             continue  # two objects: each stands, and depth or color separates them
         if ra != rb:
-            keep, drop = (ra, rb) if size[ra] >= size[rb] else (rb, ra)
-            parent[drop] = keep
-            mean[keep] = (mean[keep] * size[keep] + mean[drop] * size[drop]) / max(
-                size[keep] + size[drop], 1)
-            size[keep] += size[drop]
-            stands[keep] |= stands[drop]
+            keep, drop = (ra, rb) if siz[ra] >= siz[rb] else (rb, ra)
+            par[drop] = keep
+            w = max(siz[keep] + siz[drop], 1)
+            col[keep] = [(x * siz[keep] + y * siz[drop]) / w for x, y in zip(col[keep], col[drop],
+                                                                              strict=True)]
+            siz[keep] += siz[drop]
+            stn[keep] = stn[keep] or stn[drop]
+    parent = np.asarray(par, np.int64)
+    size = np.asarray(siz, np.int64)
+    stands = np.asarray(stn, bool)
     # a piece without a foot and without a neighbour of its group (a chair's seat over its
     # legs, the depth of the post between them missing), or of another 3D component of the
     # group (a leg), joins the group's largest piece

@@ -8,8 +8,8 @@ from numpy.typing import NDArray
 __all__ = ["find", "roots", "union"]
 
 
-def find(parent: NDArray[np.int64], i: int) -> int:
-    """The root of ``i``, halving the path on the way."""
+def find(parent: NDArray[np.int64] | list[int], i: int) -> int:
+    """The root of ``i``, halving the path on the way (a list is faster in a Python loop)."""
     while parent[i] != i:
         parent[i] = parent[parent[i]]
         i = int(parent[i])
