@@ -261,27 +261,29 @@ class _Footprints:
 
 
 def _inside(hull: NDArray[np.float32] | None, ca: NDArray[np.float64], cb: NDArray[np.float64],
-            cand: NDArray[np.int64]) -> NDArray[np.int64]:
-    """The candidates whose centroid lies in the convex ``hull`` (on the same side of every
-    edge; vectorised over candidates and edges)."""
+            cand: NDArray[np.int64], margin: float = 0.0) -> NDArray[np.int64]:
+    """The candidates whose centroid lies in the convex ``hull``, or within ``margin`` of it
+    (on the inner side of every edge's line, less the margin; vectorised)."""
     if hull is None or len(cand) == 0:
         return np.zeros(0, np.int64)
     v = hull.reshape(-1, 2).astype(np.float64)
     e = np.roll(v, -1, axis=0) - v  # (m, 2) edges
+    length = np.maximum(np.hypot(e[:, 0], e[:, 1]), 1e-12)[:, None]
     px, py = ca[cand][None, :] - v[:, :1], cb[cand][None, :] - v[:, 1:]  # (m, k)
-    cross = e[:, :1] * py - e[:, 1:] * px
-    inside = (cross >= 0).all(axis=0) | (cross <= 0).all(axis=0)
+    side = (e[:, :1] * py - e[:, 1:] * px) / length  # signed distance to each edge's line
+    inside = (side >= -margin).all(axis=0) | (side <= margin).all(axis=0)
     return cand[inside]
 
 
 def _posts(fp: _Footprints, own_level: NDArray[np.float64], supports: list[Support],
            s: ObjectsSettings) -> NDArray[np.bool_]:
-    """Components that stand under an elevated support's extent, narrower than
-    ``post_max_width_m`` and lower than its top: its legs (a table's back legs, seen below
-    its top, do not touch it in the image)."""
+    """Components under an elevated support's extent (standing on a lower support, or on
+    none: a leg whose foot is hidden), narrower than ``post_max_width_m`` and lower than its
+    top: its legs (a table's back legs, seen below its top, do not touch it in the image)."""
     out = np.zeros(fp.n, bool)
     elevated = [sup for sup in supports if sup.level > fp.lowest]
-    cand = np.flatnonzero(np.isfinite(own_level) & (own_level < max(x.level for x in elevated)))
+    top_level = max(x.level for x in elevated)
+    cand = np.flatnonzero(np.isnan(own_level) | (own_level < top_level))
     cand = cand[cand > 0]
     if len(cand) == 0:
         return out
@@ -292,9 +294,9 @@ def _posts(fp: _Footprints, own_level: NDArray[np.float64], supports: list[Suppo
     top = np.nan_to_num(np.asarray(ndimage.maximum(fp.height, c, cand)), nan=np.inf)
     ca, cb, _ = fp.centroids(np.ones(len(c), bool))
     for sup in elevated:
-        ok = cand[(own_level[cand] < sup.level) & (width <= s.post_max_width_m)
-                  & (top < sup.level + s.structure_tol_m)]
-        out[_inside(fp.hull(sup), ca, cb, ok)] = True
+        under = np.isnan(own_level[cand]) | (own_level[cand] < sup.level)
+        ok = cand[under & (width <= s.post_max_width_m) & (top < sup.level + s.structure_tol_m)]
+        out[_inside(fp.hull(sup), ca, cb, ok, margin=s.post_max_width_m)] = True  # legs at its edge
     return out
 
 

@@ -28,6 +28,10 @@ GOAL_TOTAL_RECALL, GOAL_FRAME_RECALL = 0.90, 0.80
 FLOOR_FOUND = {"uois_1": 10, "uois_2": 6, "desk_1": 13, "desk_2": 11, "tum_office": 11,
                "nyu": 2, "rtabmap_17": 2, "rtabmap_154": 5, "realsense": 3, "motorcycle": 1}
 FLOOR_TOTAL = 64
+#: regions that match no labelled object, at most (today's counts; lower them as they fall)
+CEILING_UNMATCHED = {"uois_1": 1, "uois_2": 2, "desk_1": 13, "desk_2": 11, "tum_office": 7,
+                     "nyu": 10, "rtabmap_17": 13, "rtabmap_154": 6, "realsense": 8,
+                     "motorcycle": 8}
 DESK_FOUND = 9  # of the 10 desk objects (five on each TUM desk frame)
 DESK_DEPTH_M = 0.05  # depth of a found desk object within this of its labelled box's median
 TALL_DISTANCE = 0.05  # the motorcycle's distance within this fraction of the truth
@@ -105,6 +109,14 @@ def test_frame_recall(results: dict[str, FrameResult], name: str) -> None:
     r = results[name]
     missed = [r.labels[i].name for i in r.required if i not in r.match]
     assert len(r.found) >= FLOOR_FOUND[name], f"{len(r.found)}/{len(r.required)}, missed {missed}"
+
+
+@pytest.mark.parametrize("name", list(SCENES))
+def test_regions_that_match_nothing(results: dict[str, FrameResult], name: str) -> None:
+    """Regions on no labelled object (a table leg, a wall fragment) do not grow in number."""
+    r = results[name]
+    unmatched = [r.boxes[j].tolist() for j in r.false_positives]
+    assert len(unmatched) <= CEILING_UNMATCHED[name], unmatched
 
 
 @pytest.mark.parametrize("name", list(SCENES))
