@@ -3,10 +3,11 @@ evidence says two objects.
 
 The distance-transform markers split a component at every neck, so a mug's rim, a drill's
 handle or a chair's back come out as pieces of their own.  Two pieces of one component
-(see :mod:`segmentation.objects3d`) stay apart only when both stand on the support (each has
-its own foot) and the boundary between them runs mostly along a depth step or a concave
-crease, or their colors differ; otherwise the smaller piece joins the neighbour it shares
-the most boundary with.
+(see :mod:`segmentation.objects3d`) stay apart only when each stands on its own (reaches
+down to the component's bottom) and the boundary between them runs mostly along a depth
+step or a concave crease, or their colors differ; otherwise a piece joins the neighbour it
+shares the longest like-colored boundary with.  Pieces of one object group but of different
+components (a chair's seat and its legs) are one object.
 """
 
 from __future__ import annotations
@@ -21,8 +22,6 @@ from scipy import ndimage
 from segmentation.unionfind import find, roots
 
 __all__ = ["merge_by_color", "merge_pieces"]
-
-
 
 _COLOR_SCALE_LAB = 10.0  # a color difference this large (Lab) halves a boundary's pull
 
@@ -62,9 +61,9 @@ def merge_pieces(labels: NDArray[np.int32], n: int, groups: NDArray[np.int32],
     ``labels`` are the regions 1..n on the depth-analysis grid, ``groups`` the object group
     of every grid pixel (0: none) and ``parts`` its 3D component: pieces of one group but of
     different components (a chair's seat and its legs) are one object; pieces of one
-    component are two objects only on the evidence above.  ``own_height`` the height above the pixel's own
-    support, ``evidence`` the depth steps and creases, ``bgr`` the color on the same grid.
-    Pieces of no component (color cues) are never merged.
+    component are two objects only on the evidence above.  ``own_height`` is the height
+    above the pixel's own support, ``evidence`` the depth steps and creases, ``bgr`` the
+    color on the same grid.  Pieces of no component (color cues) are never merged.
     """
     lut = np.arange(n + 1, dtype=np.int32)
     if n < 2:
@@ -96,8 +95,8 @@ def merge_pieces(labels: NDArray[np.int32], n: int, groups: NDArray[np.int32],
     if len(present):
         bottom[present] = ndimage.minimum(own_height[meas], labels[meas], present)
     g_bottom = np.full(g1, np.inf)
-    ndimage_order = np.argsort(bottom, kind="stable")[::-1]  # the lowest written last
-    g_bottom[best[ndimage_order]] = bottom[ndimage_order]
+    order = np.argsort(bottom, kind="stable")[::-1]  # the lowest written last
+    g_bottom[best[order]] = bottom[order]
     foot_at = np.maximum(g_bottom, 0.0) + foot_height_m
     stands = bottom <= foot_at[best]
     stands0 = stands.copy()  # each piece's own, before merging
@@ -131,9 +130,9 @@ def merge_pieces(labels: NDArray[np.int32], n: int, groups: NDArray[np.int32],
         if ra != rb:
             keep, drop = (ra, rb) if siz[ra] >= siz[rb] else (rb, ra)
             par[drop] = keep
-            w = max(siz[keep] + siz[drop], 1)
-            col[keep] = [(x * siz[keep] + y * siz[drop]) / w for x, y in zip(col[keep], col[drop],
-                                                                              strict=True)]
+            both = max(siz[keep] + siz[drop], 1)
+            col[keep] = [(u * siz[keep] + v * siz[drop]) / both
+                         for u, v in zip(col[keep], col[drop], strict=True)]
             siz[keep] += siz[drop]
             stn[keep] = stn[keep] or stn[drop]
     parent = np.asarray(par, np.int64)
