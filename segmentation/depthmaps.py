@@ -18,7 +18,6 @@ from segmentation.rgbdsettings import RgbdSettings
 __all__ = ["creases", "depth_edges", "distance_markers", "enclosed", "fallback_foreground",
            "step_threshold"]
 
-_K3 = np.ones((3, 3), np.uint8)
 _K5 = np.ones((5, 5), np.uint8)
 _SLOPE_RATIO = 2.0  # a step is this many times the depth change beside it (else a slope)
 

@@ -5,9 +5,12 @@ components by the depth discontinuities (PCL's organized connected-component seg
 on the depth-analysis grid).  A component is an object candidate when it stands on a support
 (its foot touches the support in the image, within ``max_base_height_m`` of its level) and
 rises above it; the highest such support is its own.  A component that meets an elevated
-support only at the support's own height and never rises above it is that support's
-structure (a table's legs, apron or front panel) and is dropped, as are components that
-stand on nothing while supports are in view (wall and door fragments).
+support only at the support's own height and never rises above it, or a narrow post under
+its extent, is that support's structure (a table's legs, apron or front panel) and is
+dropped.  A component that touches no support but hangs over one's extent (its convex hull
+on the support's plane: a polygonal prism) belongs to it, grouped with the standing parts
+it lies over (a chair's seat with its legs and base); components that stand on nothing and
+hang over nothing while supports are in view (wall and door fragments) are dropped.
 """
 
 from __future__ import annotations
@@ -28,7 +31,6 @@ from segmentation.unionfind import roots, union
 
 __all__ = ["ObjectsSettings", "SupportedObjects", "Verdict", "objects_on_supports"]
 
-_K3 = np.ones((3, 3), np.uint8)
 _FOOT_STEP = 2  # footprints and centroids are taken on every second pixel in each direction
 
 

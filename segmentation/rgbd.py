@@ -50,7 +50,6 @@ __all__ = ["Backdrop", "RgbdResult", "RgbdSettings", "segment_rgbd"]
 logger = logging.getLogger(__name__)
 
 _K3 = np.ones((3, 3), np.uint8)
-_K5 = np.ones((5, 5), np.uint8)
 _BRIDGE = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5))  # hole gaps bridged inside objects
 _SPECK_DIVISOR = 4  # 3D components under a quarter of the smallest object area are specks
 _WINDOW_RING_PX = 2  # sure background kept around the watershed's window (its outer ring is lost)
