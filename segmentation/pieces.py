@@ -128,13 +128,8 @@ def merge_pieces(labels: NDArray[np.int32], n: int, groups: NDArray[np.int32],
                                   or math.dist(col[ra], col[rb]) >= min_color_lab):
             continue  # two objects: each stands, and depth or color separates them
         if ra != rb:
-            keep, drop = (ra, rb) if siz[ra] >= siz[rb] else (rb, ra)
-            par[drop] = keep
-            both = max(siz[keep] + siz[drop], 1)
-            col[keep] = [(u * siz[keep] + v * siz[drop]) / both
-                         for u, v in zip(col[keep], col[drop], strict=True)]
-            siz[keep] += siz[drop]
-            stn[keep] = stn[keep] or stn[drop]
+            keep = _absorb(par, col, siz, ra, rb)
+            stn[keep] = stn[ra] or stn[rb]
     parent = np.asarray(par, np.int64)
     size = np.asarray(siz, np.int64)
     stands = np.asarray(stn, bool)
@@ -163,21 +158,31 @@ def merge_by_color(labels: NDArray[np.int32], n: int, bgr: NDArray[np.uint8], *,
     pairs, _ = _pairs(labels, np.zeros(labels.shape, bool))
     if len(pairs) == 0:
         return lut
-    size = np.bincount(labels.ravel(), minlength=n + 1).astype(np.int64)
     mean = _mean_lab(labels, bgr, n)
-    parent = np.arange(n + 1, dtype=np.int64)
     dist = np.linalg.norm(mean[pairs[:, 0]] - mean[pairs[:, 1]], axis=1)
+    par = list(range(n + 1))
+    col = mean.tolist()
+    siz = np.bincount(labels.ravel(), minlength=n + 1).tolist()
+    pr = pairs.tolist()
     for k in np.argsort(dist, kind="stable").tolist():
-        ra, rb = find(parent, int(pairs[k, 0])), find(parent, int(pairs[k, 1]))
-        if ra == rb or float(np.linalg.norm(mean[ra] - mean[rb])) >= max_color_lab:
-            continue
-        keep, drop = (ra, rb) if size[ra] >= size[rb] else (rb, ra)
-        parent[drop] = keep
-        mean[keep] = (mean[keep] * size[keep] + mean[drop] * size[drop]) / max(size[keep] + size[drop], 1)
-        size[keep] += size[drop]
-    _, dense = np.unique(roots(parent)[1:], return_inverse=True)
+        ra, rb = find(par, pr[k][0]), find(par, pr[k][1])
+        if ra != rb and math.dist(col[ra], col[rb]) < max_color_lab:
+            _absorb(par, col, siz, ra, rb)
+    _, dense = np.unique(roots(np.asarray(par, np.int64))[1:], return_inverse=True)
     lut[1:] = (dense + 1).astype(np.int32)
     return lut
+
+
+def _absorb(par: list[int], col: list[list[float]], siz: list[int], ra: int, rb: int) -> int:
+    """Merge roots ``ra`` and ``rb`` of a union-find (in place): the larger keeps its label,
+    the mean color becomes the size-weighted mean of both; returns the kept root."""
+    keep, drop = (ra, rb) if siz[ra] >= siz[rb] else (rb, ra)
+    par[drop] = keep
+    both = max(siz[keep] + siz[drop], 1)
+    col[keep] = [(u * siz[keep] + v * siz[drop]) / both
+                 for u, v in zip(col[keep], col[drop], strict=True)]
+    siz[keep] += siz[drop]
+    return keep
 
 
 def _majority(labels: NDArray[np.int32], values: NDArray[np.int32], n: int) -> NDArray[np.int64]:

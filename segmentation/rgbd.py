@@ -232,22 +232,23 @@ def segment_rgbd(frame: Frame, *, settings: RgbdSettings | None = None,
     ws_lut[2:k + 2] = np.arange(1, k + 1, dtype=np.int32)
     grid = np.take(ws_lut, ws[:: s.depth_step, :: s.depth_step])
     gh, gw = grid.shape
-    hwin = None if height is None else height[ys, xs][:gh, :gw]
-    if groups is not None and parts is not None and hwin is not None:
+    cut = (slice(ys.start, ys.start + gh), slice(xs.start, xs.start + gw))  # the window's grid
+    hwin = None if height is None else height[cut]
+    gwin = None if groups is None else groups[cut]
+    if gwin is not None and parts is not None and hwin is not None:
         if debug is not None:
             debug.update(pieces=grid, window_grid=(xs.start, ys.start))
-        obj_lut = merge_pieces(grid, k, groups[ys, xs][:gh, :gw], parts[ys, xs][:gh, :gw], hwin,
-                               (edges | folds)[ys, xs][:gh, :gw], bgr_win[:: s.depth_step, :: s.depth_step],
+        bgr_grid = bgr_win[:: s.depth_step, :: s.depth_step]
+        obj_lut = merge_pieces(grid, k, gwin, parts[cut], hwin, (edges | folds)[cut], bgr_grid,
                                foot_height_m=s.foot_height_m, min_evidence=s.split_min_evidence,
                                min_color_lab=s.split_min_color_lab)
-        obj_lut = _unmerge_oversized(grid, obj_lut, z[ys, xs][:gh, :gw],
-                                     bgr_win[:: s.depth_step, :: s.depth_step], intr.fx,
+        obj_lut = _unmerge_oversized(grid, obj_lut, z[cut], bgr_grid, intr.fx,
                                      max_width_m=s.max_object_width_m,
                                      max_color_lab=s.split_min_color_lab, max_depth_m=s.max_depth_m)
         ws_lut = np.take(obj_lut, ws_lut)
         grid = np.take(obj_lut, grid)
     n_obj = int(ws_lut.max(initial=0))
-    vetted = None if groups is None else label_counts(grid, n_obj + 1, groups[ys, xs][:gh, :gw] > 0) > 0
+    vetted = None if gwin is None else label_counts(grid, n_obj + 1, gwin > 0) > 0
     ws_lut = np.take(_supported(grid, n_obj, hwin, s, vetted), ws_lut)
     pieces = np.take(ws_lut, ws)
     labels = np.zeros((bgr.shape[0], bgr.shape[1]), np.int32)
@@ -293,9 +294,8 @@ def _unmerge_oversized(grid: NDArray[np.int32], obj_lut: NDArray[np.int32], z: N
     if not big.any():
         return obj_lut
     out = obj_lut.copy()
-    split = np.flatnonzero(big[obj_lut])  # pieces of oversized objects
-    out[split] = n_obj + 1 + np.arange(len(split), dtype=np.int32)
-    # ...regrouped by color alone: the wall's pieces one region, the wardrobe's another
+    split = np.flatnonzero(big[obj_lut])  # pieces of oversized objects, regrouped by color
+    # alone: the wall's pieces one region, the wardrobe's another
     sub = np.zeros(len(obj_lut), np.int32)
     sub[split] = np.arange(1, len(split) + 1, dtype=np.int32)
     by_color = merge_by_color(np.take(sub, grid), len(split), bgr, max_color_lab=max_color_lab)

@@ -106,10 +106,15 @@ def up_from_pose(pose: NDArray[np.float64] | None) -> NDArray[np.float64] | None
     return up / norm if norm > 0 else None
 
 
-def _points(z: NDArray[np.float32], intr: Intrinsics) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
-    h, w = z.shape
+def _rays(intr: Intrinsics, h: int, w: int) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
+    """The normalised ray coordinates x_n (w,) and y_n (h,) of an h x w pixel grid."""
     xn = (np.arange(w, dtype=np.float32) - np.float32(intr.cx)) / np.float32(intr.fx)
     yn = (np.arange(h, dtype=np.float32) - np.float32(intr.cy)) / np.float32(intr.fy)
+    return xn, yn
+
+
+def _points(z: NDArray[np.float32], intr: Intrinsics) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
+    xn, yn = _rays(intr, *z.shape)
     return z * xn[None, :], z * yn[:, None]
 
 
@@ -156,9 +161,9 @@ def horizontal_mask(z: NDArray[np.float32], valid: NDArray[np.bool_], intr: Intr
     return out & valid
 
 
-def _pixel_area(z: NDArray[np.float32], intr: Intrinsics, step_area: float) -> NDArray[np.float32]:
+def _pixel_area(z: NDArray[np.float32], intr: Intrinsics) -> NDArray[np.float32]:
     """Area (m²) a grid pixel covers on a surface facing the camera: z² / (fx fy) per pixel."""
-    return (z * z * np.float32(step_area / (intr.fx * intr.fy))).astype(np.float32)
+    return (z * z * np.float32(1.0 / (intr.fx * intr.fy))).astype(np.float32)
 
 
 def find_supports(z: NDArray[np.float32], valid: NDArray[np.bool_], intr: Intrinsics, plane: Plane,
@@ -174,7 +179,7 @@ def find_supports(z: NDArray[np.float32], valid: NDArray[np.bool_], intr: Intrin
     tol = plane_tolerance(z, plane_settings)
     with np.errstate(invalid="ignore"):
         on_plane = valid & (np.abs(height) < tol)
-    dominant = Support(0.0, on_plane, float(_pixel_area(z, intr, 1.0)[on_plane].sum()), dominant=True)
+    dominant = Support(0.0, on_plane, float(_pixel_area(z, intr)[on_plane].sum()), dominant=True)
     if not settings.enabled:
         return [dominant]
     c = _COARSE
@@ -198,7 +203,7 @@ def find_supports(z: NDArray[np.float32], valid: NDArray[np.bool_], intr: Intrin
     peaks = (np.flatnonzero((inner >= min_count) & (inner >= hist[:-2]) & (inner > hist[2:])) + 1)
     # the area each grid pixel covers on a horizontal surface: z² / (fx fy), divided by the
     # cosine between its viewing ray and 'up' (a surface seen obliquely covers more)
-    area_px = _pixel_area(zc, ic, 1.0) / np.maximum(_ray_cosine(ic, up), np.float32(_MIN_VIEW_COSINE))
+    area_px = _pixel_area(zc, ic) / np.maximum(_ray_cosine(ic, up), np.float32(_MIN_VIEW_COSINE))
     out = [dominant]
     levels = [0.0]
     for i in sorted(peaks.tolist(), key=lambda k: -hist[k]):
@@ -254,7 +259,7 @@ def reuse_supports(z: NDArray[np.float32], valid: NDArray[np.bool_], intr: Intri
     tol = plane_tolerance(z, plane_settings)
     with np.errstate(invalid="ignore"):
         on_plane = valid & (np.abs(height) < tol)
-    area_px = _pixel_area(z, intr, 1.0)
+    area_px = _pixel_area(z, intr)
     out = [Support(0.0, on_plane, float(area_px[on_plane].sum()), dominant=True)]
     up = np.asarray(plane.normal, np.float64)
     oblique = area_px / np.maximum(_ray_cosine(intr, up), np.float32(_MIN_VIEW_COSINE))
@@ -298,8 +303,7 @@ def _touching(grown: NDArray[np.bool_], seed: NDArray[np.bool_]) -> NDArray[np.b
 
 def _ray_cosine(intr: Intrinsics, up: NDArray[np.float64]) -> NDArray[np.float32]:
     """|cos| between 'up' and every pixel's viewing ray, (h, w)."""
-    xn = (np.arange(intr.width, dtype=np.float32) - np.float32(intr.cx)) / np.float32(intr.fx)
-    yn = (np.arange(intr.height, dtype=np.float32) - np.float32(intr.cy)) / np.float32(intr.fy)
+    xn, yn = _rays(intr, intr.height, intr.width)
     u = up.astype(np.float32)
     dot = u[0] * xn[None, :] + u[1] * yn[:, None] + u[2]
     norm = np.sqrt(xn[None, :] ** 2 + yn[:, None] ** 2 + 1.0)

@@ -9,35 +9,30 @@ from __future__ import annotations
 
 import json
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
 from segmentation.frame import Frame, Intrinsics
 from segmentation.loaders import load_frame, read_color
+from tests.conftest import DATA, DESK_K
 
-DATA = Path(__file__).resolve().parent.parent / "data"
 LABELS = DATA / "real_scenes" / "labels"
+
+UOIS_K = (612.937, 613.173, 322.549, 248.158)  # uois_tabletop/SOURCES.md (camera_params.json)
+PRIMESENSE_K = (525.0, 525.0, 319.5, 239.5)  # Open3D's PrimeSense default, rtabmap's calib
 
 #: name -> (color file, depth file, depth unit, (fx, fy, cx, cy)), paths under tests/data
 SCENES: dict[str, tuple[str, str, str, tuple[float, float, float, float]]] = {
-    "uois_1": ("uois_tabletop/color_1.png", "uois_tabletop/depth_1.png", "mm",
-               (612.937, 613.173, 322.549, 248.158)),
-    "uois_2": ("uois_tabletop/color_2.png", "uois_tabletop/depth_2.png", "mm",
-               (612.937, 613.173, 322.549, 248.158)),
-    "desk_1": ("slambook_rgbd/ch7/1.png", "slambook_rgbd/ch7/1_depth.png", "tum",
-               (520.9, 521.0, 325.1, 249.7)),
-    "desk_2": ("slambook_rgbd/ch7/2.png", "slambook_rgbd/ch7/2_depth.png", "tum",
-               (520.9, 521.0, 325.1, 249.7)),
+    "uois_1": ("uois_tabletop/color_1.png", "uois_tabletop/depth_1.png", "mm", UOIS_K),
+    "uois_2": ("uois_tabletop/color_2.png", "uois_tabletop/depth_2.png", "mm", UOIS_K),
+    "desk_1": ("slambook_rgbd/ch7/1.png", "slambook_rgbd/ch7/1_depth.png", "tum", DESK_K),
+    "desk_2": ("slambook_rgbd/ch7/2.png", "slambook_rgbd/ch7/2_depth.png", "tum", DESK_K),
     # a freiburg3 office desk: fr3 intrinsics (Open3D's SOURCES.md)
     "tum_office": ("open3d_rgbd/TUM_color.png", "open3d_rgbd/TUM_depth.png", "tum",
                    (535.4, 539.2, 320.1, 247.6)),
-    "nyu": ("open3d_rgbd/NYU_color.ppm", "open3d_rgbd/NYU_depth.pgm", "nyu",
-            (525.0, 525.0, 319.5, 239.5)),
-    "rtabmap_17": ("rtabmap_rgbd/rgb/17.jpg", "rtabmap_rgbd/depth/17.png", "mm",
-                   (525.0, 525.0, 319.5, 239.5)),
-    "rtabmap_154": ("rtabmap_rgbd/rgb/154.jpg", "rtabmap_rgbd/depth/154.png", "mm",
-                    (525.0, 525.0, 319.5, 239.5)),
+    "nyu": ("open3d_rgbd/NYU_color.ppm", "open3d_rgbd/NYU_depth.pgm", "nyu", PRIMESENSE_K),
+    "rtabmap_17": ("rtabmap_rgbd/rgb/17.jpg", "rtabmap_rgbd/depth/17.png", "mm", PRIMESENSE_K),
+    "rtabmap_154": ("rtabmap_rgbd/rgb/154.jpg", "rtabmap_rgbd/depth/154.png", "mm", PRIMESENSE_K),
     # the D435 bag's frame, depth registered to color by service.ros.bag (SOURCES.md there)
     "realsense": ("real_scenes/realsense_registered/color.png",
                   "real_scenes/realsense_registered/depth_mm.png", "mm",
