@@ -102,8 +102,12 @@ def time_baseline(rev: str, repeat: int) -> dict[str, dict[str, float]]:
     with tempfile.TemporaryDirectory() as tmp:
         tree = Path(tmp) / "tree"
         tree.mkdir()
-        archive = subprocess.run(["git", "-C", str(ROOT), "archive", rev, "segmentation"],
-                                 check=True, capture_output=True).stdout
+        got = subprocess.run(["git", "-C", str(ROOT), "archive", rev, "segmentation"],
+                             check=False, capture_output=True)
+        if got.returncode != 0:
+            raise SystemExit(f"--baseline: got {rev!r}; accepted: a git revision of this "
+                             f"repository ({got.stderr.decode(errors='replace').strip()})")
+        archive = got.stdout
         subprocess.run(["tar", "-x", "-C", str(tree)], input=archive, check=True)
         paths = []
         for name in SCENES:
@@ -114,7 +118,10 @@ def time_baseline(rev: str, repeat: int) -> dict[str, dict[str, float]]:
             paths.append(str(path))
         env = dict(os.environ, PYTHONPATH=str(tree))
         res = subprocess.run([sys.executable, "-c", _BASELINE_TIMER, str(repeat), *paths],
-                             check=True, capture_output=True, text=True, env=env, cwd=tmp)
+                             check=False, capture_output=True, text=True, env=env, cwd=tmp)
+        if res.returncode != 0:  # that revision's code failed (or was killed): say so, whole
+            raise SystemExit(f"--baseline {rev}: its timing process exited with "
+                             f"{res.returncode}:\n{res.stderr.strip()}")
         times = json.loads(res.stdout)
         return {name: times[p] for name, p in zip(SCENES, paths, strict=True)}
 
