@@ -106,10 +106,6 @@ def _decode_color(spec: ImageSpec, data: memoryview, *,
     return img, ChannelOrder.BGR
 
 
-def _no_reading() -> WireError:
-    return WireError("depth", "all pixels are 0/NaN (no reading); accepted: at least one reading > 0")
-
-
 def _decode_depth(spec: ImageSpec, data: memoryview) -> NDArray[np.float32]:
     if spec.encoding == "32FC1":
         raw = np.frombuffer(data, "<f4").reshape(spec.height, spec.width)
@@ -127,12 +123,9 @@ def _decode_depth(spec: ImageSpec, data: memoryview) -> NDArray[np.float32]:
             units = _imdecode(spec, data, cv2.IMREAD_UNCHANGED)
             if units.shape != (spec.height, spec.width) or units.dtype != np.uint16:
                 raise bad("depth.data", describe(units), f"a {spec.width}x{spec.height} uint16 image")
-        if not units.any():  # a positive scale keeps every nonzero unit a reading
-            raise _no_reading()
+        # no reading at all (a sensor blinded, a flat scene shot in color only) is a frame
+        # too: the segmentation's color path answers it
         return depth_to_metres(units, spec.scale)
-    with np.errstate(invalid="ignore"):
-        if not np.any(depth > 0):
-            raise _no_reading()
     return depth
 
 

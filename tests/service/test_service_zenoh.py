@@ -112,9 +112,10 @@ def _bad_payloads(good: bytes) -> dict[str, bytes]:
 def test_bad_input_is_reported_counted_and_does_not_stop_the_service(served: Served) -> None:
     good_frame = _frame(31, "bad_cam", 0)
     good = encode_frame(good_frame)
+    # no depth reading at all is not bad input: the color path answers it (issue 14)
     zero = encode_frame(Frame(good_frame.color, np.zeros_like(good_frame.depth),
-                              good_frame.intrinsics, source="bad_cam"))
-    bad = {**_bad_payloads(good), "all_zero_depth": zero}
+                              good_frame.intrinsics, source="bad_cam", sequence=1))
+    bad = _bad_payloads(good)
     errors = Collector()
     dets = Collector()
     s1 = served.session.declare_subscriber(f"{served.prefix}/bad_cam/errors", errors)
@@ -125,6 +126,8 @@ def test_bad_input_is_reported_counted_and_does_not_stop_the_service(served: Ser
             errors.wait(i + 1)
         publish_frame(served.session, good_frame, prefix=served.prefix)  # still serving
         assert len(dets.wait(1)) == 1
+        served.session.put(f"{served.prefix}/bad_cam/frame", zero)
+        assert len(dets.wait(2)) == 2
     finally:
         s1.undeclare()  # type: ignore[no-untyped-call]
         s2.undeclare()  # type: ignore[no-untyped-call]
@@ -133,13 +136,13 @@ def test_bad_input_is_reported_counted_and_does_not_stop_the_service(served: Ser
     text = [json.dumps(m) for m in messages]
     expectations = {"truncated": "", "random": "magic", "version": "version",
                     "encoding": "yuv422", "oversized": "100000", "sizes": "depth",
-                    "intrinsics": "fx", "all_zero_depth": "depth"}
+                    "intrinsics": "fx"}
     for (name, needle), t in zip(expectations.items(), text, strict=True):
         assert needle in t, (name, t)
     st = status(served.session, prefix=served.prefix, timeout=10)
     mine = next(s for s in st if s["instance"] == served.instance)
     assert mine["sources"]["bad_cam"]["rejected"] == len(bad)
-    assert mine["sources"]["bad_cam"]["frames_out"] >= 1
+    assert mine["sources"]["bad_cam"]["frames_out"] >= 2
 
 
 def test_status_and_liveliness(served: Served) -> None:

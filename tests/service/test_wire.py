@@ -346,18 +346,20 @@ def test_invalid_distortion_is_chained_to_the_validation_error() -> None:
 
 
 @pytest.mark.parametrize("depth_encoding", DEPTH_ENCODINGS)
-def test_all_zero_depth_is_rejected(depth_encoding: Any) -> None:
+def test_all_zero_depth_is_a_frame_without_readings(depth_encoding: Any) -> None:
+    """A frame with no depth reading at all decodes (the segmentation's color path answers
+    it, issue 14), its depth all NaN."""
     f = make_frame()
     empty = Frame(f.color, np.zeros((H, W), np.float32), f.intrinsics)
-    with pytest.raises(WireError, match=r"^depth: all pixels are 0/NaN \(no reading\)"):
-        decode(encode_frame(empty, depth_encoding=depth_encoding))
+    got = decode(encode_frame(empty, depth_encoding=depth_encoding))
+    assert got.depth.shape == (H, W) and bool(np.isnan(got.depth).all())
+    np.testing.assert_array_equal(got.bgr(), f.bgr())
 
 
 def test_32fc1_all_nan_negative_or_infinite() -> None:
     header, color, _ = split(encode_frame(make_frame(), depth_encoding="32FC1"))
     nan = np.full((H, W), np.nan, "<f4")
-    with pytest.raises(WireError, match=r"^depth: all pixels are 0/NaN"):
-        decode(build(header, color, nan.tobytes()))
+    assert bool(np.isnan(decode(build(header, color, nan.tobytes())).depth).all())  # no reading
     for bad in (-1.0, np.inf):
         values = np.ones((H, W), "<f4")
         values[3, 4] = bad
