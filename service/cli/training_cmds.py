@@ -12,6 +12,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+from service.cli import capture_cmd
+
 __all__ = ["register"]
 
 
@@ -110,6 +112,7 @@ def _add_dataset(sub: Any) -> None:
     b.add_argument("--seed", type=int, default=0, help="seed of the noise copies (0)")
     b.add_argument("--quiet", action="store_true", help="no progress bar")
     b.set_defaults(handler=_build)
+    capture_cmd.register(dsub)
     p.set_defaults(handler=lambda _args: (p.print_help(), 2)[1])
 
 
