@@ -7,7 +7,16 @@ by the training augmentation: random backgrounds, zoom, rotation, colour), and t
 accuracy each reaches on that set within the same training budget (early stopping,
 at most ``--epochs`` epochs or ``--budget`` seconds: the issue's "trained in minutes").
 
+Then, with the defaults a user gets (``rgbd-detect train DATA --out RUN`` and ``rgbd-detect
+evaluate RUN/model.onnx TEST``, augmentation ``auto``), the wall time and held-out accuracy
+on three small real sets, each split 75/25 stratified with seed 0 into a training folder
+and a test folder: scikit-learn's ``load_digits`` (1,797 8x8 digits, dark on white, upscaled
+to 32x32), the fruit outline drawings (``dataset build --thicken-dark-px 2``) and
+scikit-image's ``lfw_subset`` (100 faces + 100 non-faces, 25x25, upscaled to 32x32).  A set
+whose package is missing is skipped with a note.
+
     python -m bench.classifier [--epochs 40] [--budget 180] [--threads 1] [--skip-training]
+                               [--skip-archs] [--sets digits,outlines,faces]
 
 (run from the repository root).
 """
@@ -16,10 +25,13 @@ from __future__ import annotations
 
 import argparse
 import csv
+import json
+import shutil
 import sys
 import tempfile
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
 
@@ -37,8 +49,9 @@ from models.export import export_onnx
 from models.metadata import ModelMetadata
 from models.nets import build, count_parameters
 from segmentation.regions import crop_square
+from service.cli import main as cli
 from training.augment import augment
-from training.build import pick_square
+from training.build import build_dataset, pick_square
 from training.config import AugmentConfig, BuildConfig, TrainConfig
 from training.data import list_class_images, read_image
 from training.splits import Split, save_split
@@ -48,6 +61,11 @@ PHOTO_ROOT = Path(__file__).resolve().parents[1] / "segmentation" / "synthetic" 
     / "fruits360_subset"
 BENCH_CLASSES = ("apple_red_1", "lemon", "orange")
 SET_SIZE = 1800
+SETS = ("digits", "outlines", "faces")
+#: the held-out accuracy each set must reach with the defaults (issue 15), and the wall time
+SET_GOALS = {"digits": 0.97, "outlines": 0.95, "faces": 0.95}
+SET_TIME_GOAL_S = 180.0
+SPLIT_SEED = 0
 
 
 def _meta(arch: Arch, n: int) -> ModelMetadata:
@@ -159,6 +177,117 @@ def training_bench(epochs: int, budget_s: float, threads: int,
     return out
 
 
+def _write_split(images: np.ndarray, labels: np.ndarray, names: tuple[str, ...], root: Path, *,
+                 side: int, seed: int = SPLIT_SEED) -> tuple[Path, Path]:
+    """Gray images (float, 0 = paper ... 1 = ink, or uint8) split 75/25 stratified into
+    ``root/train`` and ``root/test`` class folders of ``side`` x ``side`` PNGs."""
+    from sklearn.model_selection import train_test_split
+
+    idx = np.arange(len(labels))
+    tr, te = train_test_split(idx, test_size=0.25, stratify=labels, random_state=seed)
+    for part, ids in (("train", tr), ("test", te)):
+        for i in ids:
+            img = np.asarray(images[i])
+            if img.dtype != np.uint8:
+                img = np.clip(255.0 - img * 255.0, 0, 255).astype(np.uint8)
+            img = cv2.resize(img, (side, side), interpolation=cv2.INTER_LINEAR)
+            folder = root / part / names[int(labels[i])]
+            folder.mkdir(parents=True, exist_ok=True)
+            cv2.imwrite(str(folder / f"{names[int(labels[i])]}_{i:04d}.png"), img)
+    return root / "train", root / "test"
+
+
+def write_digits(root: Path, *, side: int = 32, seed: int = SPLIT_SEED) -> tuple[Path, Path]:
+    """scikit-learn's ``load_digits`` as dark digits on white, 75/25 stratified (``seed``)."""
+    from sklearn.datasets import load_digits
+
+    d = load_digits()
+    return _write_split(d.images / 16.0, d.target, tuple(str(k) for k in range(10)), root,
+                        side=side, seed=seed)
+
+
+def write_faces(root: Path, *, side: int = 32) -> tuple[Path, Path]:
+    """scikit-image's ``lfw_subset``: 100 faces then 100 non-faces, 75/25 stratified."""
+    from skimage.data import lfw_subset
+
+    faces = lfw_subset()  # (200, 25, 25) float in [0, 1], bright = light
+    labels = np.repeat([0, 1], 100)
+    return _write_split(1.0 - faces, labels, ("face", "non_face"), root, side=side)
+
+
+def write_outlines(root: Path) -> tuple[Path, Path]:
+    """The fruit outline drawings built into crops (``--thicken-dark-px 2``), then split
+    75/25 per class by photo (seeded) into ``root/train`` and ``root/test``."""
+    crops = root / "crops"
+    build_dataset([PHOTO_ROOT / "Training", PHOTO_ROOT / "Validation"], crops,
+                  config=BuildConfig(thicken_dark_px=2), progress=False)
+    rng = np.random.default_rng(SPLIT_SEED)
+    for cls in sorted(p.name for p in crops.iterdir() if p.is_dir()):
+        files = sorted((crops / cls).glob("*.png"))
+        order = rng.permutation(len(files))
+        n_test = round(0.25 * len(files))
+        for k, j in enumerate(order):
+            dest = root / ("test" if k < n_test else "train") / cls
+            dest.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(files[j], dest / files[j].name)
+    return root / "train", root / "test"
+
+
+@dataclass(frozen=True, slots=True)
+class SetResult:
+    name: str
+    n_train: int
+    n_test: int
+    accuracy: float
+    wall_s: float
+    train_s: float
+    epochs: int
+    preset: str
+    check: dict[str, float]
+
+
+def default_recipe(name: str, tmp: Path) -> SetResult | None:
+    """Train and evaluate one set with the defaults (the CLI, as a user runs it)."""
+    writer = {"digits": write_digits, "outlines": write_outlines, "faces": write_faces}[name]
+    try:
+        train_dir, test_dir = writer(tmp / name)
+    except ModuleNotFoundError as err:
+        print(f"{name}: skipped ({err.name} is not installed: pip install "
+              f"{'scikit-image' if err.name == 'skimage' else 'scikit-learn'})")
+        return None
+    run, report = tmp / f"{name}_run", tmp / f"{name}_eval"
+    t0 = time.perf_counter()
+    if cli(["train", str(train_dir), "--out", str(run), "--quiet"]) != 0:
+        raise SystemExit(f"bench: training on {name} failed")
+    if cli(["evaluate", str(run / "model.onnx"), str(test_dir), "--out", str(report)]) != 0:
+        raise SystemExit(f"bench: evaluating {name} failed")
+    wall = time.perf_counter() - t0
+    trained = json.loads((run / "metrics.json").read_text())
+    held = json.loads((report / "metrics.json").read_text())
+    return SetResult(name, sum(1 for _ in train_dir.rglob("*.png")), held["n"], held["accuracy"],
+                     wall, trained["train_seconds"], trained["epochs_run"],
+                     trained["augment_preset"], trained["augment_choice"].get("evidence", {}))
+
+
+def sets_bench(names: list[str], tmp: Path) -> list[SetResult]:
+    rows = [r for n in names if (r := default_recipe(n, tmp)) is not None]
+    print("\nthe defaults (`train DATA --out RUN`, then `evaluate RUN/model.onnx TEST`), each set "
+          f"split 75/25 stratified, seed {SPLIT_SEED}")
+    print(f"{'set':9s} {'train':>6s} {'test':>5s} {'preset':>8s} {'check up/mir/ud':>16s} "
+          f"{'epochs':>6s} {'train s':>8s} {'wall s':>7s} {'held-out acc':>13s} {'goal':>8s}")
+    for r in rows:
+        ev = r.check
+        check = (f"{ev['val_upright']:.2f}/{ev['val_mirrored']:.2f}/{ev['val_upside_down']:.2f}"
+                 if ev else "-")
+        ok = r.accuracy >= SET_GOALS[r.name] and r.wall_s <= SET_TIME_GOAL_S
+        print(f"{r.name:9s} {r.n_train:6d} {r.n_test:5d} {r.preset:>8s} {check:>16s} "
+              f"{r.epochs:6d} {r.train_s:8.1f} {r.wall_s:7.1f} {r.accuracy:13.4f} "
+              f"{'met' if ok else 'NOT met':>8s}")
+    print(f"goals: held-out accuracy >= {', '.join(f'{k} {v}' for k, v in SET_GOALS.items())}; "
+          f"train + evaluate within {SET_TIME_GOAL_S:.0f} s")
+    return rows
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--threads", type=int, default=1, help="threads for torch and onnxruntime")
@@ -166,7 +295,15 @@ def main() -> None:
     ap.add_argument("--budget", type=float, default=180.0,
                     help="training time budget per architecture in s (the 3-minute goal)")
     ap.add_argument("--skip-training", action="store_true", help="latency only")
+    ap.add_argument("--skip-archs", action="store_true",
+                    help="no fast-vs-seed training on the generated set")
+    ap.add_argument("--sets", default=",".join(SETS),
+                    help=f"sets trained with the defaults, comma-separated ({','.join(SETS)}; "
+                    "'' for none)")
     args = ap.parse_args()
+    names = [n for n in args.sets.split(",") if n]
+    if bad := [n for n in names if n not in SETS]:
+        ap.error(f"--sets: unknown set(s) {bad}; accepted: {', '.join(SETS)}")
     cv2.setNumThreads(1)
     with tempfile.TemporaryDirectory(prefix="rgbd-bench-") as t:
         tmp = Path(t)
@@ -183,6 +320,10 @@ def main() -> None:
               f"b16 {s['ort_b16'] / f['ort_b16']:.1f}x; torch b1 "
               f"{s['torch_b1'] / f['torch_b1']:.1f}x, b16 {s['torch_b16'] / f['torch_b16']:.1f}x")
         if args.skip_training:
+            return
+        if names:
+            sets_bench(names, tmp)
+        if args.skip_archs:
             return
         tr = training_bench(args.epochs, args.budget, args.threads, tmp)
         print(f"\ntraining on the generated set, same split, each arch: early stopping "

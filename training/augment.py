@@ -4,21 +4,25 @@ Offline (x6 per photo): vertical flip, horizontal flip, rotation by 30 degrees, 
 noise, blur.  On the fly, every epoch: the bright photo background replaced by a random
 colour or texture (the service sees objects on tables, not on white), zoom, rotation,
 shift (crop jitter), flips, brightness/contrast/saturation/hue, blur and noise.
+The presets (:class:`~training.config.AugmentPreset`) restrict this recipe:
+:func:`preset_augment` and :func:`preset_offline_ops`.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from training.config import AugmentConfig
+from training.config import AugmentConfig, AugmentPreset
 from training.data import AUG_OPS
 from training.outline import outline_mask, shade_and_tint
 
-__all__ = ["augment", "background_mask", "offline_variants", "random_background"]
+__all__ = ["augment", "background_mask", "offline_variants", "preset_augment", "preset_offline_ops",
+           "random_background"]
 
 Image = NDArray[np.uint8]
 
@@ -31,6 +35,37 @@ def _rotate(image: Image, angle: float, *, scale: float = 1.0, shift: tuple[floa
     m[:, 2] += np.asarray(shift, dtype=np.float64)
     return np.asarray(cv2.warpAffine(image, m, (w, h), flags=cv2.INTER_LINEAR,
                                      borderMode=border), dtype=np.uint8)
+
+
+def preset_augment(preset: AugmentPreset, base: AugmentConfig, *,
+                   symbols_rotation_deg: float) -> AugmentConfig:
+    """The on-the-fly augmentation of ``preset`` built on ``base`` (the ``objects`` recipe).
+
+    ``symbols`` turns both flips off and caps the rotation; ``none`` turns everything off;
+    ``objects`` (and the unresolved ``auto``) leave ``base`` as it is.  Applying a preset
+    twice gives the same settings.
+    """
+    if preset is AugmentPreset.SYMBOLS:
+        return dataclasses.replace(base, hflip=False, vflip=False,
+                                   rotation_deg=min(base.rotation_deg, symbols_rotation_deg))
+    if preset is AugmentPreset.NONE:
+        return dataclasses.replace(
+            base, background_prob=0.0, shade_prob=0.0, scale=(1.0, 1.0), rotation_deg=0.0,
+            shift_fraction=0.0, hflip=False, vflip=False, brightness=0.0, contrast=0.0,
+            saturation=0.0, hue_deg=0.0, blur_prob=0.0, noise_std=0.0)
+    return base
+
+
+def preset_offline_ops(preset: AugmentPreset, *, offline_augment: bool) -> tuple[str, ...]:
+    """The offline copies (:data:`AUG_OPS` names) a preset trains on.
+
+    Only ``objects`` (and ``auto`` before it is resolved) keep the original's five copies
+    (when ``offline_augment``): they hold two flips and a 30-degree turn, and the fresh
+    on-the-fly variants already give noise and blur.
+    """
+    if offline_augment and preset in (AugmentPreset.OBJECTS, AugmentPreset.AUTO):
+        return AUG_OPS
+    return ()
 
 
 def offline_variants(image: Image, *, rng: np.random.Generator) -> dict[str, Image]:

@@ -10,13 +10,15 @@ import dataclasses
 import math
 import os
 from dataclasses import dataclass, field
+from enum import StrEnum
 from typing import Any, Literal, TypeVar
 
 from models.archs import Arch
 from segmentation.errors import ConfigError, RgbdDetectError
 from segmentation.settings import from_mapping, load_toml
 
-__all__ = ["AugmentConfig", "BuildConfig", "DatasetError", "TrainConfig", "load_section"]
+__all__ = ["AugmentConfig", "AugmentPreset", "BuildConfig", "DatasetError", "MissingExtraError",
+           "TrainConfig", "load_section"]
 
 T = TypeVar("T")
 
@@ -30,6 +32,25 @@ ORIGINAL_MARGIN_FRACTION = 75.0 / 1920.0
 
 class DatasetError(RgbdDetectError):
     """A data folder, image, split or reject list cannot be used."""
+
+
+class MissingExtraError(RgbdDetectError):
+    """A command needs an optional dependency (an extra) that is not installed."""
+
+
+class AugmentPreset(StrEnum):
+    """The augmentation recipes ``train`` chooses from (``--augment``)."""
+
+    AUTO = "auto"
+    """Choose ``objects`` or ``symbols`` from a short check on the validation side."""
+    OBJECTS = "objects"
+    """Flips, rotations, backgrounds and the original's five offline copies: objects whose
+    mirror image is the same object (fruit, tools, faces)."""
+    SYMBOLS = "symbols"
+    """No flips, no offline copies, rotations capped at ``symbols_rotation_deg``: digits,
+    letters, signs, where a mirror image is another class."""
+    NONE = "none"
+    """No augmentation at all (the crops as they are)."""
 
 
 def _check(cond: bool, name: str, value: object, accepted: str) -> None:
@@ -176,7 +197,22 @@ class TrainConfig:
     time_budget_s: float = 150.0
     """Stop (keeping the best epoch) once training has run this long; 0 means no limit."""
     augment: AugmentConfig = field(default_factory=AugmentConfig)
-    """On-the-fly augmentation."""
+    """On-the-fly augmentation (the ``objects`` recipe; the other presets restrict it)."""
+    augment_preset: AugmentPreset = AugmentPreset.AUTO
+    """Augmentation recipe: auto (checked on the validation side), objects, symbols or none."""
+    symbols_rotation_deg: float = 10.0
+    """Largest rotation of the ``symbols`` recipe; higher covers slanted writing, but a 6
+    turned far enough reads as a 9."""
+    auto_probe_steps: int = 60
+    """``auto``: training steps (batches) of the quick model that checks flips; more gives a
+    surer answer, each step costs about 0.1 s on 2 cores."""
+    auto_flip_keep: float = 0.75
+    """``auto``: keep flips (``objects``) when the quick model, trained without flips, keeps at
+    least this share of its upright skill (accuracy above chance) on flipped validation
+    crops; higher drops flips sooner, also for objects seen mostly one way up."""
+    auto_min_skill: float = 0.3
+    """``auto``: the quick model's upright validation accuracy must close this share of the
+    gap from chance to 1, else it is too weak to tell and ``objects`` is kept."""
 
     def __post_init__(self) -> None:
         try:
@@ -198,6 +234,16 @@ class TrainConfig:
         _fraction("train.test_fraction", self.test_fraction, hi=0.5)
         _check(self.threads >= 1, "train.threads", self.threads, ">= 1")
         _check(self.time_budget_s >= 0, "train.time_budget_s", self.time_budget_s, ">= 0")
+        try:
+            object.__setattr__(self, "augment_preset", AugmentPreset(self.augment_preset))
+        except ValueError as err:
+            raise ConfigError(f"train.augment_preset: got {self.augment_preset!r}; accepted: "
+                              + ", ".join(p.value for p in AugmentPreset)) from err
+        _check(0.0 <= self.symbols_rotation_deg <= 45.0, "train.symbols_rotation_deg",
+               self.symbols_rotation_deg, "0 to 45")
+        _check(self.auto_probe_steps >= 1, "train.auto_probe_steps", self.auto_probe_steps, ">= 1")
+        _fraction("train.auto_flip_keep", self.auto_flip_keep)
+        _fraction("train.auto_min_skill", self.auto_min_skill)
 
     @property
     def lr(self) -> float:

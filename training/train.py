@@ -36,15 +36,17 @@ from segmentation.settings import (
     save_toml,
     to_mapping,
 )
+from training.autoaugment import AugmentChoice, resolve_augment
 from training.checkpoint import (
     export_checkpoint,
     load_checkpoint,
     model_from_checkpoint,
     save_checkpoint,
 )
-from training.config import DatasetError, TrainConfig
+from training.config import AugmentPreset, DatasetError, TrainConfig
 from training.evaluate import evaluate, write_json
 from training.metrics import classification_metrics
+from training.modelcard import write_model_card
 from training.reports import learning_curve_png
 from training.splits import save_split, split_from_dict
 from training.trainset import TrainData, class_weights, prepare
@@ -144,6 +146,8 @@ def train(data_dir: str | Path, run_dir: str | Path, cfg: TrainConfig | None = N
         from segmentation.settings import from_mapping
 
         cfg = from_mapping(TrainConfig, state["config"])
+        if cfg.augment_preset is AugmentPreset.AUTO:  # a checkpoint from before the presets
+            cfg = dataclasses.replace(cfg, augment_preset=AugmentPreset.OBJECTS)
         if epochs is not None:
             cfg = dataclasses.replace(cfg, epochs=epochs)
         seed_split = split_from_dict(state["split"], source=f"checkpoint {run / 'last.pt'}")
@@ -156,10 +160,17 @@ def train(data_dir: str | Path, run_dir: str | Path, cfg: TrainConfig | None = N
     if state is not None and state["fingerprint"] != data.fingerprint:
         raise DatasetError(f"data folder {data_dir} changed since the run in {run} started "
                            "(fingerprint differs); start a new run")
+    if state is not None:
+        choice = AugmentChoice.from_dict(state.get("augment_choice") or AugmentChoice(
+            cfg.augment_preset, cfg.augment_preset, "resumed run").to_dict())
+    else:
+        cfg, data, choice = resolve_augment(data, cfg, progress=progress)
+    tqdm.write(choice.summary())
     make_dirs(run)
     config_map = to_mapping(cfg)
     save_toml(run / "config.toml", {"train": config_map, "data": {
-        "dir": str(data_dir), "fingerprint": data.fingerprint, "classes": list(data.classes)}})
+        "dir": str(data_dir), "fingerprint": data.fingerprint, "classes": list(data.classes)},
+        "augment_choice": choice.to_dict()})
     save_split(data.split, run / "split.json")
 
     torch.manual_seed(cfg.seed)
@@ -169,7 +180,7 @@ def train(data_dir: str | Path, run_dir: str | Path, cfg: TrainConfig | None = N
     sched = torch.optim.lr_scheduler.LambdaLR(opt, _schedule(cfg, steps))
     history: list[dict[str, float]] = []
     best_score: float | None = None
-    best_epoch, bad, start, elapsed = 0, 0, 0, 0.0
+    best_epoch, bad, start, elapsed = 0, 0, 0, choice.evidence.get("seconds", 0.0)
     if state is not None:
         model.load_state_dict(state["model"])
         opt.load_state_dict(state["optimizer"])
@@ -180,10 +191,11 @@ def train(data_dir: str | Path, run_dir: str | Path, cfg: TrainConfig | None = N
     weights = (torch.from_numpy(class_weights(data.train_labels, len(data.classes)))
                if cfg.balance == "weights" else None)
     base = {"arch": cfg.arch.value, "classes": list(data.classes), "config": config_map,
-            "fingerprint": data.fingerprint, "split": data.split.to_dict()}
+            "fingerprint": data.fingerprint, "split": data.split.to_dict(),
+            "augment_choice": choice.to_dict()}
     tqdm.write(f"train: {cfg.arch.value} ({count_parameters(model):,} parameters), "
                f"{len(data.train_images)} training crops"
-               f"{' (x6 offline)' if cfg.offline_augment else ''} + on-the-fly augmentation, "
+               f"{' (x6 offline)' if any(data.train_ops) else ''} + on-the-fly augmentation, "
                f"{len(data.val_y)} val, {len(data.test_y)} test, classes {', '.join(data.classes)}")
     t_start = time.perf_counter() - elapsed
     for epoch in range(start + 1, cfg.epochs + 1):
@@ -250,11 +262,11 @@ def train(data_dir: str | Path, run_dir: str | Path, cfg: TrainConfig | None = N
         if cfg.time_budget_s and elapsed >= cfg.time_budget_s:
             tqdm.write(f"time budget of {cfg.time_budget_s:.0f} s reached")
             break
-    return _finish(run, data, cfg, data_dir, elapsed, len(history), best_epoch)
+    return _finish(run, data, cfg, data_dir, elapsed, len(history), best_epoch, choice)
 
 
 def _finish(run: Path, data: TrainData, cfg: TrainConfig, data_dir: str | Path, elapsed: float,
-            epochs_run: int, best_epoch: int) -> TrainResult:
+            epochs_run: int, best_epoch: int, choice: AugmentChoice) -> TrainResult:
     best = load_checkpoint(run / "best.pt")
     model = model_from_checkpoint(best)
     x, y, side = ((data.test_x, data.test_y, "test") if len(data.test_y)
@@ -269,8 +281,10 @@ def _finish(run: Path, data: TrainData, cfg: TrainConfig, data_dir: str | Path, 
     metrics.update(arch=cfg.arch.value, parameters=count_parameters(model),
                    onnx_bytes=(run / "model.onnx").stat().st_size, parity_max_abs_diff=parity,
                    train_seconds=elapsed, epochs_run=epochs_run, best_epoch=best_epoch,
-                   torch_accuracy=held["accuracy"], dataset_fingerprint=data.fingerprint)
+                   torch_accuracy=held["accuracy"], dataset_fingerprint=data.fingerprint,
+                   augment_preset=choice.preset.value, augment_choice=choice.to_dict())
     write_json(run / "metrics.json", metrics)
+    write_model_card(run, metrics, cfg, data, data_dir)
     tqdm.write(f"trained in {elapsed:.1f} s ({epochs_run} epochs, best {best_epoch}); held-out "
                f"{side} accuracy {metrics['accuracy']:.4f} on {metrics['n']} crops "
                f"(onnxruntime; torch {held['accuracy']:.4f}); model -> {run / 'model.onnx'}")

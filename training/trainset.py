@@ -8,6 +8,7 @@ the function the classifier uses.  Held-out crops go through ``preprocess`` only
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -18,7 +19,7 @@ from numpy.typing import NDArray
 
 from models.archs import ARCH_SPECS, ArchSpec
 from models.preprocess import preprocess, resize_square
-from training.augment import augment, offline_variants
+from training.augment import augment, offline_variants, preset_offline_ops
 from training.config import DatasetError, TrainConfig
 from training.data import DataIndex, fingerprint, load_images, scan, source_key
 from training.splits import Split, load_split, make_split
@@ -40,6 +41,8 @@ class TrainData:
     val_y: NDArray[np.int64]
     test_x: NDArray[np.float32]
     test_y: NDArray[np.int64]
+    train_ops: tuple[str | None, ...] = ()
+    """Per training crop, the offline copy it is (an ``AUG_OPS`` name) or None for a photo."""
 
     @property
     def classes(self) -> tuple[str, ...]:
@@ -55,6 +58,16 @@ class TrainData:
         """An augmented, preprocessed training batch."""
         crops = [augment(self.train_images[i], cfg.augment, rng) for i in indices]
         return self.net_input(crops), self.train_labels[indices]
+
+    def with_offline_ops(self, ops: Sequence[str]) -> TrainData:
+        """The same data keeping only the offline copies named in ``ops`` (photos always)."""
+        tags = self.train_ops + (None,) * (len(self.train_images) - len(self.train_ops))
+        keep = [i for i, op in enumerate(tags) if op is None or op in ops]
+        if len(keep) == len(self.train_images):
+            return self
+        return dataclasses.replace(
+            self, train_images=tuple(self.train_images[i] for i in keep),
+            train_labels=self.train_labels[keep], train_ops=tuple(tags[i] for i in keep))
 
 
 def _check_split(split: Split, index: DataIndex) -> None:
@@ -80,17 +93,24 @@ def prepare(data_dir: str | Path, cfg: TrainConfig, *, split_file: str | Path | 
     work = math.ceil(spec.input_size * 1.25)
     rng = np.random.default_rng([cfg.seed, 6])
     has_copies = {source_key(p)[0] for p in split.train if source_key(p)[1] is not None}
+    allowed = preset_offline_ops(cfg.augment_preset, offline_augment=cfg.offline_augment)
     crops: list[NDArray[np.uint8]] = []
     labels: list[int] = []
+    ops: list[str | None] = []
     for rel, label in zip(train_idx.paths, train_idx.labels, strict=True):
+        key, op = source_key(rel)
+        if op is not None and op not in allowed:
+            continue  # a copy on disk (dataset build --augment) the preset does not train on
         img = resize_square(by_path[rel], work)
         crops.append(img)
         labels.append(int(label))
-        key, op = source_key(rel)
-        if cfg.offline_augment and op is None and key not in has_copies:
-            for variant in offline_variants(img, rng=rng).values():
-                crops.append(variant)
-                labels.append(int(label))
+        ops.append(op)
+        if allowed and op is None and key not in has_copies:
+            for name, variant in offline_variants(img, rng=rng).items():
+                if name in allowed:
+                    crops.append(variant)
+                    labels.append(int(label))
+                    ops.append(name)
     present = set(labels)
     missing = [c for k, c in enumerate(index.classes) if k not in present]
     if missing:
@@ -106,7 +126,7 @@ def prepare(data_dir: str | Path, cfg: TrainConfig, *, split_file: str | Path | 
     val_x, val_y = held_out(split.val)
     test_x, test_y = held_out(split.test)
     return TrainData(index, split, fingerprint(index), spec, tuple(crops),
-                     np.asarray(labels, np.int64), val_x, val_y, test_x, test_y)
+                     np.asarray(labels, np.int64), val_x, val_y, test_x, test_y, tuple(ops))
 
 
 def class_weights(labels: NDArray[np.int64], num_classes: int) -> NDArray[np.float32]:

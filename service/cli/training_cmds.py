@@ -1,20 +1,66 @@
 """``rgbd-detect dataset build``, ``train``, ``evaluate`` and ``export``.
 
 Handlers import the training code (and torch) when they run, so ``rgbd-detect --help``
-and the service never load torch.  Options come from an optional ``--config FILE.toml``
+and the service never load torch; without the ``train`` extra they end in one line naming
+it (:func:`_needs_train_extra`).  Options come from an optional ``--config FILE.toml``
 (tables ``[build]``, ``[train]``, ``[train.augment]``) with command-line flags on top.
 """
 
 from __future__ import annotations
 
 import argparse
+import functools
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 from service.cli import capture_cmd
 
 __all__ = ["register"]
+
+#: the modules of the ``train`` extra (pyproject.toml)
+TRAIN_EXTRA_MODULES = frozenset({"torch", "onnx", "matplotlib"})
+INSTALL_TRAIN_EXTRA = "pip install 'rgbd-detect[train]' (or `make test` in a checkout)"
+
+Handler = Callable[[argparse.Namespace], int]
+
+
+def _needs_train_extra(handler: Handler) -> Handler:
+    """``handler`` with a missing module of the train extra turned into one error line."""
+    @functools.wraps(handler)
+    def run(args: argparse.Namespace) -> int:
+        try:
+            return handler(args)
+        except ModuleNotFoundError as err:
+            top = (err.name or "").split(".")[0]
+            if top not in TRAIN_EXTRA_MODULES:
+                raise
+            from training.config import MissingExtraError
+
+            raise MissingExtraError(f"{top} is not installed: `{args.command}` needs the train "
+                                    f"extra: {INSTALL_TRAIN_EXTRA}") from err
+    return run
+
+
+def _no_crop_hint(report: Any, cfg: Any, reject: Path) -> str:
+    """The likely fix when a build kept no crop, from its commonest rejection reason."""
+    reason = max(report.reasons.items(), key=lambda kv: kv[1])[0] if report.reasons else ""
+    if reason == "no region found" and not cfg.thicken_dark_px:
+        return ("line drawings (thin dark outlines on white) lose their strokes to the "
+                "segmentation: build again with --thicken-dark-px 2")
+    if reason == "no region found":
+        return ("the segmentation found no object: try a larger --thicken-dark-px, and check "
+                "that the photos show an object that stands out from its background")
+    if reason.startswith("no square"):
+        return "every object is below the minimum square: lower --min-side-fraction"
+    if reason.startswith("too small"):
+        return f"the photos are below min_image_side ({cfg.min_image_side} px): use larger ones"
+    if reason == "unreadable image":
+        return "no photo could be read: give PNG or JPEG files"
+    if reason == "in reject list":
+        return f"every photo is listed in {reject}: remove lines from it"
+    return "see the reasons in manifest.csv"
 
 
 def _build(args: argparse.Namespace) -> int:
@@ -33,8 +79,15 @@ def _build(args: argparse.Namespace) -> int:
     report = build_dataset(raw, out, config=cfg, reject_file=args.reject, seed=args.seed,
                            progress=not args.quiet)
     why = ", ".join(f"{k}: {v}" for k, v in sorted(report.reasons.items())) or "none"
-    print(f"dataset build: kept {report.kept} of {report.kept + report.rejected} photos "
+    total = report.kept + report.rejected
+    print(f"dataset build: kept {report.kept} of {total} photos "
           f"({len(report.classes)} classes); rejected {report.rejected} ({why})")
+    if report.kept == 0:
+        from training.config import DatasetError
+
+        reject = args.reject or Path(out) / "reject.txt"
+        raise DatasetError(f"no crop could be made from {total} photos ({why}); "
+                           f"{_no_crop_hint(report, cfg, reject)}")
     print(f"  review {Path(out) / 'contact_sheet.png'}, list bad crops in "
           f"{Path(out) / 'reject.txt'} and build again; details in {Path(out) / 'manifest.csv'}")
     return 0
@@ -46,9 +99,11 @@ def _train_config(args: argparse.Namespace) -> Any:
     return load_section(TrainConfig, args.config, "train", {
         "arch": args.arch, "epochs": args.epochs, "batch_size": args.batch_size,
         "learning_rate": args.lr, "seed": args.seed, "patience": args.patience,
-        "threads": args.threads, "balance": args.balance, "time_budget_s": args.time_budget})
+        "threads": args.threads, "balance": args.balance, "time_budget_s": args.time_budget,
+        "augment_preset": args.augment})
 
 
+@_needs_train_extra
 def _train(args: argparse.Namespace) -> int:
     from training.train import train
 
@@ -58,11 +113,12 @@ def _train(args: argparse.Namespace) -> int:
                    progress=not args.quiet, epochs=args.epochs if args.resume else None)
     m = result.metrics
     print(f"train: {m['arch']} held-out accuracy {m['accuracy']:.4f} (n={m['n']}), "
-          f"training time {result.train_seconds:.1f} s, wall time {time.perf_counter() - t0:.1f} s; "
-          f"files in {result.run_dir}")
+          f"training time {result.train_seconds:.1f} s, wall time {time.perf_counter() - t0:.1f} s, "
+          f"augment {m['augment_preset']}; files in {result.run_dir} (MODEL_CARD.md)")
     return 0
 
 
+@_needs_train_extra
 def _evaluate(args: argparse.Namespace) -> int:
     from training.evaluate import evaluate
 
@@ -77,6 +133,7 @@ def _evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
+@_needs_train_extra
 def _export(args: argparse.Namespace) -> int:
     from training.checkpoint import export_checkpoint
 
@@ -136,6 +193,10 @@ def register(subparsers: Any) -> None:
     t.add_argument("--threads", type=int, help="torch threads (1)")
     t.add_argument("--balance", choices=["weights", "sampler", "none"],
                    help="class imbalance handling (weights)")
+    t.add_argument("--augment", choices=["auto", "objects", "symbols", "none"],
+                   help="augmentation recipe: objects (flips, rotations, backgrounds), symbols "
+                   "(no flips, small rotations), none, or auto: chosen by a short check on the "
+                   "validation side (auto)")
     t.add_argument("--time-budget", type=float, help="stop after this many seconds (150)")
     t.add_argument("--split", type=Path, help="use this saved split.json instead of a new one")
     t.add_argument("--resume", action="store_true",
