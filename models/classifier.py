@@ -32,6 +32,10 @@ TABLETOP_MODEL = Path(__file__).resolve().parent / "tabletop" / "model.onnx"
 SHIPPED_MODELS: dict[str, Path] = {"default": DEFAULT_MODEL, "tabletop": TABLETOP_MODEL}
 
 
+#: the rejection threshold of a closed-set model (no calibrated one in its file)
+_CLOSED_SET_THRESHOLD = 0.4
+
+
 def model_path(spec: str | os.PathLike[str] | None) -> Path:
     """The ONNX file ``spec`` names: a shipped model's name (:data:`SHIPPED_MODELS`), a path,
     or None / "" for the shipped default.  A file literally called like a shipped model is
@@ -49,9 +53,10 @@ class ClassifierSettings:
 
     model: str = ""
     """An ONNX file, or a shipped model's name ("default", "tabletop"); empty means "default"."""
-    predict_percent: float = 0.4
+    predict_percent: float | None = None
     """Minimum best-class probability to answer a class (else "unknown"); higher gives fewer but
-    surer labels."""
+    surer labels.  Unset: the model's own calibrated threshold (open-set models, chosen for a
+    stated false-accept rate on negatives, see its metadata), else 0.4."""
     batch_size: int = 32
     """Crops per onnxruntime call; larger amortises call overhead, costs memory."""
     intra_op_threads: int = 1
@@ -61,7 +66,8 @@ class ClassifierSettings:
     """onnxruntime threads across operators; these small nets gain nothing above 1."""
 
     def __post_init__(self) -> None:
-        if not 0.0 <= self.predict_percent <= 1.0 or math.isnan(self.predict_percent):
+        if self.predict_percent is not None and (
+                not 0.0 <= self.predict_percent <= 1.0 or math.isnan(self.predict_percent)):
             raise ModelError(f"predict_percent: got {self.predict_percent!r}; accepted: 0 to 1")
         if self.batch_size < 1:
             raise ModelError(f"batch_size: got {self.batch_size!r}; accepted: an integer >= 1")
@@ -79,10 +85,14 @@ def _ro(a: NDArray[Any]) -> NDArray[Any]:
 class Classification:
     """Results for n crops, n first.
 
-    probabilities: (n, C) float32, rows sum to 1, columns in ``classes`` order.
-    indices: (n,) int64 best class, -1 where the confidence is below the threshold.
+    probabilities: (n, C) float32, columns in ``classes`` order; rows sum to 1 less
+        ``unknown_probabilities``.
+    indices: (n,) int64 best class, -1 where the model rejects the crop (its best class
+        probability is below the threshold).
     confidences: (n,) float32 best-class probability.
     labels: (n,) str array, the class name or ``"unknown"``.
+    unknown_probabilities: (n,) float32 probability of the ``unknown`` output (0 for a
+        closed-set model).
     """
 
     probabilities: NDArray[np.float32]
@@ -90,6 +100,7 @@ class Classification:
     confidences: NDArray[np.float32]
     labels: NDArray[np.str_]
     classes: tuple[str, ...]
+    unknown_probabilities: NDArray[np.float32]
 
     def __len__(self) -> int:
         return int(self.probabilities.shape[0])
@@ -104,7 +115,7 @@ class Classifier:
     """
 
     def __init__(
-        self, path: str | os.PathLike[str] | None = None, *, predict_percent: float = 0.4,
+        self, path: str | os.PathLike[str] | None = None, *, predict_percent: float | None = None,
         batch_size: int = 32, intra_op_threads: int = 1, inter_op_threads: int = 1,
     ) -> None:
         self.settings = ClassifierSettings(
@@ -130,7 +141,12 @@ class Classifier:
 
     @property
     def predict_percent(self) -> float:
-        return self.settings.predict_percent
+        """The rejection threshold in use: the setting, else the model's calibrated one."""
+        if self.settings.predict_percent is not None:
+            return self.settings.predict_percent
+        if self.metadata.open_set is not None:
+            return self.metadata.open_set.threshold
+        return _CLOSED_SET_THRESHOLD
 
     def preprocess(self, crops: Sequence[NDArray[Any]] | NDArray[np.uint8]) -> NDArray[np.float32]:
         """The network input for ``crops``, exactly as training built it."""
@@ -139,9 +155,10 @@ class Classifier:
                           mean=m.mean, std=m.std)
 
     def run(self, batch: NDArray[np.float32]) -> NDArray[np.float32]:
-        """Probabilities (n, C) for a preprocessed (n, 3, S, S) batch, in batches."""
+        """The network's outputs (n, C, or C + 1 with ``unknown`` last for an open-set model)
+        for a preprocessed (n, 3, S, S) batch, in batches."""
         n = int(batch.shape[0])
-        out = np.empty((n, self.metadata.num_classes), dtype=np.float32)
+        out = np.empty((n, self.metadata.num_outputs), dtype=np.float32)
         step = self.settings.batch_size
         for start in range(0, n, step):
             (probs,) = self._session.run(None, {INPUT_NAME: batch[start:start + step]})[:1]
@@ -149,10 +166,11 @@ class Classifier:
         return out
 
     def predict_proba(self, crops: Sequence[NDArray[Any]] | NDArray[np.uint8]) -> NDArray[np.float32]:
-        """Class probabilities (n, C) of BGR uint8 crops of any size."""
+        """The network's probabilities (n, outputs) of BGR uint8 crops of any size: the classes,
+        then ``unknown`` for an open-set model."""
         if len(crops) == 0:
-            return np.zeros((0, self.metadata.num_classes), dtype=np.float32)
-        out = np.empty((len(crops), self.metadata.num_classes), dtype=np.float32)
+            return np.zeros((0, self.metadata.num_outputs), dtype=np.float32)
+        out = np.empty((len(crops), self.metadata.num_outputs), dtype=np.float32)
         step = self.settings.batch_size
         for start in range(0, len(crops), step):
             out[start:start + step] = self.run(self.preprocess(crops[start:start + step]))
@@ -169,16 +187,21 @@ class Classifier:
         return self.classify(regions.crops(image))
 
     def decide(self, probabilities: NDArray[np.float32]) -> Classification:
-        """Labels from probabilities with the confidence threshold."""
-        probs = np.asarray(probabilities, dtype=np.float32)
+        """Labels from the network's probabilities (see :meth:`predict_proba`): the best class,
+        or "unknown" where its probability is below :attr:`predict_percent`."""
+        out = np.asarray(probabilities, dtype=np.float32)
+        c = self.metadata.num_classes
+        probs = np.ascontiguousarray(out[:, :c])
+        unknown = (np.ascontiguousarray(out[:, c]) if out.shape[1] > c
+                   else np.zeros(out.shape[0], np.float32))
         n = probs.shape[0]
         best = probs.argmax(axis=1).astype(np.int64) if n else np.zeros(0, np.int64)
         conf = probs[np.arange(n), best] if n else np.zeros(0, np.float32)
-        indices = np.where(conf >= self.settings.predict_percent, best, -1).astype(np.int64)
+        indices = np.where(conf >= self.predict_percent, best, -1).astype(np.int64)
         names = np.asarray((*self.classes, UNKNOWN))
         labels = names[indices]  # -1 picks UNKNOWN, the last entry
         return Classification(_ro(probs), _ro(indices), _ro(conf.astype(np.float32)),
-                              _ro(labels), self.classes)
+                              _ro(labels), self.classes, _ro(unknown))
 
 
 def _open(path: Path, settings: ClassifierSettings) -> tuple[Any, ModelMetadata]:
@@ -207,7 +230,8 @@ def _open(path: Path, settings: ClassifierSettings) -> tuple[Any, ModelMetadata]
         raise ModelError(f"model file {path}: input shape {shape} does not match the metadata "
                          f"input size {meta.input_size}")
     out_shape = list(outputs[0].shape)
-    if len(out_shape) != 2 or out_shape[1] != meta.num_classes:
+    if len(out_shape) != 2 or out_shape[1] != meta.num_outputs:
         raise ModelError(f"model file {path}: output shape {out_shape} does not match "
-                         f"{meta.num_classes} classes")
+                         f"{meta.num_outputs} outputs ({meta.num_classes} classes"
+                         f"{' and unknown' if meta.open_set else ''})")
     return session, meta

@@ -38,9 +38,9 @@ def onnx_bytes(model: ClassifierNet, meta: ModelMetadata) -> bytes:
     """The serialised ONNX model with ``meta`` embedded (no checks; see :func:`export_onnx`)."""
     model = model.eval()
     size = meta.input_size
-    if size != model.input_size or meta.num_classes != model.num_classes:
-        raise ModelError(f"metadata ({meta.num_classes} classes, {size} px) does not match the "
-                         f"network ({model.num_classes} classes, {model.input_size} px)")
+    if size != model.input_size or meta.num_outputs != model.num_classes:
+        raise ModelError(f"metadata ({meta.num_outputs} outputs, {size} px) does not match the "
+                         f"network ({model.num_classes} outputs, {model.input_size} px)")
     dummy = torch.zeros(1, 3, size, size)
     with tempfile.TemporaryDirectory(prefix="rgbd-export-") as tmp, warnings.catch_warnings():
         warnings.simplefilter("ignore")  # the TorchScript exporter's deprecation notices

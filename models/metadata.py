@@ -24,6 +24,7 @@ __all__ = [
     "UNKNOWN",
     "ModelError",
     "ModelMetadata",
+    "OpenSet",
     "software_version",
 ]
 
@@ -32,7 +33,8 @@ FORMAT_KEY = "rgbd_detect.format"
 FORMAT_MARKER = "rgbd-detect-classifier/1"
 INPUT_NAME = "input"
 OUTPUT_NAME = "probabilities"
-#: the label given to a crop whose best probability is below the confidence threshold
+#: the label given to a crop the model rejects (its ``unknown`` output, or a best probability
+#: below the rejection threshold)
 UNKNOWN = "unknown"
 _PREFIX = "rgbd_detect."
 
@@ -50,12 +52,40 @@ def software_version() -> str:
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
+class OpenSet:
+    """How an open-set model rejects: its network has one output more than it has classes
+    (``unknown``, learned from negative crops), its probabilities are calibrated by
+    ``temperature`` (folded into the network: the file outputs calibrated probabilities),
+    and a best known-class probability below ``threshold`` is answered ``unknown``.
+    ``false_accept_rate`` is the target the threshold was chosen for, on the validation
+    negatives."""
+
+    temperature: float
+    threshold: float
+    false_accept_rate: float
+
+    def __post_init__(self) -> None:
+        for name, lo, hi in (("temperature", 1e-3, 1e3), ("threshold", 0.0, 1.0),
+                             ("false_accept_rate", 0.0, 1.0)):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) \
+                    or not lo <= v <= hi:
+                raise ModelError(f"open_set.{name}: got {v!r}; accepted: {lo:g} to {hi:g}")
+            object.__setattr__(self, name, float(v))
+
+    def to_dict(self) -> dict[str, float]:
+        return {"temperature": self.temperature, "threshold": self.threshold,
+                "false_accept_rate": self.false_accept_rate}
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
 class ModelMetadata:
     """The metadata embedded in a classifier file.
 
     ``mean`` and ``std`` are in ``channel_order`` and apply to pixels scaled to [0, 1].
     ``training_config`` is the effective training configuration (a TOML-ready table),
     ``metrics`` the held-out metrics, ``dataset_fingerprint`` a sha256 of the data used.
+    ``open_set`` (None for a closed-set model) says how the model rejects unknown crops.
     """
 
     arch: str
@@ -68,6 +98,7 @@ class ModelMetadata:
     dataset_fingerprint: str = ""
     metrics: dict[str, Any] = field(default_factory=dict)
     software_version: str = field(default_factory=software_version)
+    open_set: OpenSet | None = None
 
     def __post_init__(self) -> None:
         names = tuple(self.class_names)
@@ -101,6 +132,11 @@ class ModelMetadata:
     def num_classes(self) -> int:
         return len(self.class_names)
 
+    @property
+    def num_outputs(self) -> int:
+        """The network's outputs: the classes, and ``unknown`` last for an open-set model."""
+        return self.num_classes + int(self.open_set is not None)
+
     def to_props(self) -> dict[str, str]:
         """The ``metadata_props`` entries (key -> JSON text), the format marker included."""
         values: dict[str, Any] = {
@@ -115,6 +151,8 @@ class ModelMetadata:
             "metrics": self.metrics,
             "software_version": self.software_version,
         }
+        if self.open_set is not None:
+            values["open_set"] = self.open_set.to_dict()
         props = {_PREFIX + k: json.dumps(v, sort_keys=True) for k, v in values.items()}
         props[FORMAT_KEY] = FORMAT_MARKER
         return props
@@ -130,7 +168,8 @@ class ModelMetadata:
             raise ModelError(f"{source}: format {marker!r}; accepted: {FORMAT_MARKER!r}")
         values: dict[str, Any] = {}
         required = ("arch", "class_names", "input_size", "channel_order", "mean", "std")
-        optional = ("training_config", "dataset_fingerprint", "metrics", "software_version")
+        optional = ("training_config", "dataset_fingerprint", "metrics", "software_version",
+                    "open_set")
         for key in required + optional:
             text = props.get(_PREFIX + key)
             if text is None:
@@ -149,6 +188,14 @@ class ModelMetadata:
                         ("dataset_fingerprint", str), ("software_version", str), ("arch", str)):
             if key in values and not isinstance(values[key], tp):
                 raise ModelError(f"{source}: metadata {key}: got {values[key]!r}")
+        if "open_set" in values:
+            table = values["open_set"]
+            try:
+                if not isinstance(table, dict):
+                    raise TypeError(f"got {table!r}; accepted: a table")
+                values["open_set"] = OpenSet(**table)
+            except (TypeError, ModelError) as err:
+                raise ModelError(f"{source}: metadata open_set: {err}") from err
         try:
             return cls(**values)
         except (TypeError, ModelError) as err:

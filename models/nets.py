@@ -16,7 +16,9 @@ __all__ = ["ClassifierNet", "FastNet", "SeedNet", "build", "count_parameters"]
 
 
 class ClassifierNet(nn.Module):
-    """A feature extractor and a head; ``forward`` gives probabilities, ``logits`` the scores."""
+    """A feature extractor and a head; ``forward`` gives probabilities, ``logits`` the scores.
+
+    ``num_classes`` counts the outputs: an open-set model's last one is ``unknown``."""
 
     arch: Arch
 
@@ -26,12 +28,18 @@ class ClassifierNet(nn.Module):
             raise ValidationError("num_classes", num_classes, ">= 2")
         self.num_classes = num_classes
         self.input_size = ARCH_SPECS[self.arch].input_size
+        #: softmax temperature of :meth:`forward` (calibration; 1 while training); a plain
+        #: attribute, not a weight, so the export folds it in as a constant
+        self.temperature = 1.0
 
     def logits(self, x: torch.Tensor) -> torch.Tensor:
         raise NotImplementedError
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return torch.softmax(self.logits(x), dim=1)
+        logits = self.logits(x)
+        if self.temperature != 1.0:
+            logits = logits / self.temperature
+        return torch.softmax(logits, dim=1)
 
 
 class SeedNet(ClassifierNet):

@@ -91,7 +91,9 @@ class Pipeline:
         return {"path": str(self.classifier.path), "architecture": m.arch,
                 "classes": list(m.class_names), "input_size": m.input_size,
                 "dataset_fingerprint": m.dataset_fingerprint, "metrics": dict(m.metrics),
-                "software_version": m.software_version}
+                "software_version": m.software_version,
+                "open_set": m.open_set.to_dict() if m.open_set is not None else None,
+                "threshold": self.classifier.predict_percent}
 
     def prepare(self, frame: Frame) -> Prepared:
         """Segmentation, measurement and crops of ``frame``."""

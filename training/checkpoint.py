@@ -12,7 +12,7 @@ import torch
 
 from models.archs import ARCH_SPECS, Arch, parse_arch
 from models.export import export_onnx
-from models.metadata import ModelError, ModelMetadata
+from models.metadata import ModelError, ModelMetadata, OpenSet
 from models.nets import ClassifierNet, build
 from segmentation.settings import atomic_write_bytes
 
@@ -43,10 +43,20 @@ def load_checkpoint(path: str | os.PathLike[str]) -> dict[str, Any]:
     return state
 
 
+def _open_set(state: dict[str, Any]) -> OpenSet | None:
+    table = state.get("open_set")
+    return OpenSet(**{k: table[k] for k in ("temperature", "threshold", "false_accept_rate")}) \
+        if table else None
+
+
 def model_from_checkpoint(state: dict[str, Any]) -> ClassifierNet:
-    """The network of a checkpoint with its weights, in eval mode."""
-    model = build(parse_arch(state["arch"]), len(state["classes"]))
+    """The network of a checkpoint with its weights (and, for an open-set run, its ``unknown``
+    output and calibrated temperature), in eval mode."""
+    outputs = len(state["classes"]) + int(bool(state.get("unknown_output")))
+    model = build(parse_arch(state["arch"]), outputs)
     model.load_state_dict(state["model"])
+    if (open_set := _open_set(state)) is not None:
+        model.temperature = open_set.temperature
     return model.eval()
 
 
@@ -54,12 +64,16 @@ def metadata_for(state: dict[str, Any]) -> ModelMetadata:
     """The ONNX metadata of a checkpoint (held-out test metrics when it has them)."""
     arch = parse_arch(state["arch"])
     spec = ARCH_SPECS[Arch(arch)]
+    if state.get("unknown_output") and not state.get("open_set"):
+        raise ModelError("checkpoint: an open-set network not calibrated yet (its run stopped "
+                         "before the end); finish it with `rgbd-detect train ... --resume`")
     metrics = state.get("test_metrics") or state.get("val_metrics") or {}
     return ModelMetadata(arch=arch.value, class_names=tuple(state["classes"]),
                          input_size=spec.input_size, channel_order=spec.channel_order,
                          mean=spec.mean, std=spec.std, training_config=state.get("config", {}),
                          dataset_fingerprint=state.get("fingerprint", ""),
-                         metrics={k: v for k, v in metrics.items() if k != "confusion"})
+                         metrics={k: v for k, v in metrics.items() if k != "confusion"},
+                         open_set=_open_set(state))
 
 
 def export_checkpoint(path: str | os.PathLike[str], out: str | os.PathLike[str]) -> float:

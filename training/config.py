@@ -18,7 +18,7 @@ from segmentation.errors import ConfigError, RgbdDetectError
 from segmentation.settings import from_mapping, load_toml
 
 __all__ = ["AugmentConfig", "AugmentPreset", "BuildConfig", "DatasetError", "MissingExtraError",
-           "TrainConfig", "load_section"]
+           "NegativesConfig", "TrainConfig", "load_section"]
 
 T = TypeVar("T")
 
@@ -154,6 +154,50 @@ class AugmentConfig:
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
+class NegativesConfig:
+    """Negative crops (:mod:`training.negatives`): the model learns an ``unknown`` output from
+    them, and its rejection threshold is chosen on their validation side."""
+
+    enabled: bool = True
+    """Train with negatives (an ``unknown`` output); off gives a closed-set model that names
+    every crop one of its classes."""
+    shipped_photos: bool = True
+    """Crop the photos shipped in ``training/negative_photos/`` (rooms, textures, scenes)."""
+    dirs: tuple[str, ...] = ()
+    """Your own negatives: folders of photos (cropped like the shipped ones) or of crops
+    (used as they are); a data folder's ``unknown/`` sub-folder is added too."""
+    squares_per_photo: int = 40
+    """Random squares cut from each photo; more covers more of it, costs memory."""
+    regions_per_photo: int = 30
+    """Color-watershed regions kept per photo (service crop squares), at most."""
+    photo_min_side: int = 200
+    """Images whose larger side is at most this are crops and are used whole."""
+    textures: int = 400
+    """Procedural texture crops (noise, stripes, checkers, blobs, strokes)."""
+    texture_size: int = 96
+    """Side of the texture crops in pixels."""
+    scenes: int = 30
+    """Generated table scenes whose regions matching none of the classes are negatives; more
+    teaches table pieces and foreign objects, costs ~40 ms a scene."""
+    false_accept_rate: float = 0.02
+    """Target share of validation negatives that may still get a class: the rejection
+    threshold is set for it; lower rejects more unknowns, and more true objects."""
+    min_threshold: float = 0.5
+    """Floor of the rejection threshold (calibrated probability); negatives that are easy to
+    reject must not push it so low that unknowns unlike them pass."""
+
+    def __post_init__(self) -> None:
+        for name in ("squares_per_photo", "regions_per_photo", "textures", "scenes"):
+            _check(getattr(self, name) >= 0, f"negatives.{name}", getattr(self, name), ">= 0")
+        _check(self.photo_min_side >= 16, "negatives.photo_min_side", self.photo_min_side, ">= 16")
+        _check(16 <= self.texture_size <= 512, "negatives.texture_size", self.texture_size,
+               "16 to 512 pixels")
+        _fraction("negatives.false_accept_rate", self.false_accept_rate, hi=0.5)
+        _fraction("negatives.min_threshold", self.min_threshold)
+        object.__setattr__(self, "dirs", tuple(str(d) for d in self.dirs))
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
 class TrainConfig:
     """How ``train`` fits a network."""
 
@@ -213,6 +257,8 @@ class TrainConfig:
     auto_min_skill: float = 0.3
     """``auto``: the quick model's upright validation accuracy must close this share of the
     gap from chance to 1, else it is too weak to tell and ``objects`` is kept."""
+    negatives: NegativesConfig = field(default_factory=NegativesConfig)
+    """Negative crops and the open-set rejection (``[train.negatives]``)."""
 
     def __post_init__(self) -> None:
         try:

@@ -30,6 +30,7 @@ __all__ = [
     "fingerprint",
     "list_class_images",
     "load_images",
+    "negatives_dir",
     "read_image",
     "scan",
     "source_key",
@@ -55,15 +56,23 @@ def _listing(items: Sequence[str]) -> str:
     return shown + (f" and {len(items) - _MAX_LISTED} more" if len(items) > _MAX_LISTED else "")
 
 
+def negatives_dir(root: str | Path) -> Path | None:
+    """A data folder's ``unknown/`` sub-folder (your own negatives, not a class), if any."""
+    p = Path(root) / UNKNOWN
+    return p if p.is_dir() else None
+
+
 def list_class_images(root: Path) -> dict[str, list[Path]]:
-    """Class name -> sorted image files, for every non-hidden sub-folder of ``root``.
+    """Class name -> sorted image files, for every non-hidden sub-folder of ``root`` but
+    ``unknown/`` (negatives: crops of nothing the model knows, see :func:`negatives_dir`).
 
     Raises DatasetError for a missing folder, no class folders or empty class folders.
     """
     if not root.is_dir():
         raise DatasetError(f"data folder {root}: not found or not a folder")
     classes: dict[str, list[Path]] = {}
-    for sub in sorted(p for p in root.iterdir() if p.is_dir() and not p.name.startswith(".")):
+    for sub in sorted(p for p in root.iterdir() if p.is_dir() and not p.name.startswith(".")
+                      and p.name != UNKNOWN):
         classes[sub.name] = sorted(f for f in sub.iterdir() if f.is_file()
                                    and f.suffix.lower() in IMAGE_SUFFIXES
                                    and not f.name.startswith("."))
@@ -74,9 +83,6 @@ def list_class_images(root: Path) -> dict[str, list[Path]]:
     if empty:
         raise DatasetError(f"data folder {root}: class folder(s) with no PNG/JPEG images: "
                            f"{_listing(empty)}")
-    if UNKNOWN in classes:
-        raise DatasetError(f"data folder {root}: class name {UNKNOWN!r} is reserved for "
-                           "low-confidence answers; rename the folder")
     return classes
 
 

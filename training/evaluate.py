@@ -18,10 +18,11 @@ from typing import Any, Literal
 import numpy as np
 
 from models.classifier import Classifier
+from models.metadata import UNKNOWN
 from segmentation.settings import atomic_write_bytes, atomic_write_text
 from training.config import DatasetError
-from training.data import DataIndex, load_images, scan
-from training.metrics import classification_metrics
+from training.data import IMAGE_SUFFIXES, DataIndex, load_images, negatives_dir, scan
+from training.metrics import classification_metrics, confusion_matrix
 from training.reports import confusion_png, contact_sheet_png
 from training.splits import load_split
 
@@ -50,11 +51,22 @@ def _select(data_dir: str | Path, classes: tuple[str, ...], split_file: str | Pa
     return index.subset(paths)
 
 
+def scan_negatives(folder: Path) -> DataIndex:
+    """The images of a negatives folder as a one-class index."""
+    files = sorted(f for f in folder.rglob("*") if f.is_file() and f.suffix.lower()
+                   in IMAGE_SUFFIXES and not f.name.startswith("."))
+    return DataIndex(folder, (UNKNOWN,), tuple(f.relative_to(folder).as_posix() for f in files),
+                     np.zeros(len(files), np.int64))
+
+
 def evaluate(model: str | Path, data_dir: str | Path, out_dir: str | Path | None = None, *,
              split_file: str | Path | None = None, subset: Subset = "test", worst: int = 24,
-             predict_percent: float = 0.4, threads: int = 1) -> dict[str, Any]:
+             predict_percent: float | None = None, threads: int = 1) -> dict[str, Any]:
     """Metrics of ``model`` on ``data_dir`` (or on one side of a saved split of it).
 
+    ``accuracy`` is the best class's; ``accuracy_with_rejection`` counts an ``unknown``
+    answer (below ``predict_percent``, unset: the model's calibrated threshold) as a mistake.
+    The data folder's ``unknown/`` crops (negatives) give the ``false_accept_rate``.
     With ``out_dir``, the report files are written there.  Returns the metrics dict.
     """
     clf = Classifier(model, predict_percent=predict_percent, intra_op_threads=threads)
@@ -66,9 +78,20 @@ def evaluate(model: str | Path, data_dir: str | Path, out_dir: str | Path | None
     result = clf.classify(images)
     y_pred = result.probabilities.argmax(axis=1).astype(np.int64)
     metrics = classification_metrics(y_true, y_pred, classes)
-    metrics.update(unknown_rate=float((result.indices < 0).mean()), predict_percent=predict_percent,
+    open_confusion = confusion_matrix(y_true, np.where(result.indices < 0, len(classes), y_pred),
+                                      len(classes) + 1)[:len(classes)]
+    metrics.update(unknown_rate=float((result.indices < 0).mean()),
+                   predict_percent=clf.predict_percent,
+                   accuracy_with_rejection=float((result.indices == y_true).mean()),
+                   confusion_with_unknown=open_confusion.tolist(),
+                   open_set=clf.metadata.open_set is not None,
                    model=str(model), data_dir=str(data_dir),
                    subset=subset if split_file is not None else "all")
+    neg_dir = negatives_dir(data_dir)
+    if neg_dir is not None and split_file is None:
+        negs = clf.classify(load_images(scan_negatives(neg_dir)))
+        metrics.update(negatives_n=len(negs),
+                       false_accept_rate=float((negs.indices >= 0).mean()) if len(negs) else 0.0)
     if out_dir is None:
         return metrics
     wrong = np.flatnonzero(y_pred != y_true)
@@ -78,8 +101,11 @@ def evaluate(model: str | Path, data_dir: str | Path, out_dir: str | Path | None
     title = (f"most confident mistakes (true>predicted p), {len(wrong)} of "
              f"{int((y_pred != y_true).sum())}" if len(wrong) else "no misclassified crops")
     worst_png = contact_sheet_png([(title, items)], cols=8)
-    conf_png = confusion_png(np.asarray(metrics["confusion"], np.int64), classes,
-                             title=f"accuracy {metrics['accuracy']:.3f} (n={metrics['n']})")
+    far = (f", false accepts {metrics['false_accept_rate']:.1%} of {metrics['negatives_n']} "
+           "negatives" if "negatives_n" in metrics else "")
+    conf_png = confusion_png(open_confusion, classes, title=(
+        f"accuracy {metrics['accuracy']:.3f}, with 'unknown' at p<{clf.predict_percent:.2f} "
+        f"{metrics['accuracy_with_rejection']:.3f} (n={metrics['n']}){far}"))
     buf = io.StringIO()
     writer = csv.writer(buf)
     writer.writerow(["path", "true", "predicted", "confidence", "label"])

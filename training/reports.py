@@ -18,7 +18,7 @@ from models.preprocess import resize_square
 from segmentation import annotate
 from segmentation.errors import OutputError, describe
 
-__all__ = ["confusion_png", "contact_sheet_png", "encode_png", "learning_curve_png"]
+__all__ = ["confusion_png", "contact_sheet_png", "encode_png", "learning_curve_png", "open_set_png"]
 
 _FONT = cv2.FONT_HERSHEY_SIMPLEX
 
@@ -109,4 +109,22 @@ def confusion_png(matrix: NDArray[np.int64], classes: Sequence[str], *, title: s
         for j in range(matrix.shape[1]):
             ax.text(j, i, str(int(matrix[i, j])), ha="center", va="center",
                     color="white" if matrix[i, j] > top / 2 else "black")
+    return _figure_png(fig)
+
+
+def open_set_png(known_conf: NDArray[np.floating[Any]], negative_conf: NDArray[np.floating[Any]],
+                 threshold: float, *, title: str = "") -> bytes:
+    """Histograms of the best known-class probability of known crops and of negatives, with
+    the rejection threshold, as a PNG."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(7, 4))
+    bins = np.linspace(0.0, 1.0, 41)
+    ax.hist(np.asarray(known_conf), bins=bins, alpha=0.6, label=f"known crops ({len(known_conf)})")
+    ax.hist(np.asarray(negative_conf), bins=bins, alpha=0.6,
+            label=f"negatives ({len(negative_conf)})")
+    ax.axvline(threshold, color="k", linestyle="--", label=f"threshold {threshold:.3f}")
+    ax.set(xlabel="best known-class probability (calibrated)", ylabel="crops", yscale="log",
+           title=title or "open-set rejection")
+    ax.legend()
+    ax.grid(alpha=0.3)
     return _figure_png(fig)

@@ -37,6 +37,7 @@ from segmentation.settings import (
     to_mapping,
 )
 from training.autoaugment import AugmentChoice, resolve_augment
+from training.calibrate import calibrate, score_open_set
 from training.checkpoint import (
     export_checkpoint,
     load_checkpoint,
@@ -86,7 +87,7 @@ def _order(data: TrainData, cfg: TrainConfig, rng: np.random.Generator) -> np.nd
     n = len(data.train_images)
     if cfg.balance != "sampler":
         return rng.permutation(n)
-    w = class_weights(data.train_labels, len(data.classes))[data.train_labels].astype(np.float64)
+    w = class_weights(data.train_labels, data.num_outputs)[data.train_labels].astype(np.float64)
     return rng.choice(n, size=n, replace=True, p=w / w.sum())
 
 
@@ -98,12 +99,18 @@ def _predict(model: ClassifierNet, x: np.ndarray) -> torch.Tensor:
 
 
 def _held_out(model: ClassifierNet, x: np.ndarray, y: np.ndarray) -> tuple[float, float]:
+    """Class-balanced loss and accuracy (mean recall) on a held-out side: every class, and the
+    negatives (``unknown``), counts alike however many crops it has; on a balanced side these
+    are the plain loss and accuracy."""
     if len(x) == 0:
         return float("nan"), float("nan")
     logits = _predict(model, x)
     target = torch.from_numpy(y)
-    loss = float(F.cross_entropy(logits, target))
-    return loss, float((logits.argmax(1) == target).float().mean())
+    weights = torch.from_numpy(class_weights(y, model.num_classes))
+    loss = float(F.cross_entropy(logits, target, weight=weights))
+    hit = (logits.argmax(1) == target).numpy()
+    recalls = [hit[y == k].mean() for k in np.unique(y)]
+    return loss, float(np.mean(recalls))
 
 
 def _improved(cfg: TrainConfig, row: dict[str, float], best: float | None) -> bool:
@@ -174,7 +181,7 @@ def train(data_dir: str | Path, run_dir: str | Path, cfg: TrainConfig | None = N
     save_split(data.split, run / "split.json")
 
     torch.manual_seed(cfg.seed)
-    model = build(cfg.arch, len(data.classes))
+    model = build(cfg.arch, data.num_outputs)
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     steps = max(1, len(data.train_images) // cfg.batch_size)
     sched = torch.optim.lr_scheduler.LambdaLR(opt, _schedule(cfg, steps))
@@ -188,10 +195,11 @@ def train(data_dir: str | Path, run_dir: str | Path, cfg: TrainConfig | None = N
         history, best_score = list(state["history"]), state["best_score"]
         best_epoch, bad, start, elapsed = (state["best_epoch"], state["bad_epochs"],
                                            state["epoch"], state["elapsed_s"])
-    weights = (torch.from_numpy(class_weights(data.train_labels, len(data.classes)))
+    weights = (torch.from_numpy(class_weights(data.train_labels, data.num_outputs))
                if cfg.balance == "weights" else None)
     base = {"arch": cfg.arch.value, "classes": list(data.classes), "config": config_map,
             "fingerprint": data.fingerprint, "split": data.split.to_dict(),
+            "unknown_output": data.open_set,
             "augment_choice": choice.to_dict()}
     tqdm.write(f"train: {cfg.arch.value} ({count_parameters(model):,} parameters), "
                f"{len(data.train_images)} training crops"
@@ -269,15 +277,23 @@ def _finish(run: Path, data: TrainData, cfg: TrainConfig, data_dir: str | Path, 
             epochs_run: int, best_epoch: int, choice: AugmentChoice) -> TrainResult:
     best = load_checkpoint(run / "best.pt")
     model = model_from_checkpoint(best)
+    c = len(data.classes)
     x, y, side = ((data.test_x, data.test_y, "test") if len(data.test_y)
                   else (data.val_x, data.val_y, "val"))
-    pred = _predict(model, x).argmax(1).numpy().astype(np.int64)
+    x, y = x[y < c], y[y < c]  # known crops (the validation side holds negatives too)
+    pred = _predict(model, x)[:, :c].argmax(1).numpy().astype(np.int64)
     held = classification_metrics(y, pred, data.classes)
     held["side"] = side
-    save_checkpoint(run / "best.pt", {**best, "test_metrics": held})
+    calibration = calibrate(model, data, cfg) if data.open_set else None
+    save_checkpoint(run / "best.pt", {**best, "test_metrics": held, "open_set": calibration})
     parity = export_checkpoint(run / "best.pt", run / "model.onnx")
     metrics = evaluate(run / "model.onnx", data_dir, run, split_file=run / "split.json",
                        subset=side, threads=cfg.threads)  # type: ignore[arg-type]
+    if calibration is not None:
+        metrics["open_set"] = {**score_open_set(run / "model.onnx", data, run, threads=cfg.threads),
+                               "temperature": calibration["temperature"],
+                               "target_false_accept_rate": calibration["false_accept_rate"],
+                               "val": calibration["val"]}
     metrics.update(arch=cfg.arch.value, parameters=count_parameters(model),
                    onnx_bytes=(run / "model.onnx").stat().st_size, parity_max_abs_diff=parity,
                    train_seconds=elapsed, epochs_run=epochs_run, best_epoch=best_epoch,
@@ -288,4 +304,11 @@ def _finish(run: Path, data: TrainData, cfg: TrainConfig, data_dir: str | Path, 
     tqdm.write(f"trained in {elapsed:.1f} s ({epochs_run} epochs, best {best_epoch}); held-out "
                f"{side} accuracy {metrics['accuracy']:.4f} on {metrics['n']} crops "
                f"(onnxruntime; torch {held['accuracy']:.4f}); model -> {run / 'model.onnx'}")
+    if calibration is not None:
+        o = metrics["open_set"]
+        tqdm.write(f"open set: temperature {o['temperature']:.3f}, threshold {o['threshold']:.3f} "
+                   f"(for {o['target_false_accept_rate']:.1%} false accepts on validation "
+                   f"negatives); held-out: known accuracy {o['known_accuracy']:.4f} (a rejection "
+                   f"counts as a mistake), false accepts {o['false_accept_rate']:.1%} of "
+                   f"{o['negatives_n']} {o['negatives_side']} negatives")
     return TrainResult(run, run / "model.onnx", metrics, elapsed, epochs_run, best_epoch)

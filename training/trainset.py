@@ -21,10 +21,11 @@ from models.archs import ARCH_SPECS, ArchSpec
 from models.preprocess import preprocess, resize_square
 from training.augment import augment, offline_variants, preset_offline_ops
 from training.config import DatasetError, TrainConfig
-from training.data import DataIndex, fingerprint, load_images, scan, source_key
+from training.data import DataIndex, fingerprint, load_images, negatives_dir, scan, source_key
+from training.negatives import Negative, negative_crops
 from training.splits import Split, load_split, make_split
 
-__all__ = ["TrainData", "class_weights", "prepare"]
+__all__ = ["TrainData", "class_weights", "prepare", "split_negatives"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -43,10 +44,25 @@ class TrainData:
     test_y: NDArray[np.int64]
     train_ops: tuple[str | None, ...] = ()
     """Per training crop, the offline copy it is (an ``AUG_OPS`` name) or None for a photo."""
+    val_negatives: tuple[NDArray[np.uint8], ...] = ()
+    """Validation negative crops (also in ``val_x`` with label ``len(classes)``)."""
+    test_negatives: tuple[NDArray[np.uint8], ...] = ()
+    """Held-out negative crops, for the false-accept rate (not in ``test_x``)."""
+    negative_counts: dict[str, int] | None = None
+    """Negative crops per split side (train, val, test); None: trained without negatives."""
 
     @property
     def classes(self) -> tuple[str, ...]:
         return self.index.classes
+
+    @property
+    def open_set(self) -> bool:
+        """Whether the network gets an ``unknown`` output (trained on negatives)."""
+        return self.negative_counts is not None
+
+    @property
+    def num_outputs(self) -> int:
+        return len(self.classes) + int(self.open_set)
 
     def net_input(self, crops: Sequence[NDArray[np.uint8]]) -> NDArray[np.float32]:
         s = self.spec
@@ -125,8 +141,42 @@ def prepare(data_dir: str | Path, cfg: TrainConfig, *, split_file: str | Path | 
 
     val_x, val_y = held_out(split.val)
     test_x, test_y = held_out(split.test)
+    if not cfg.negatives.enabled:
+        return TrainData(index, split, fingerprint(index), spec, tuple(crops),
+                         np.asarray(labels, np.int64), val_x, val_y, test_x, test_y, tuple(ops))
+    own = negatives_dir(data_dir)
+    sides = split_negatives(negative_crops(index.classes, cfg.negatives, seed=cfg.seed,
+                                           extra_dirs=[own] if own else []), cfg)
+    neg = len(index.classes)  # the unknown output: last
+    crops.extend(resize_square(img, work) for img in sides["train"])
+    labels.extend([neg] * len(sides["train"]))
+    ops.extend([None] * len(sides["train"]))
+    neg_x = preprocess(sides["val"], size=spec.input_size, channel_order=spec.channel_order,
+                       mean=spec.mean, std=spec.std)
     return TrainData(index, split, fingerprint(index), spec, tuple(crops),
-                     np.asarray(labels, np.int64), val_x, val_y, test_x, test_y, tuple(ops))
+                     np.asarray(labels, np.int64), np.concatenate([val_x, neg_x]),
+                     np.concatenate([val_y, np.full(len(neg_x), neg, np.int64)]), test_x, test_y,
+                     tuple(ops), tuple(sides["val"]), tuple(sides["test"]),
+                     {k: len(v) for k, v in sides.items()})
+
+
+def split_negatives(negatives: Sequence[Negative], cfg: TrainConfig,
+                    ) -> dict[str, list[NDArray[np.uint8]]]:
+    """The negative crops by split side, each source whole on one side (the config's
+    fractions of the sources, at least one held out for validation)."""
+    sources = sorted({n.source for n in negatives})
+    if len(sources) < 2:
+        raise DatasetError(f"negatives: {len(sources)} source(s); need at least 2 (a training "
+                           "and a validation side), or turn negatives off")
+    order = np.random.default_rng([cfg.seed, 78]).permutation(len(sources))
+    n_val = max(1, round(cfg.val_fraction * len(sources)))
+    n_test = round(cfg.test_fraction * len(sources))
+    side = {sources[i]: ("val" if r < n_val else "test" if r < n_val + n_test else "train")
+            for r, i in enumerate(order.tolist())}
+    out: dict[str, list[NDArray[np.uint8]]] = {"train": [], "val": [], "test": []}
+    for n in negatives:
+        out[side[n.source]].append(n.image)
+    return out
 
 
 def class_weights(labels: NDArray[np.int64], num_classes: int) -> NDArray[np.float32]:

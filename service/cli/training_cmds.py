@@ -125,7 +125,10 @@ def _evaluate(args: argparse.Namespace) -> int:
     m = evaluate(args.model, args.data_dir, args.out, split_file=args.split, subset=args.subset,
                  predict_percent=args.predict_percent, worst=args.worst)
     print(f"evaluate: accuracy {m['accuracy']:.4f}, macro F1 {m['macro_f1']:.4f} on {m['n']} crops; "
-          f"unknown at p<{m['predict_percent']}: {m['unknown_rate']:.1%}")
+          f"unknown at p<{m['predict_percent']:.3f}: {m['unknown_rate']:.1%}, accuracy counting "
+          f"unknown as a mistake {m['accuracy_with_rejection']:.4f}"
+          + (f"; false accepts {m['false_accept_rate']:.1%} of {m['negatives_n']} negatives "
+             "(unknown/)" if "negatives_n" in m else ""))
     for name, row in m["per_class"].items():
         print(f"  {name:20s} precision {row['precision']:.3f}  recall {row['recall']:.3f}  "
               f"f1 {row['f1']:.3f}  support {row['support']}")
@@ -215,8 +218,9 @@ def register(subparsers: Any) -> None:
     e.add_argument("--split", type=Path, help="score only one side of this split.json")
     e.add_argument("--subset", choices=["train", "val", "test"], default="test",
                    help="side of --split to score (test)")
-    e.add_argument("--predict-percent", type=float, default=0.4,
-                   help="confidence below which a crop is 'unknown' (0.4)")
+    e.add_argument("--predict-percent", type=float, default=None,
+                   help="confidence below which a crop is 'unknown' (default: the model's "
+                        "calibrated threshold, 0.4 for a model without one)")
     e.add_argument("--worst", type=int, default=24, help="mistakes on the contact sheet (24)")
     e.set_defaults(handler=_evaluate)
 

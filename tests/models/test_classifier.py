@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from models.classifier import DEFAULT_MODEL, TABLETOP_MODEL, Classifier, ClassifierSettings, model_path
-from models.metadata import FORMAT_KEY, UNKNOWN, ModelError, ModelMetadata
+from models.metadata import FORMAT_KEY, UNKNOWN, ModelError, ModelMetadata, OpenSet
 from models.preprocess import as_bgr, preprocess
 from segmentation.errors import RgbdDetectError, ValidationError
 from segmentation.frame import ChannelOrder
@@ -73,6 +73,29 @@ def test_metadata_round_trip_and_foreign_marker() -> None:
                       channel_order=ChannelOrder.RGB, mean=(0.0,) * 3, std=(1.0,) * 3)
 
 
+def test_open_set_metadata_round_trip_and_checks() -> None:
+    meta = ModelMetadata(arch="fast", class_names=("a", "b"), input_size=64,
+                         channel_order=ChannelOrder.RGB, mean=(0.5,) * 3, std=(0.25,) * 3,
+                         open_set=OpenSet(temperature=1.5, threshold=0.7, false_accept_rate=0.01))
+    assert meta.num_outputs == 3 and meta.num_classes == 2
+    props = meta.to_props()
+    assert ModelMetadata.from_props(props) == meta
+    closed = ModelMetadata.from_props({k: v for k, v in props.items() if not k.endswith("open_set")})
+    assert closed.open_set is None and closed.num_outputs == 2
+    with pytest.raises(ModelError, match=r"open_set.threshold: got 1.5; accepted: 0 to 1"):
+        OpenSet(temperature=1.0, threshold=1.5, false_accept_rate=0.01)
+    bad = {**props, "rgbd_detect.open_set": '{"temperature": 1.0}'}
+    with pytest.raises(ModelError, match="metadata open_set"):
+        ModelMetadata.from_props(bad)
+
+
+def test_a_closed_set_model_keeps_the_fixed_threshold() -> None:
+    clf = Classifier(TABLETOP_MODEL)
+    if clf.metadata.open_set is None:
+        assert clf.predict_percent == 0.4
+    assert Classifier(TABLETOP_MODEL, predict_percent=0.8).predict_percent == 0.8
+
+
 def test_missing_and_garbage_files(tmp_path: Path) -> None:
     with pytest.raises(ModelError, match="not found"):
         Classifier(tmp_path / "nothing.onnx")
@@ -105,7 +128,13 @@ def test_default_model_classifies_batches_and_thresholds() -> None:
     crops = [rng.integers(0, 256, (40 + i, 60, 3), dtype=np.uint8) for i in range(7)]
     res = clf.classify(crops)
     assert len(res) == 7 and res.probabilities.shape == (7, len(clf.classes))
-    np.testing.assert_allclose(res.probabilities.sum(axis=1), 1.0, atol=1e-5)
+    assert clf.metadata.open_set is not None  # the shipped model has an unknown output
+    np.testing.assert_allclose(res.probabilities.sum(axis=1) + res.unknown_probabilities, 1.0,
+                               atol=1e-5)
+    assert (res.unknown_probabilities > 0).all()
+    assert clf.predict_percent == clf.metadata.open_set.threshold
+    rejected = res.confidences < clf.predict_percent
+    np.testing.assert_array_equal(res.indices < 0, rejected)
     best = res.probabilities.argmax(axis=1)
     np.testing.assert_array_equal(res.indices[res.indices >= 0], best[res.indices >= 0])
     assert not res.probabilities.flags.writeable
@@ -114,7 +143,9 @@ def test_default_model_classifies_batches_and_thresholds() -> None:
     empty = clf.classify([])
     assert empty.probabilities.shape == (0, len(clf.classes))
     one_at_a_time = np.concatenate([clf.predict_proba([c]) for c in crops])
-    np.testing.assert_allclose(one_at_a_time, res.probabilities, atol=1e-5)
+    assert one_at_a_time.shape == (7, len(clf.classes) + 1)
+    np.testing.assert_allclose(one_at_a_time[:, :-1], res.probabilities, atol=1e-5)
+    np.testing.assert_allclose(one_at_a_time[:, -1], res.unknown_probabilities, atol=1e-5)
 
 
 def test_shipped_models_by_name(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
@@ -139,7 +170,8 @@ def test_classify_regions_cuts_the_squares() -> None:
     clf = Classifier.default()
     res = clf.classify_regions(img, regions)
     assert len(res) == 2
-    np.testing.assert_allclose(res.probabilities, clf.predict_proba(regions.crops(img)))
+    np.testing.assert_allclose(res.probabilities,
+                               clf.predict_proba(regions.crops(img))[:, :len(clf.classes)])
 
 
 def test_settings_are_checked() -> None:

@@ -49,3 +49,26 @@ def test_shipped_model_scores_its_recorded_accuracy(crops: Path, tmp_path: Path)
     assert meta.arch == "fast" and meta.class_names == split.classes
     assert meta.metrics["accuracy"] == pytest.approx(recorded["accuracy"])
     assert (tmp_path / "report" / "confusion.png").is_file()
+
+
+# the real frames issue 15 names (TUM desk and office, NYU, rtabmap, uois tabletop): no fruit
+REAL_NEGATIVE_SCENES = ("desk_1", "desk_2", "tum_office", "nyu", "rtabmap_17", "rtabmap_154",
+                        "uois_1", "uois_2")
+MAX_FALSE_ACCEPTS = 0.05
+
+
+def test_shipped_model_rejects_regions_of_real_scenes_without_its_classes() -> None:
+    """Issue 15: through the service's pipeline, at most 5 % of the regions of real scenes
+    that hold none of the model's classes get a class (before open-set training: 98 %)."""
+    from service.pipeline import Pipeline, PipelineSettings
+    from tests.segmentation.real_scenes import load_scene
+
+    pipe = Pipeline(PipelineSettings(track=False))
+    assert pipe.classifier is not None and pipe.classifier.metadata.open_set is not None
+    total = accepted = 0
+    for name in REAL_NEGATIVE_SCENES:
+        det = pipe(load_scene(name))
+        total += len(det)
+        accepted += int((det.class_ids >= 0).sum())
+    assert total >= 100  # the frames give regions to judge
+    assert accepted <= MAX_FALSE_ACCEPTS * total, f"{accepted} of {total} regions got a class"

@@ -13,7 +13,7 @@ import pytest
 from segmentation.errors import ConfigError
 from training.build import build_dataset
 from training.config import BuildConfig, DatasetError, TrainConfig, load_section
-from training.data import fingerprint, load_images, scan, source_key
+from training.data import fingerprint, load_images, negatives_dir, scan, source_key
 from training.splits import load_split, make_split, save_split
 
 MakeDir = Callable[..., Path]
@@ -46,8 +46,10 @@ def test_bad_data_folders(tmp_path: Path, shapes_dir: MakeDir) -> None:
     (root / "hexagon").rmdir()
     (root / "unknown").mkdir()
     cv2.imwrite(str(root / "unknown" / "x.png"), np.zeros((20, 20), np.uint8))
-    with pytest.raises(DatasetError, match="reserved"):
-        scan(root)
+    index = scan(root)  # unknown/ holds negatives, not a class
+    assert "unknown" not in index.classes and len(index.classes) == 3
+    assert negatives_dir(root) == root / "unknown"
+    assert negatives_dir(one) is None
 
 
 def test_unreadable_and_tiny_images(shapes_dir: MakeDir) -> None:
