@@ -179,6 +179,10 @@ class NegativesConfig:
     scenes: int = 30
     """Generated table scenes whose regions matching none of the classes are negatives; more
     teaches table pieces and foreign objects, costs ~40 ms a scene."""
+    max_class_ratio: float = 2.0
+    """Each epoch trains on a fresh draw of at most this many times the largest class's
+    crops of negatives (all of them if fewer); higher teaches ``unknown`` more at the
+    classes' expense, and a tiny data set drowns in them."""
     false_accept_rate: float = 0.02
     """Target share of validation negatives that may still get a class: the rejection
     threshold is set for it; lower rejects more unknowns, and more true objects."""
@@ -192,6 +196,8 @@ class NegativesConfig:
         _check(self.photo_min_side >= 16, "negatives.photo_min_side", self.photo_min_side, ">= 16")
         _check(16 <= self.texture_size <= 512, "negatives.texture_size", self.texture_size,
                "16 to 512 pixels")
+        _check(isinstance(self.max_class_ratio, (int, float)) and 0.1 <= self.max_class_ratio
+               <= 100, "negatives.max_class_ratio", self.max_class_ratio, "0.1 to 100")
         _fraction("negatives.false_accept_rate", self.false_accept_rate, hi=0.5)
         _fraction("negatives.min_threshold", self.min_threshold)
         object.__setattr__(self, "dirs", tuple(str(d) for d in self.dirs))

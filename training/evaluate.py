@@ -84,7 +84,7 @@ def evaluate(model: str | Path, data_dir: str | Path, out_dir: str | Path | None
                    predict_percent=clf.predict_percent,
                    accuracy_with_rejection=float((result.indices == y_true).mean()),
                    confusion_with_unknown=open_confusion.tolist(),
-                   open_set=clf.metadata.open_set is not None,
+                   open_set_model=clf.metadata.open_set is not None,
                    model=str(model), data_dir=str(data_dir),
                    subset=subset if split_file is not None else "all")
     neg_dir = negatives_dir(data_dir)

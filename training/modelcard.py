@@ -71,6 +71,42 @@ def _augment_section(metrics: dict[str, Any], cfg: TrainConfig) -> list[str]:
     return lines
 
 
+def _open_set_row(metrics: dict[str, Any]) -> str:
+    o = metrics.get("open_set")
+    if not o:
+        return ("| unknown | closed set (trained without negatives): every crop gets a class "
+                f"unless its p is below {float(metrics['predict_percent']):g} |")
+    return (f"| unknown | learned from negatives; calibrated p below **{o['threshold']:.3f}** "
+            f"(temperature {o['temperature']:.3f}, chosen for "
+            f"{o['target_false_accept_rate']:.1%} false accepts on validation negatives) |")
+
+
+def _open_set_section(metrics: dict[str, Any]) -> list[str]:
+    o = metrics.get("open_set")
+    if not o:
+        return []
+    per = o["negatives_per_side"]
+    v = o["val"]
+    return [
+        "## Unknown objects", "",
+        f"Trained with an `unknown` output on negative crops ({per.get('train', 0)} train / "
+        f"{per.get('val', 0)} validation / {per.get('test', 0)} test, split by source: the "
+        "shipped negative photos, procedural textures, generated clutter and the data folder's "
+        "`unknown/`; docs/training.md).  On the validation side the temperature "
+        f"{o['temperature']:.3f} minimised the NLL, and the threshold {o['threshold']:.3f} "
+        f"let {v['false_accept_rate']:.1%} of {v['negatives_n']} negatives through (target "
+        f"{o['target_false_accept_rate']:.1%}) and accepted {v['known_accepted_rate']:.1%} of "
+        f"{v['known_n']} known crops.", "",
+        "| held-out | figure |", "| --- | --- |",
+        f"| known crops given their class (a rejection counts as a mistake) | "
+        f"**{o['known_accuracy']:.4f}** of {o['known_n']} |",
+        f"| known crops accepted | {o['known_accepted_rate']:.1%} |",
+        f"| {o['negatives_side']} negatives given a class (false accepts) | "
+        f"**{o['false_accept_rate']:.1%}** of {o['negatives_n']} |", "",
+        "`open_set.png` shows the calibrated confidence of known crops and negatives against "
+        "the threshold, `false_accepts.png` the negatives that still got a class.", ""]
+
+
 def model_card(run_dir: str | os.PathLike[str], metrics: dict[str, Any], cfg: TrainConfig,
                data: TrainData, data_dir: str | os.PathLike[str]) -> str:
     """The Markdown text of the card of the run in ``run_dir``."""
@@ -99,10 +135,12 @@ def model_card(run_dir: str | os.PathLike[str], metrics: dict[str, Any], cfg: Tr
         f"{int(metrics['epochs_run'])} epochs (best epoch {int(metrics['best_epoch'])}), "
         f"{cfg.threads} torch thread(s) |",
         f"| augmentation | `{metrics['augment_preset']}` |",
+        _open_set_row(metrics),
         f"| parity torch vs onnxruntime | max abs difference "
         f"{float(metrics['parity_max_abs_diff']):.1e} |", "",
         *_data_section(data, data_dir),
         *_augment_section(metrics, cfg),
+        *_open_set_section(metrics),
         "## Reproduce", "",
         "```",
         f"rgbd-detect train {data_dir} --config {run / 'config.toml'} --split "

@@ -84,11 +84,12 @@ def _schedule(cfg: TrainConfig, steps_per_epoch: int) -> Any:
 
 
 def _order(data: TrainData, cfg: TrainConfig, rng: np.random.Generator) -> np.ndarray:
-    n = len(data.train_images)
+    pool = data.epoch_pool(cfg, rng)
     if cfg.balance != "sampler":
-        return rng.permutation(n)
-    w = class_weights(data.train_labels, data.num_outputs)[data.train_labels].astype(np.float64)
-    return rng.choice(n, size=n, replace=True, p=w / w.sum())
+        return rng.permutation(pool)
+    labels = data.train_labels[pool]
+    w = class_weights(labels, data.num_outputs)[labels].astype(np.float64)
+    return rng.choice(pool, size=len(pool), replace=True, p=w / w.sum())
 
 
 @torch.no_grad()
@@ -183,7 +184,7 @@ def train(data_dir: str | Path, run_dir: str | Path, cfg: TrainConfig | None = N
     torch.manual_seed(cfg.seed)
     model = build(cfg.arch, data.num_outputs)
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
-    steps = max(1, len(data.train_images) // cfg.batch_size)
+    steps = max(1, len(data.epoch_labels(cfg)) // cfg.batch_size)
     sched = torch.optim.lr_scheduler.LambdaLR(opt, _schedule(cfg, steps))
     history: list[dict[str, float]] = []
     best_score: float | None = None
@@ -195,16 +196,20 @@ def train(data_dir: str | Path, run_dir: str | Path, cfg: TrainConfig | None = N
         history, best_score = list(state["history"]), state["best_score"]
         best_epoch, bad, start, elapsed = (state["best_epoch"], state["bad_epochs"],
                                            state["epoch"], state["elapsed_s"])
-    weights = (torch.from_numpy(class_weights(data.train_labels, data.num_outputs))
+    weights = (torch.from_numpy(class_weights(data.epoch_labels(cfg), data.num_outputs))
                if cfg.balance == "weights" else None)
     base = {"arch": cfg.arch.value, "classes": list(data.classes), "config": config_map,
             "fingerprint": data.fingerprint, "split": data.split.to_dict(),
             "unknown_output": data.open_set,
             "augment_choice": choice.to_dict()}
+    n_known = int((data.train_labels < len(data.classes)).sum())
+    negatives = (f", {len(data.train_images) - n_known} negatives ({data.negatives_per_epoch(cfg)}"
+                 " drawn per epoch)" if data.open_set else "")
     tqdm.write(f"train: {cfg.arch.value} ({count_parameters(model):,} parameters), "
-               f"{len(data.train_images)} training crops"
-               f"{' (x6 offline)' if any(data.train_ops) else ''} + on-the-fly augmentation, "
-               f"{len(data.val_y)} val, {len(data.test_y)} test, classes {', '.join(data.classes)}")
+               f"{n_known} training crops"
+               f"{' (x6 offline)' if any(data.train_ops) else ''}{negatives} + on-the-fly "
+               f"augmentation, {len(data.val_y)} val, {len(data.test_y)} test, classes "
+               f"{', '.join(data.classes)}")
     t_start = time.perf_counter() - elapsed
     for epoch in range(start + 1, cfg.epochs + 1):
         t0 = time.perf_counter()

@@ -64,6 +64,31 @@ class TrainData:
     def num_outputs(self) -> int:
         return len(self.classes) + int(self.open_set)
 
+    def negatives_per_epoch(self, cfg: TrainConfig) -> int:
+        """How many of the training negatives an epoch draws: all of them, or at most
+        ``negatives.max_class_ratio`` times the largest class's crops."""
+        c = len(self.classes)
+        n_neg = int((self.train_labels == c).sum())
+        largest = int(np.bincount(self.train_labels[self.train_labels < c], minlength=c).max())
+        return min(n_neg, max(1, math.ceil(cfg.negatives.max_class_ratio * largest)))
+
+    def epoch_pool(self, cfg: TrainConfig, rng: np.random.Generator) -> NDArray[np.int64]:
+        """The training crops of one epoch (indices, unordered): every class crop and a fresh
+        draw of :meth:`negatives_per_epoch` negatives."""
+        if not self.open_set:
+            return np.arange(len(self.train_images), dtype=np.int64)
+        neg = self.train_labels == len(self.classes)
+        drawn = rng.choice(np.flatnonzero(neg), self.negatives_per_epoch(cfg), replace=False)
+        return np.concatenate([np.flatnonzero(~neg), np.sort(drawn)]).astype(np.int64)
+
+    def epoch_labels(self, cfg: TrainConfig) -> NDArray[np.int64]:
+        """The labels an epoch holds (its class counts: the loss weights are made from them)."""
+        c = len(self.classes)
+        known = self.train_labels[self.train_labels < c]
+        if not self.open_set:
+            return self.train_labels
+        return np.concatenate([known, np.full(self.negatives_per_epoch(cfg), c, np.int64)])
+
     def net_input(self, crops: Sequence[NDArray[np.uint8]]) -> NDArray[np.float32]:
         s = self.spec
         return preprocess(crops, size=s.input_size, channel_order=s.channel_order,

@@ -13,7 +13,7 @@ torch = pytest.importorskip("torch")
 
 from models.classifier import Classifier  # noqa: E402
 from service.cli import main  # noqa: E402
-from training.config import AugmentConfig, DatasetError, TrainConfig  # noqa: E402
+from training.config import AugmentConfig, DatasetError, NegativesConfig, TrainConfig  # noqa: E402
 from training.train import train  # noqa: E402
 
 pytestmark = pytest.mark.train
@@ -50,6 +50,20 @@ def test_train_resume_export_evaluate(tmp_path: Path, shapes_dir: MakeDir,
     assert [r["epoch"] for r in rows] == ["1", "2"] and again.epochs_run == 2
     clf = Classifier(run / "model.onnx")
     assert clf.classes == ("circle", "square", "triangle")
+    # open set: an unknown output, calibrated, its threshold in the file and the reports
+    open_set = clf.metadata.open_set
+    assert open_set is not None and clf.metadata.num_outputs == 4
+    assert clf.predict_percent == pytest.approx(open_set.threshold)
+    assert open_set.threshold >= 0.5
+    reported = metrics["open_set"]
+    assert reported["threshold"] == pytest.approx(open_set.threshold)
+    assert reported["temperature"] == pytest.approx(open_set.temperature)
+    assert reported["negatives_n"] > 0 and 0.0 <= reported["false_accept_rate"] <= 1.0
+    assert set(reported["negatives_per_side"]) == {"train", "val", "test"}
+    for name in ("open_set.png", "false_accepts.png"):
+        assert (run / name).stat().st_size > 1000, name
+    card = (run / "MODEL_CARD.md").read_text()
+    assert "## Unknown objects" in card and f"{open_set.threshold:.3f}" in card
     assert clf.metadata.training_config["seed"] == 3
     assert clf.metadata.dataset_fingerprint == metrics["dataset_fingerprint"]
     assert "accuracy" in clf.metadata.metrics
@@ -110,3 +124,14 @@ def test_resume_after_interruption_matches_uninterrupted_run(
     a = [[r[k] for k in keys] for r in csv.DictReader((tmp_path / "a" / "history.csv").open())]
     b = [[r[k] for k in keys] for r in csv.DictReader((tmp_path / "b" / "history.csv").open())]
     assert a == b and resumed.metrics["accuracy"] == straight.metrics["accuracy"]
+
+
+def test_closed_set_run_without_negatives(tmp_path: Path, shapes_dir: MakeDir) -> None:
+    data = shapes_dir(per_class=6, side=64)
+    cfg = TrainConfig(epochs=1, batch_size=16, threads=1, negatives=NegativesConfig(enabled=False))
+    train(data, tmp_path / "run", cfg, progress=False)
+    clf = Classifier(tmp_path / "run" / "model.onnx")
+    assert clf.metadata.open_set is None and clf.metadata.num_outputs == 3
+    assert clf.predict_percent == 0.4
+    assert "open_set" not in json.loads((tmp_path / "run" / "metrics.json").read_text())
+    assert "closed set" in (tmp_path / "run" / "MODEL_CARD.md").read_text()
