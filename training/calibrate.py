@@ -17,7 +17,14 @@ from models.classifier import Classifier
 from models.nets import ClassifierNet
 from segmentation.settings import atomic_write_bytes
 from training.config import TrainConfig
-from training.openset import best_known, choose_threshold, fit_temperature, open_set_metrics, softmax
+from training.openset import (
+    best_known,
+    choose_threshold,
+    fit_temperature,
+    open_set_metrics,
+    softmax,
+    source_weights,
+)
 from training.reports import contact_sheet_png, open_set_png
 from training.trainset import TrainData
 
@@ -44,7 +51,8 @@ def calibrate(model: ClassifierNet, data: TrainData, cfg: TrainConfig) -> dict[s
     neg = data.val_y == c
     nc = cfg.negatives
     threshold = choose_threshold(conf[neg], false_accept_rate=nc.false_accept_rate,
-                                 floor=nc.min_threshold)
+                                 floor=nc.min_threshold,
+                                 weights=source_weights(data.val_negative_sources))
     val = open_set_metrics(conf[~neg], best[~neg] == data.val_y[~neg], conf[neg], threshold)
     return {"temperature": t, "threshold": threshold, "false_accept_rate": nc.false_accept_rate,
             "val": val}

@@ -5,17 +5,20 @@ The network has an ``unknown`` output learned from negative crops.  On the valid
 (known crops and negatives) one temperature ``T`` is fitted so that ``softmax(logits / T)``
 minimises the negative log-likelihood (Guo et al. 2017, "On calibration of modern neural
 networks").  The threshold is then the smallest calibrated best-class probability that lets
-at most the target share of validation negatives through, and never below a floor.
+at most the target share of validation negatives through (every source weighted alike, so
+one hard photo cut into many crops does not set it alone), and never below a floor.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["best_known", "choose_threshold", "fit_temperature", "open_set_metrics", "softmax"]
+__all__ = ["best_known", "choose_threshold", "fit_temperature", "open_set_metrics", "softmax",
+           "source_weights"]
 
 _LOG_T_RANGE = (-3.0, 3.0)  # temperatures searched: e^-3 to e^3
 _GRID = 121
@@ -50,17 +53,35 @@ def fit_temperature(logits: NDArray[np.floating[Any]], labels: NDArray[np.int64]
     return float(np.exp(fine[int(np.argmin([_nll(z, y, float(np.exp(g))) for g in fine]))]))
 
 
+def source_weights(sources: Sequence[str]) -> NDArray[np.float64]:
+    """Weights (summing to 1) that give every source the same total: a photo cut into 40
+    crops counts as much as one texture."""
+    names, inverse, counts = np.unique(np.asarray(sources), return_inverse=True,
+                                       return_counts=True)
+    out: NDArray[np.float64] = 1.0 / (counts[inverse] * len(names))
+    return out
+
+
 def choose_threshold(negative_confidence: NDArray[np.floating[Any]], *, false_accept_rate: float,
-                     floor: float) -> float:
+                     floor: float, weights: NDArray[np.floating[Any]] | None = None) -> float:
     """The rejection threshold: the smallest value that lets at most ``false_accept_rate`` of
     the negatives (their calibrated best known-class probabilities) through, at least
-    ``floor``."""
-    conf = np.sort(np.asarray(negative_confidence, np.float64))[::-1]
-    allowed = int(np.floor(false_accept_rate * len(conf)))
-    if len(conf) == 0 or allowed >= len(conf):
+    ``floor``.  With ``weights`` (summing to 1) the share is weighted (see
+    :func:`source_weights`), else every crop counts alike."""
+    conf = np.asarray(negative_confidence, np.float64)
+    if len(conf) == 0:
         return float(floor)
-    # accepted = conf >= t; put t just above the (allowed + 1)-th highest confidence
-    return float(min(1.0, max(floor, np.nextafter(conf[allowed], np.inf))))
+    w = (np.full(len(conf), 1.0 / len(conf)) if weights is None
+         else np.asarray(weights, np.float64) / float(np.sum(weights)))
+    order = np.argsort(-conf, kind="stable")
+    conf, w = conf[order], w[order]
+    # accepted at t = the crops with conf >= t; the weight let through grows as t falls
+    through = np.cumsum(w)
+    over = np.flatnonzero(through > false_accept_rate + 1e-12)
+    if len(over) == 0:
+        return float(floor)
+    # t just above the first crop whose admission would pass the target
+    return float(min(1.0, max(floor, np.nextafter(conf[over[0]], np.inf))))
 
 
 def open_set_metrics(known_conf: NDArray[np.floating[Any]], known_correct: NDArray[np.bool_],

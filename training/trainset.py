@@ -50,6 +50,8 @@ class TrainData:
     """Held-out negative crops, for the false-accept rate (not in ``test_x``)."""
     negative_counts: dict[str, int] | None = None
     """Negative crops per split side (train, val, test); None: trained without negatives."""
+    val_negative_sources: tuple[str, ...] = ()
+    """The source of each validation negative (the threshold weighs every source alike)."""
 
     @property
     def classes(self) -> tuple[str, ...]:
@@ -173,20 +175,20 @@ def prepare(data_dir: str | Path, cfg: TrainConfig, *, split_file: str | Path | 
     sides = split_negatives(negative_crops(index.classes, cfg.negatives, seed=cfg.seed,
                                            extra_dirs=[own] if own else []), cfg)
     neg = len(index.classes)  # the unknown output: last
-    crops.extend(resize_square(img, work) for img in sides["train"])
+    crops.extend(resize_square(n.image, work) for n in sides["train"])
     labels.extend([neg] * len(sides["train"]))
     ops.extend([None] * len(sides["train"]))
-    neg_x = preprocess(sides["val"], size=spec.input_size, channel_order=spec.channel_order,
+    val_neg = [n.image for n in sides["val"]]
+    neg_x = preprocess(val_neg, size=spec.input_size, channel_order=spec.channel_order,
                        mean=spec.mean, std=spec.std)
     return TrainData(index, split, fingerprint(index), spec, tuple(crops),
                      np.asarray(labels, np.int64), np.concatenate([val_x, neg_x]),
                      np.concatenate([val_y, np.full(len(neg_x), neg, np.int64)]), test_x, test_y,
-                     tuple(ops), tuple(sides["val"]), tuple(sides["test"]),
-                     {k: len(v) for k, v in sides.items()})
+                     tuple(ops), tuple(val_neg), tuple(n.image for n in sides["test"]),
+                     {k: len(v) for k, v in sides.items()}, tuple(n.source for n in sides["val"]))
 
 
-def split_negatives(negatives: Sequence[Negative], cfg: TrainConfig,
-                    ) -> dict[str, list[NDArray[np.uint8]]]:
+def split_negatives(negatives: Sequence[Negative], cfg: TrainConfig) -> dict[str, list[Negative]]:
     """The negative crops by split side, each source whole on one side (the config's
     fractions of the sources, at least one held out for validation)."""
     sources = sorted({n.source for n in negatives})
@@ -198,9 +200,9 @@ def split_negatives(negatives: Sequence[Negative], cfg: TrainConfig,
     n_test = round(cfg.test_fraction * len(sources))
     side = {sources[i]: ("val" if r < n_val else "test" if r < n_val + n_test else "train")
             for r, i in enumerate(order.tolist())}
-    out: dict[str, list[NDArray[np.uint8]]] = {"train": [], "val": [], "test": []}
+    out: dict[str, list[Negative]] = {"train": [], "val": [], "test": []}
     for n in negatives:
-        out[side[n.source]].append(n.image)
+        out[side[n.source]].append(n)
     return out
 
 

@@ -70,9 +70,9 @@ def test_split_keeps_each_source_on_one_side() -> None:
     assert sum(len(v) for v in sides.values()) == len(negs)
     assert sides["val"] and sides["train"] and sides["test"]
     where: dict[str, set[str]] = {}
-    by_id = {id(img): name for name, imgs in sides.items() for img in imgs}
-    for n in negs:
-        where.setdefault(n.source, set()).add(by_id[id(n.image)])
+    for name, members in sides.items():
+        for n in members:
+            where.setdefault(n.source, set()).add(name)
     assert all(len(s) == 1 for s in where.values())
     with pytest.raises(DatasetError, match="1 source"):
         split_negatives([negs[0]], TrainConfig())

@@ -5,7 +5,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from training.openset import best_known, choose_threshold, fit_temperature, open_set_metrics, softmax
+from training.openset import (
+    best_known,
+    choose_threshold,
+    fit_temperature,
+    open_set_metrics,
+    softmax,
+    source_weights,
+)
 
 
 def test_fit_temperature_recovers_the_temperature_labels_were_drawn_with() -> None:
@@ -49,3 +56,13 @@ def test_best_known_ignores_the_unknown_output() -> None:
     probs = np.array([[0.1, 0.2, 0.7], [0.5, 0.3, 0.2]])
     best, conf = best_known(probs, 2)
     assert best.tolist() == [1, 0] and conf.tolist() == pytest.approx([0.2, 0.5])
+
+
+def test_source_weights_give_every_source_the_same_say() -> None:
+    w = source_weights(["photo/a"] * 8 + ["texture/1", "texture/2"])
+    assert w.sum() == pytest.approx(1.0)
+    assert w[:8].sum() == pytest.approx(1 / 3) and w[8] == pytest.approx(1 / 3)
+    # one hard photo (8 crops at 0.99) no longer sets the threshold alone at a 40 % target
+    conf = np.array([0.99] * 8 + [0.1, 0.2])
+    assert choose_threshold(conf, false_accept_rate=0.4, floor=0.0) > 0.99
+    assert choose_threshold(conf, false_accept_rate=0.4, floor=0.0, weights=w) < 0.99
