@@ -25,12 +25,14 @@ import numpy as np
 from numpy.typing import NDArray
 from tqdm import tqdm
 
+from models.metadata import UNKNOWN
 from segmentation.regions import crop_square, square_from_box
 from segmentation.seed import SeedSettings, seed_watershed
 from segmentation.settings import make_dirs, save_toml, to_mapping
 from training.augment import offline_variants
 from training.config import BuildConfig, DatasetError
-from training.data import list_class_images, read_image
+from training.data import list_class_images, negatives_dir, read_image
+from training.negatives import photo_files
 from training.reports import contact_sheet_png, encode_png
 
 __all__ = ["REJECT_FILE", "BuildReport", "build_dataset", "pick_square", "read_reject_list"]
@@ -51,6 +53,8 @@ class BuildReport:
     kept: int
     rejected: int
     reasons: dict[str, int] = field(default_factory=dict)
+    negatives: int = 0
+    """Photos copied from the raw folders' ``unknown/`` (your negatives) to ``out/unknown/``."""
 
 
 def pick_square(bgr: NDArray[np.uint8], cfg: BuildConfig) -> tuple[NDArray[np.int32] | None, str]:
@@ -133,6 +137,7 @@ def build_dataset(raw_dirs: Sequence[str | Path], out_dir: str | Path, *,
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.build-", dir=out.parent))
     try:
         rows, sheet = _build_into(tmp, items, raws, cfg, rejects, rng, progress)
+        negatives = _copy_negatives(raws, tmp / UNKNOWN)
         classes = tuple(sorted({c for c, _, _ in items}))
         _write_extras(tmp, rows, sheet, cfg, raws, reject_path, rejects)
         _swap(tmp, out)
@@ -145,7 +150,23 @@ def build_dataset(raw_dirs: Sequence[str | Path], out_dir: str | Path, *,
             key = r["reason"].split(" (")[0]
             reasons[key] = reasons.get(key, 0) + 1
     kept = sum(r["status"] == "kept" for r in rows)
-    return BuildReport(out, tuple(rows), classes, kept, len(rows) - kept, reasons)
+    return BuildReport(out, tuple(rows), classes, kept, len(rows) - kept, reasons, negatives)
+
+
+def _copy_negatives(raws: Sequence[Path], dest: Path) -> int:
+    """Copy the photos of every raw folder's ``unknown/`` (negatives: scenes with none of the
+    classes; ``train`` crops them, with the shipped ones) to ``dest``, byte for byte."""
+    n = 0
+    for raw in raws:
+        neg = negatives_dir(raw)
+        if neg is None:
+            continue
+        prefix = f"{raw.name.lower()}_" if len(raws) > 1 else ""
+        for f in photo_files([neg]):
+            make_dirs(dest)
+            shutil.copyfile(f, dest / (prefix + f.relative_to(neg).as_posix().replace("/", "_")))
+            n += 1
+    return n
 
 
 def _build_into(tmp: Path, items: list[tuple[str, Path, str]], raws: Sequence[Path],

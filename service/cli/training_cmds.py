@@ -81,7 +81,8 @@ def _build(args: argparse.Namespace) -> int:
     why = ", ".join(f"{k}: {v}" for k, v in sorted(report.reasons.items())) or "none"
     total = report.kept + report.rejected
     print(f"dataset build: kept {report.kept} of {total} photos "
-          f"({len(report.classes)} classes); rejected {report.rejected} ({why})")
+          f"({len(report.classes)} classes); rejected {report.rejected} ({why})"
+          + (f"; {report.negatives} negative photos copied to unknown/" if report.negatives else ""))
     if report.kept == 0:
         from training.config import DatasetError
 

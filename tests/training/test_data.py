@@ -111,6 +111,21 @@ def test_dataset_build_manifest_sheet_and_reject_list(tmp_path: Path, shapes_dir
     assert len(index) == 60 and {source_key(p)[0] for p in index.paths} >= {"circle/circle_0"}
 
 
+def test_dataset_build_copies_your_negatives(tmp_path: Path, shapes_dir: MakeDir) -> None:
+    raw = shapes_dir("raw", per_class=3, side=120)
+    (raw / "unknown" / "room").mkdir(parents=True)
+    room = np.random.default_rng(0).integers(0, 255, (300, 400, 3)).astype(np.uint8)
+    cv2.imwrite(str(raw / "unknown" / "room" / "kitchen.jpg"), room)
+    cv2.imwrite(str(raw / "unknown" / "desk.png"), room[:100, :100])
+    report = build_dataset([raw], tmp_path / "crops", config=BuildConfig(size=64), progress=False)
+    assert report.negatives == 2 and set(report.classes) == {"circle", "square", "triangle"}
+    out = tmp_path / "crops" / "unknown"
+    assert sorted(p.name for p in out.iterdir()) == ["desk.png", "room_kitchen.jpg"]
+    assert (out / "desk.png").read_bytes() == (raw / "unknown" / "desk.png").read_bytes()
+    assert "unknown" not in scan(tmp_path / "crops").classes
+    assert negatives_dir(tmp_path / "crops") == out
+
+
 def test_dataset_build_bad_input_writes_nothing(tmp_path: Path, shapes_dir: MakeDir) -> None:
     one = shapes_dir("one", classes=("circle",), per_class=2)
     with pytest.raises(DatasetError, match="one class only"):
