@@ -73,10 +73,11 @@ def _off_border(mask: NDArray[np.uint8]) -> NDArray[np.bool_]:
 
 def block_colors(bgr: NDArray[np.uint8], flat: NDArray[np.intp], grid_w: int,
                   step: int) -> NDArray[np.uint8]:
-    """Mean color (N, 1, 3) of the ``step`` x ``step`` blocks of ``bgr`` behind the given flat
-    indices of the depth-analysis grid (an area downscale, computed only where it is needed)."""
+    """Mean color (1, N, 3) of the ``step`` x ``step`` blocks of ``bgr`` behind the given flat
+    indices of the depth-analysis grid (an area downscale, computed only where it is needed).
+    One row, not one column: OpenCV converts an (N, 1, 3) image row by row, 10x slower."""
     if step == 1:
-        return np.ascontiguousarray(bgr.reshape(-1, 1, 3)[flat])
+        return np.ascontiguousarray(bgr.reshape(1, -1, 3)[:, flat])
     h, w = bgr.shape[:2]
     ys, xs = np.divmod(flat, grid_w)
     ys, xs = ys * step, xs * step
@@ -87,7 +88,7 @@ def block_colors(bgr: NDArray[np.uint8], flat: NDArray[np.intp], grid_w: int,
         for dx in range(step):
             total += np.take(pixels, row + np.minimum(xs + dx, w - 1), axis=0)
     n = step * step
-    return ((total + n // 2) // n).astype(np.uint8).reshape(-1, 1, 3)
+    return ((total + n // 2) // n).astype(np.uint8).reshape(1, -1, 3)
 
 
 def color_outliers(bgr: NDArray[np.uint8], step: int, support: NDArray[np.bool_],

@@ -206,5 +206,5 @@ def _mean_lab(labels: NDArray[np.int32], bgr: NDArray[np.uint8], n: int) -> NDAr
     chans = np.ascontiguousarray(bgr.reshape(-1, 3).T, dtype=np.float64)  # 3 contiguous rows
     sums = np.stack([np.bincount(flat, weights=ch, minlength=n + 1) for ch in chans], axis=1)
     means = (sums / size[:, None]).astype(np.float32) / np.float32(255.0)
-    lab = cv2.cvtColor(means.reshape(-1, 1, 3), cv2.COLOR_BGR2Lab).reshape(-1, 3)
+    lab = cv2.cvtColor(means.reshape(1, -1, 3), cv2.COLOR_BGR2Lab).reshape(-1, 3)  # one row: fast
     return np.asarray(lab, np.float64)
