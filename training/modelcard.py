@@ -35,7 +35,8 @@ def _counts(paths: tuple[str, ...]) -> Counter[str]:
     return Counter(source_key(p)[0].split("/", 1)[0] for p in paths)
 
 
-def _data_section(data: TrainData, data_dir: str | os.PathLike[str]) -> list[str]:
+def _data_section(data: TrainData, data_dir: str | os.PathLike[str], cfg: TrainConfig,
+                  ) -> list[str]:
     sides = {s: _counts(getattr(data.split, s)) for s in ("train", "val", "test")}
     rows = ["| class | train | validation | test |", "| --- | --- | --- | --- |"]
     rows += [f"| {c} | {sides['train'][c]} | {sides['val'][c]} | {sides['test'][c]} |"
@@ -45,8 +46,8 @@ def _data_section(data: TrainData, data_dir: str | os.PathLike[str]) -> list[str
         f"`{data_dir}`, {len(data.index)} images in {len(data.classes)} class folders, "
         f"fingerprint `{data.fingerprint}`.  Split (`split.json`, by source photo, stratified, "
         f"seed {data.split.seed}): {len(data.split.train)} train / {len(data.split.val)} "
-        f"validation / {len(data.split.test)} test files; {len(data.train_images)} training "
-        "crops per epoch, each re-augmented on the fly.", "", *rows, ""]
+        f"validation / {len(data.split.test)} test files; {len(data.epoch_labels(cfg))} training "
+        "crops per epoch (negatives included), each re-augmented on the fly.", "", *rows, ""]
 
 
 def _augment_section(metrics: dict[str, Any], cfg: TrainConfig) -> list[str]:
@@ -138,7 +139,7 @@ def model_card(run_dir: str | os.PathLike[str], metrics: dict[str, Any], cfg: Tr
         _open_set_row(metrics),
         f"| parity torch vs onnxruntime | max abs difference "
         f"{float(metrics['parity_max_abs_diff']):.1e} |", "",
-        *_data_section(data, data_dir),
+        *_data_section(data, data_dir, cfg),
         *_augment_section(metrics, cfg),
         *_open_set_section(metrics),
         "## Reproduce", "",
