@@ -7,6 +7,7 @@ state, speed and valid-depth fraction.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from enum import StrEnum
 from typing import Any
@@ -14,6 +15,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from segmentation.arrays import read_only_view as _ro  # short name used in Detections
 from segmentation.errors import ValidationError, describe
 
 __all__ = ["Detections", "MotionState"]
@@ -25,12 +27,6 @@ class MotionState(StrEnum):
     UNKNOWN = "unknown"
     STATIC = "static"
     DYNAMIC = "dynamic"
-
-
-def _ro(a: NDArray[Any]) -> NDArray[Any]:
-    v = a.view()
-    v.flags.writeable = False
-    return v
 
 
 _COLUMNS: dict[str, tuple[tuple[int, ...], type]] = {
@@ -48,36 +44,51 @@ _COLUMNS: dict[str, tuple[tuple[int, ...], type]] = {
 }
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, kw_only=True)
 class Detections:
-    """n detections of one frame of ``source``.
+    """n detections of one frame of ``source``, built by keyword.
 
-    boxes (n, 4) int32 x, y, w, h pixels; class_ids (n,) int32, -1 = unknown; class_names
-    (n strings, "unknown" below the confidence threshold); scores (n,) float32 class
-    confidence; centers (n, 3) camera-frame metres (x right, y down, z forward; world frame
-    when ``frame_id`` says so); sizes (n, 3) metres; distances (n,) ||center|| metres; depths
-    (n,) z-depth metres; valid_depth (n,) fraction; track_ids (n,) int64; states (n strings,
-    MotionState); speeds (n,) m/s; displacements (n,) metres from where the object settled.
+    Every per-object column has n rows (n first); ``source``, ``sequence``, ``stamp_ns``,
+    ``frame_id`` and ``timings_ms`` describe the frame.  Columns are read-only.
     """
 
     source: str
+    """The camera (or recording) the frame came from: a non-empty string."""
     sequence: int
+    """The frame's sequence number within ``source``."""
     stamp_ns: int
+    """When the frame was taken: nanoseconds since the Unix epoch."""
     boxes: NDArray[np.int32]
+    """Shape ``(n, 4)``, int32: the 2D box of each object, ``x, y, w, h`` in pixels."""
     class_ids: NDArray[np.int32]
+    """Shape ``(n,)``, int32: class index of each object, -1 = unknown."""
     class_names: tuple[str, ...]
+    """n strings: class name of each object ("unknown" below the confidence threshold)."""
     scores: NDArray[np.float32]
+    """Shape ``(n,)``, float32: class confidence of each object."""
     centers: NDArray[np.float64]
+    """Shape ``(n, 3)``, float64: 3D centre in metres, camera frame (x right, y down,
+    z forward; world frame when ``frame_id`` says so); NaN without depth."""
     sizes: NDArray[np.float64]
+    """Shape ``(n, 3)``, float64: 3D size (extent) in metres; NaN without depth."""
     distances: NDArray[np.float64]
+    """Shape ``(n,)``, float64: ``||center||`` in metres."""
     depths: NDArray[np.float64]
+    """Shape ``(n,)``, float64: z-depth in metres."""
     valid_depth: NDArray[np.float32]
+    """Shape ``(n,)``, float32: fraction of the object's pixels with valid depth."""
     track_ids: NDArray[np.int64]
+    """Shape ``(n,)``, int64: track id of each object (set by the tracker)."""
     states: tuple[str, ...]
+    """n strings, each a :class:`MotionState` value: static, dynamic or unknown."""
     speeds: NDArray[np.float64]
+    """Shape ``(n,)``, float64: speed in m/s (NaN before tracking)."""
     displacements: NDArray[np.float64]
+    """Shape ``(n,)``, float64: metres from where the object settled (NaN before tracking)."""
     frame_id: str = "camera"
+    """The coordinate frame of ``centers`` (ROS 2 ``header.frame_id``)."""
     timings_ms: dict[str, float] = field(default_factory=dict, compare=False)
+    """Milliseconds each pipeline stage took on this frame (not compared)."""
 
     def __post_init__(self) -> None:
         n = len(self.boxes)
@@ -103,10 +114,44 @@ class Detections:
 
     @classmethod
     def empty(cls, *, source: str, sequence: int, stamp_ns: int) -> Detections:
-        z = np.zeros
-        return cls(source, sequence, stamp_ns, z((0, 4), np.int32), z(0, np.int32), (),
-                   z(0, np.float32), z((0, 3)), z((0, 3)), z(0), z(0), z(0, np.float32),
-                   z(0, np.int64), (), z(0), z(0))
+        columns: dict[str, Any] = {name: np.zeros((0, *tail), dtype)
+                                   for name, (tail, dtype) in _COLUMNS.items()}
+        return cls(source=source, sequence=sequence, stamp_ns=stamp_ns, class_names=(), states=(),
+                   **columns)
+
+    def select(self, mask_or_indices: NDArray[np.bool_] | NDArray[np.integer[Any]] | Sequence[int]
+               ) -> Detections:
+        """A new Detections with the objects chosen by ``mask_or_indices``: a boolean mask of
+        length n, or integer indices in ``-n..n-1`` (in the order given).  Every per-object
+        column is selected; the per-frame fields are kept."""
+        n = len(self)
+        accepted = f"a boolean mask of shape ({n},) or a 1-D array or sequence of integers in [{-n}, {n})"
+        got = describe(mask_or_indices)
+        try:
+            sel = np.asarray(mask_or_indices)
+        except (TypeError, ValueError):
+            raise ValidationError("mask_or_indices", got, accepted) from None
+        if sel.shape == (0,) and not isinstance(mask_or_indices, np.ndarray):
+            sel = sel.astype(np.intp)  # an empty sequence (float64 to numpy) selects nothing
+        if sel.ndim != 1:
+            raise ValidationError("mask_or_indices", got, accepted)
+        if sel.dtype == np.bool_:
+            if sel.shape != (n,):
+                raise ValidationError("mask_or_indices", got, accepted)
+            index = np.flatnonzero(sel)
+        elif np.issubdtype(sel.dtype, np.integer):
+            outside = sel[(sel < -n) | (sel >= n)]
+            if outside.size:
+                raise ValidationError("mask_or_indices", f"index {int(outside[0])}", accepted)
+            index = sel.astype(np.intp)
+        else:
+            raise ValidationError("mask_or_indices", got, accepted)
+        columns: dict[str, Any] = {name: getattr(self, name)[index] for name in _COLUMNS}
+        for name in ("class_names", "states"):
+            values = getattr(self, name)
+            columns[name] = tuple(values[i] for i in index)
+        return Detections(source=self.source, sequence=self.sequence, stamp_ns=self.stamp_ns,
+                          frame_id=self.frame_id, timings_ms=dict(self.timings_ms), **columns)
 
     def replace(self, **changes: Any) -> Detections:
         """A copy with some columns replaced (e.g. by the tracker)."""

@@ -126,12 +126,13 @@ class Pipeline:
         timings["classify"] = _ms(t0)
         extent = m.extent_m if m.extent_m is not None else np.full((n, 3), np.nan)
         det = Detections(
-            f.source, f.sequence, f.timestamp_ns, np.array(regions.boxes, np.int32), class_ids, names,
-            scores, np.array(m.xyz_m, np.float64), np.array(extent, np.float64),
-            np.array(m.distance_m, np.float64), np.array(m.depth_m, np.float64),
-            np.array(regions.valid_depth, np.float32), np.arange(n, dtype=np.int64),
-            (MotionState.UNKNOWN.value,) * n, np.full(n, np.nan), np.full(n, np.nan),
-            timings_ms=timings)
+            source=f.source, sequence=f.sequence, stamp_ns=f.timestamp_ns,
+            boxes=np.array(regions.boxes, np.int32), class_ids=class_ids, class_names=names,
+            scores=scores, centers=np.array(m.xyz_m, np.float64), sizes=np.array(extent, np.float64),
+            distances=np.array(m.distance_m, np.float64), depths=np.array(m.depth_m, np.float64),
+            valid_depth=np.array(regions.valid_depth, np.float32), track_ids=np.arange(n, dtype=np.int64),
+            states=(MotionState.UNKNOWN.value,) * n, speeds=np.full(n, np.nan),
+            displacements=np.full(n, np.nan), timings_ms=timings)
         if self._tracker_factory is not None:
             t1 = time.perf_counter()
             with self._lock:

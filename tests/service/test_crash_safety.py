@@ -54,11 +54,13 @@ CHILD = textwrap.dedent("""
     written, seq, t0 = 0, 0, time.monotonic()
     while True:
         det = Detections(
-            "cam", seq, 1_700_000_000_000_000_000 + seq * 20_000_000,
-            np.tile(np.array([[10, 20, 30, 40]], np.int32), (n, 1)), np.zeros(n, np.int32),
-            ("banana",) * n, np.full(n, 0.9, np.float32), np.stack([z * 0, z * 0, z], 1),
-            np.full((n, 3), 0.1), z, z, np.full(n, 0.8, np.float32), np.arange(n, dtype=np.int64),
-            ("static",) * n, np.zeros(n), np.zeros(n))
+            source="cam", sequence=seq, stamp_ns=1_700_000_000_000_000_000 + seq * 20_000_000,
+            boxes=np.tile(np.array([[10, 20, 30, 40]], np.int32), (n, 1)),
+            class_ids=np.zeros(n, np.int32), class_names=("banana",) * n,
+            scores=np.full(n, 0.9, np.float32), centers=np.stack([z * 0, z * 0, z], 1),
+            sizes=np.full((n, 3), 0.1), distances=z, depths=z, valid_depth=np.full(n, 0.8, np.float32),
+            track_ids=np.arange(n, dtype=np.int64), states=("static",) * n, speeds=np.zeros(n),
+            displacements=np.zeros(n))
         sink.write(det)
         written += n
         print(written, flush=True)

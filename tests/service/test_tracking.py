@@ -44,11 +44,12 @@ def dets(centers: Sequence[Sequence[float]] | NDArray[np.float64], k: float = 0,
     if boxes is None:
         boxes = np.array([[10 + 70 * i, 10, 40, 40] for i in range(n)], np.int32).reshape(n, 4)
     extent = np.full((n, 3), 0.08) if sizes is None else np.asarray(sizes, np.float64).reshape(n, 3)
-    return Detections("cam", int(k), stamp(k), boxes, np.zeros(n, np.int32),
-                      tuple(classes or ("apple",) * n), np.ones(n, np.float32), c,
-                      extent, np.linalg.norm(c, axis=1), c[:, 2].copy(),
-                      np.ones(n, np.float32), np.zeros(n, np.int64), (UNKNOWN,) * n,
-                      np.zeros(n), np.zeros(n))
+    return Detections(source="cam", sequence=int(k), stamp_ns=stamp(k), boxes=boxes,
+                      class_ids=np.zeros(n, np.int32), class_names=tuple(classes or ("apple",) * n),
+                      scores=np.ones(n, np.float32), centers=c, sizes=extent,
+                      distances=np.linalg.norm(c, axis=1), depths=c[:, 2].copy(),
+                      valid_depth=np.ones(n, np.float32), track_ids=np.zeros(n, np.int64),
+                      states=(UNKNOWN,) * n, speeds=np.zeros(n), displacements=np.zeros(n))
 
 
 def kinect(points: NDArray[np.float64], rng: np.random.Generator, at_1m: float = 0.01) -> NDArray[np.float64]:
