@@ -19,6 +19,7 @@ from numpy.typing import NDArray
 
 from models.metadata import INPUT_NAME, UNKNOWN, ModelError, ModelMetadata
 from models.preprocess import preprocess
+from segmentation.arrays import make_read_only
 from segmentation.regions import Regions
 
 __all__ = ["DEFAULT_MODEL", "SHIPPED_MODELS", "TABLETOP_MODEL", "Classification", "Classifier",
@@ -74,11 +75,6 @@ class ClassifierSettings:
         for name in ("intra_op_threads", "inter_op_threads"):
             if getattr(self, name) < 0:
                 raise ModelError(f"{name}: got {getattr(self, name)!r}; accepted: >= 0 (0 = auto)")
-
-
-def _ro(a: NDArray[Any]) -> NDArray[Any]:
-    a.flags.writeable = False
-    return a
 
 
 @dataclass(frozen=True, slots=True)
@@ -200,8 +196,9 @@ class Classifier:
         indices = np.where(conf >= self.predict_percent, best, -1).astype(np.int64)
         names = np.asarray((*self.classes, UNKNOWN))
         labels = names[indices]  # -1 picks UNKNOWN, the last entry
-        return Classification(_ro(probs), _ro(indices), _ro(conf.astype(np.float32)),
-                              _ro(labels), self.classes, _ro(unknown))
+        return Classification(make_read_only(probs), make_read_only(indices),
+                              make_read_only(conf.astype(np.float32)), make_read_only(labels),
+                              self.classes, make_read_only(unknown))
 
 
 def _open(path: Path, settings: ClassifierSettings) -> tuple[Any, ModelMetadata]:

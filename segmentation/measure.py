@@ -12,12 +12,12 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from enum import StrEnum
-from typing import Any
 
 import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from segmentation.arrays import read_only_view
 from segmentation.errors import ValidationError, describe
 from segmentation.frame import Frame
 from segmentation.regions import Regions
@@ -64,12 +64,6 @@ class MeasureSettings:
             raise ValidationError("minimum_percentile", self.minimum_percentile, "0 <= p < 50")
 
 
-def _ro(a: NDArray[Any]) -> NDArray[Any]:
-    v = a.view()
-    v.flags.writeable = False
-    return v
-
-
 @dataclass(frozen=True, slots=True)
 class Measurements:
     """Per-region 3D measurements, n first.  NaN where a region has no valid depth.
@@ -98,7 +92,7 @@ class Measurements:
                                   else np.full((n, 3), np.nan), (n, 3))):
             if not isinstance(arr, np.ndarray) or arr.shape != shape:
                 raise ValidationError(name, describe(arr), f"an array of shape {shape}")
-            object.__setattr__(self, name, _ro(arr))
+            object.__setattr__(self, name, read_only_view(arr))
 
     def __len__(self) -> int:
         return len(self.depth_m)

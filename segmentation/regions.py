@@ -13,6 +13,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import ndimage
 
+from segmentation.arrays import read_only_view
 from segmentation.errors import ValidationError, describe
 
 __all__ = ["Regions", "crop_square", "label_counts", "label_lut", "square_from_box"]
@@ -58,12 +59,6 @@ def crop_square(image: NDArray[np.uint8], square: NDArray[np.integer[Any]] | tup
     return np.ascontiguousarray(crop)
 
 
-def _ro(a: NDArray[Any]) -> NDArray[Any]:
-    v = a.view()
-    v.flags.writeable = False
-    return v
-
-
 @dataclass(frozen=True, slots=True)
 class Regions:
     """n object regions of one (H, W) image.
@@ -96,8 +91,8 @@ class Regions:
         ):
             if not isinstance(arr, np.ndarray) or arr.shape != shape or arr.dtype != dtype:
                 raise ValidationError(name, describe(arr), f"shape {shape} and dtype {np.dtype(dtype)}")
-            object.__setattr__(self, name, _ro(arr))
-        object.__setattr__(self, "labels", _ro(self.labels))
+            object.__setattr__(self, name, read_only_view(arr))
+        object.__setattr__(self, "labels", read_only_view(self.labels))
 
     def __len__(self) -> int:
         return len(self.boxes)

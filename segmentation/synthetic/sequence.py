@@ -23,6 +23,7 @@ from segmentation.synthetic.photos import Photo, load_photos
 from segmentation.synthetic.render import Render, render_background, render_frame, world_rays
 from segmentation.synthetic.sensor import sensor_color, sensor_depth
 from segmentation.synthetic.truth import GroundTruth
+from segmentation.units import NS_PER_S
 
 __all__ = ["SOURCE", "generate_scene", "generate_sequence"]
 
@@ -31,7 +32,6 @@ SOURCE = "synthetic"
 SCENE_STREAM = 0
 """Spawn key of the scene's random stream; frame k uses (FRAME_STREAM, k)."""
 FRAME_STREAM = 1
-NS_PER_S = 1_000_000_000
 
 
 def _rng(seed: int, *key: int) -> np.random.Generator:

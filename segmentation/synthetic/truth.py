@@ -12,6 +12,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from segmentation.arrays import read_only_view
 from segmentation.errors import ValidationError, describe
 
 __all__ = ["GroundTruth"]
@@ -20,12 +21,6 @@ F64 = NDArray[np.float64]
 _COLUMNS_2D = ("surface_xyz", "center_xyz", "center_world", "velocity_world", "size_m")
 _COLUMNS_1D = ("ids", "surface_distance", "moving", "areas", "visible_fraction", "touching",
                "dark_fraction")
-
-
-def _ro(a: NDArray[Any]) -> NDArray[Any]:
-    v = a.view()
-    v.flags.writeable = False
-    return v
 
 
 @dataclass(frozen=True, slots=True)
@@ -93,7 +88,7 @@ class GroundTruth:
         if np.asarray(self.camera_pose).shape != (4, 4):
             raise ValidationError("camera_pose", describe(self.camera_pose), "a 4x4 matrix")
         for name in (*_COLUMNS_2D, *_COLUMNS_1D, "labels", "camera_pose"):
-            object.__setattr__(self, name, _ro(np.asarray(getattr(self, name))))
+            object.__setattr__(self, name, read_only_view(np.asarray(getattr(self, name))))
 
     @property
     def n(self) -> int:

@@ -43,6 +43,7 @@ from segmentation.registration import (
     to_z_depth,
     validate_transform,
 )
+from segmentation.units import NS_PER_S
 from service.ros.extrinsics import find_depth_to_color
 from service.ros.images import (
     CAMERA_INFO_TYPE,
@@ -53,7 +54,7 @@ from service.ros.images import (
     decode,
     image_kind,
 )
-from service.ros.sync import NS_PER_S, Pair, header_stamp_ns, nearest_skew_ns, pair_by_time
+from service.ros.sync import Pair, header_stamp_ns, nearest_skew_ns, pair_by_time
 from service.ros.topics import COLOR_HINTS, DEPTH_HINTS, by_topic, common_prefix, first_message, name_score
 
 __all__ = ["BAG_SUFFIXES", "Align", "BagOptions", "BagReader", "BagStreams", "is_bag"]

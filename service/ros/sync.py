@@ -14,10 +14,10 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 from segmentation.errors import ValidationError
+from segmentation.units import NS_PER_S
 
 __all__ = ["Pair", "header_stamp_ns", "pair_by_time"]
 
-NS_PER_S = 1_000_000_000
 ROS1_STAMP = struct.Struct("<III")  # ROS 1 std_msgs/Header: seq, stamp.secs, stamp.nsecs
 CDR_ENCAPSULATION = 4  # bytes of the CDR encapsulation header before a ROS 2 message
 CDR_STAMP_LE, CDR_STAMP_BE = struct.Struct("<iI"), struct.Struct(">iI")  # builtin_interfaces/Time

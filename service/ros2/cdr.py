@@ -24,6 +24,7 @@ from rosbags.typesys.store import Typestore
 
 from segmentation.errors import FormatError, ValidationError
 from segmentation.frame import ChannelOrder, DepthUnit, Intrinsics, depth_to_metres
+from segmentation.units import NS_PER_S
 from service.detections import Detections
 from service.ros.images import raw_pixels
 from service.ros2.keys import HUMBLE_TYPE_HASH
@@ -60,7 +61,6 @@ MSG_DIR = Path(__file__).parent / "msg"
 VISION_MSGS = ("Point2D", "Pose2D", "BoundingBox2D", "BoundingBox3D", "ObjectHypothesis",
                "ObjectHypothesisWithPose", "Detection2D", "Detection2DArray", "Detection3D",
                "Detection3DArray")
-NS_PER_S = 1_000_000_000
 _CDR_HEADER = 4  # encapsulation: 0x00 0x01 (CDR little endian) or 0x00 0x00 (big), options
 _STAMP = struct.Struct("<iI")
 _STAMP_BE = struct.Struct(">iI")

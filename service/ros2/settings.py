@@ -13,6 +13,7 @@ from typing import Any, Literal
 
 from segmentation.errors import ConfigError, ValidationError
 from segmentation.settings import from_mapping, load_toml
+from segmentation.units import NS_PER_S
 from service.ros2.cdr import Distro
 from service.ros2.keys import KeyStyle, fully_qualified
 
@@ -20,7 +21,6 @@ __all__ = ["Ros2Settings", "load_ros2_settings"]
 
 MAX_DOMAIN_ID = 232
 """Largest ROS_DOMAIN_ID ROS 2 accepts."""
-NS_PER_S = 1_000_000_000
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)

@@ -21,6 +21,7 @@ from types import TracebackType
 from typing import Any, Protocol, Self, runtime_checkable
 
 from segmentation.errors import RgbdDetectError, ValidationError, describe
+from segmentation.units import NS_PER_S
 from service.detections import Detections
 
 __all__ = [
@@ -42,7 +43,6 @@ __all__ = [
 TOTAL_KEYS = ("frames_in", "frames_processed", "frames_dropped", "frames_rejected")
 #: the keys ``run_info`` may carry
 RUN_INFO_KEYS = ("config", "model", "software_version", "started_ns")
-_NS_PER_S = 1_000_000_000
 #: rows of an Excel sheet
 EXCEL_MAX_ROWS = 1_048_576
 #: ServiceStats.totals() key -> our key
@@ -237,5 +237,5 @@ def normalize_run_info(run_info: Mapping[str, Any] | None) -> dict[str, Any]:
 
 def iso_utc(ns: int) -> str:
     """ISO 8601 UTC time of ``ns`` since the Unix epoch, to the nanosecond: ``...T12:00:00.000000001Z``."""
-    seconds, rest = divmod(int(ns), _NS_PER_S)
+    seconds, rest = divmod(int(ns), NS_PER_S)
     return f"{datetime.fromtimestamp(seconds, tz=UTC):%Y-%m-%dT%H:%M:%S}.{rest:09d}Z"

@@ -13,6 +13,7 @@ import threading
 from dataclasses import dataclass
 from typing import Any
 
+from segmentation.units import NS_PER_S
 from service.detections import Detections
 from service.sinks.base import iso_utc
 
@@ -20,7 +21,6 @@ __all__ = ["DETECTION_COLUMNS", "DETECTION_HEADERS", "DETECTION_KEYS", "OBJECT_C
            "Row", "RowBuilder"]
 
 Row = dict[str, Any]
-_NS_PER_S = 1e9
 
 #: number formats (Excel codes)
 METRES = "0.000"
@@ -110,7 +110,7 @@ class RowBuilder:
         if n == 0:
             return []
         time_text = iso_utc(det.stamp_ns)
-        elapsed = (int(det.stamp_ns) - first) / _NS_PER_S
+        elapsed = (int(det.stamp_ns) - first) / NS_PER_S
         boxes = det.boxes.tolist()
         centers = det.centers.tolist()
         cols = {name: getattr(det, name).tolist() for name in (

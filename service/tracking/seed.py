@@ -18,12 +18,12 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import linear_sum_assignment
 
+from segmentation.units import NS_PER_S
 from service.detections import Detections, MotionState
 from service.tracking.settings import TrackerMode, TrackerSettings
 
 __all__ = ["SeedTracker"]
 
-NS_PER_S = 1e9
 NO_TRACK = -1
 
 

@@ -36,14 +36,14 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import linear_sum_assignment
 
+from segmentation.units import NS_PER_S
 from service.detections import Detections, MotionState
 from service.tracking.motion import UNKNOWN_CLASS, Measurement, Track, measurement_variance
 from service.tracking.settings import Coordinates, TrackerSettings, check_pose
 
-__all__ = ["Tracker"]
+__all__ = ["MotionTracker"]
 
 F64 = NDArray[np.float64]
-NS_PER_S = 1e9
 NO_TRACK = -1
 INFEASIBLE = 1e9
 """Cost of a pair outside the gate (never chosen when a feasible pair exists)."""
@@ -51,8 +51,8 @@ INFEASIBLE = 1e9
 log = logging.getLogger(__name__)
 
 
-class Tracker:
-    """Tracks of one source.  Not thread-safe: one tracker per source, called in frame order."""
+class MotionTracker:
+    """3D tracks of one source, each with a motion model (a :class:`Tracker`).  Not thread-safe: one tracker per source, called in frame order."""
 
     def __init__(self, settings: TrackerSettings | None = None, *, source: str = "",
                  extrinsic: NDArray[np.float64] | None = None) -> None:
