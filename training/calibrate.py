@@ -7,6 +7,7 @@ export folds the temperature into the network and writes both into the ONNX meta
 
 from __future__ import annotations
 
+import logging
 from pathlib import Path
 from typing import Any
 
@@ -31,6 +32,9 @@ from training.trainset import TrainData
 __all__ = ["calibrate", "score_open_set"]
 
 _WORST = 24  # false accepts shown in false_accepts.png
+_MIN_ACCEPTED = 0.5  # below this share of validation class crops accepted, the run warns
+
+logger = logging.getLogger(__name__)
 
 
 @torch.no_grad()
@@ -42,7 +46,8 @@ def _logits(model: ClassifierNet, x: np.ndarray) -> np.ndarray:
 
 def calibrate(model: ClassifierNet, data: TrainData, cfg: TrainConfig) -> dict[str, Any]:
     """The ``open_set`` table of the checkpoint: temperature, threshold, the target and the
-    validation figures at that threshold."""
+    validation figures at that threshold (with a ``warning`` when it rejects most of the
+    classes' own crops)."""
     c = len(data.classes)
     logits = _logits(model, data.val_x)
     t = fit_temperature(logits, data.val_y)
@@ -54,6 +59,13 @@ def calibrate(model: ClassifierNet, data: TrainData, cfg: TrainConfig) -> dict[s
                                  floor=nc.min_threshold,
                                  weights=source_weights(data.val_negative_sources))
     val = open_set_metrics(conf[~neg], best[~neg] == data.val_y[~neg], conf[neg], threshold)
+    if val["known_accepted_rate"] < _MIN_ACCEPTED:
+        val["warning"] = (
+            f"the model rejects {1 - val['known_accepted_rate']:.0%} of the validation crops of "
+            f"its classes as unknown (temperature {t:.3g}, threshold {threshold:.3f}): too few "
+            "crops of the classes for the negatives, or too few epochs; capture or build more "
+            "crops, or train longer")
+        logger.warning("open set: %s", val["warning"])
     return {"temperature": t, "threshold": threshold, "false_accept_rate": nc.false_accept_rate,
             "val": val}
 

@@ -105,7 +105,8 @@ def _open_set_section(metrics: dict[str, Any]) -> list[str]:
         f"| {o['negatives_side']} negatives given a class (false accepts) | "
         f"**{o['false_accept_rate']:.1%}** of {o['negatives_n']} |", "",
         "`open_set.png` shows the calibrated confidence of known crops and negatives against "
-        "the threshold, `false_accepts.png` the negatives that still got a class.", ""]
+        "the threshold, `false_accepts.png` the negatives that still got a class.", "",
+        *([f"**Warning:** {v['warning']}.", ""] if v.get("warning") else [])]
 
 
 def model_card(run_dir: str | os.PathLike[str], metrics: dict[str, Any], cfg: TrainConfig,
