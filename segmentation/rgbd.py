@@ -102,12 +102,6 @@ def _subsample(z: NDArray[np.float32], intr: Intrinsics, step: int) -> tuple[NDA
     return zs, Intrinsics(intr.fx / step, intr.fy / step, intr.cx / step, intr.cy / step, w, h)
 
 
-def _up(mask: NDArray[np.uint8], shape: tuple[int, int]) -> NDArray[np.uint8]:
-    if mask.shape == shape:
-        return mask
-    return np.asarray(cv2.resize(mask, (shape[1], shape[0]), interpolation=cv2.INTER_NEAREST))
-
-
 @dataclass(frozen=True, slots=True)
 class _Foreground:
     """What depth says on the grid: the object foreground and the support pixels; with a

@@ -7,6 +7,7 @@ names and types, and turns a dataclass back into a TOML-ready dict.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import enum
 import os
@@ -36,14 +37,11 @@ def _coerce(name: str, tp: Any, value: Any) -> Any:
         args = typing.get_args(tp)
         if value is None and type(None) in args:
             return None
-        errors = []
         for arg in args:
             if arg is type(None):
                 continue
-            try:
+            with contextlib.suppress(ConfigError):
                 return _coerce(name, arg, value)
-            except ConfigError as err:
-                errors.append(str(err))
         raise ConfigError(f"{name}: got {value!r}; accepted: {tp}")
     if origin is typing.Literal:
         if value not in typing.get_args(tp):

@@ -95,11 +95,6 @@ class GroundTruth:
         """Number of visible objects."""
         return int(self.ids.shape[0])
 
-    def index_of(self, object_id: int) -> int | None:
-        """Row of ``object_id`` in this frame, None if it is not visible."""
-        rows = np.flatnonzero(self.ids == object_id)
-        return int(rows[0]) if rows.size else None
-
     def to_json_dict(self) -> dict[str, Any]:
         """A JSON-ready dict of everything but the label image."""
         return {
