@@ -12,7 +12,6 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -24,16 +23,9 @@ from segmentation.measure import Measurements, MeasureSettings, measure
 from segmentation.regions import Regions
 from segmentation.segment import Segmenter, SegmentSettings
 from service.detections import Detections, MotionState
-from service.tracking import TrackerSettings, make_tracker_factory
+from service.tracking import Tracker, TrackerSettings, make_tracker_factory
 
-__all__ = ["Pipeline", "PipelineSettings", "Prepared", "Tracker"]
-
-class Tracker(Protocol):
-    """One source's tracker: the frame's detections (and camera pose) in, with ids, states,
-    speeds and displacements filled out."""
-
-    def __call__(self, det: Detections, *, pose: NDArray[np.float64] | None = None) -> Detections:
-        ...
+__all__ = ["Pipeline", "PipelineSettings", "Prepared"]
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)

@@ -52,7 +52,8 @@ log = logging.getLogger(__name__)
 
 
 class MotionTracker:
-    """3D tracks of one source, each with a motion model (a :class:`Tracker`).  Not thread-safe: one tracker per source, called in frame order."""
+    """3D tracks of one source, each with a motion model (a :class:`~service.tracking.Tracker`).
+    Not thread-safe: one tracker per source, called in frame order."""
 
     def __init__(self, settings: TrackerSettings | None = None, *, source: str = "",
                  extrinsic: NDArray[np.float64] | None = None) -> None:

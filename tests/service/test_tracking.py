@@ -17,8 +17,8 @@ from service.detections import Detections, MotionState
 from service.pipeline import Pipeline, PipelineSettings
 from service.tracking import (
     Coordinates,
+    MotionTracker,
     SeedTracker,
-    Tracker,
     TrackerMode,
     TrackerSettings,
     load_extrinsic,
@@ -68,7 +68,7 @@ TABLE = np.array([[-0.2, 0.1, 0.9], [0.0, 0.1, 1.0], [0.2, 0.1, 1.1]])
 # --- ids, lifecycle, gating ------------------------------------------------------------------
 
 def test_confirmation_ids_and_static_state_without_mutating_input() -> None:
-    tracker, rng = Tracker(), np.random.default_rng(0)
+    tracker, rng = MotionTracker(), np.random.default_rng(0)
     outs = []
     for k in range(20):
         d = dets(kinect(TABLE, rng, 0.005), k)
@@ -87,7 +87,7 @@ def test_confirmation_ids_and_static_state_without_mutating_input() -> None:
 
 def test_missed_frames_and_occlusion_keep_the_id_timeout_does_not() -> None:
     s = TrackerSettings()
-    tracker = Tracker(s)
+    tracker = MotionTracker(s)
     for k in range(5):
         tracker(dets(TABLE, k))
     out = tracker(dets(TABLE, 8))  # three frames missing from the stream
@@ -107,12 +107,12 @@ def test_missed_frames_and_occlusion_keep_the_id_timeout_does_not() -> None:
 
 
 def test_gate_scales_with_the_time_between_frames() -> None:
-    tracker = Tracker()
+    tracker = MotionTracker()
     for k in range(5):
         tracker(dets([[0.0, 0.0, 1.0]], k))
     out = tracker(dets([[0.15, 0.0, 1.0]], 5))  # 15 cm in 1/15 s: too far, a new tentative track
     assert out.track_ids.tolist() == [-1]
-    tracker = Tracker()
+    tracker = MotionTracker()
     for k in range(5):
         tracker(dets([[0.0, 0.0, 1.0]], k))
     out = tracker(dets([[0.15, 0.0, 1.0]], 11))  # the same jump after 0.4 s: within reach
@@ -120,7 +120,7 @@ def test_gate_scales_with_the_time_between_frames() -> None:
 
 
 def test_fast_object_keeps_its_id_across_missed_frames() -> None:
-    tracker, rng = Tracker(), np.random.default_rng(1)
+    tracker, rng = MotionTracker(), np.random.default_rng(1)
     ids = set()
     for k in range(60):
         if k % 7 == 3:
@@ -136,7 +136,7 @@ def test_fast_object_keeps_its_id_across_missed_frames() -> None:
 
 def test_class_penalty_prefers_the_same_class_but_never_forbids() -> None:
     def crossing(penalty: float) -> list[int]:
-        tracker = Tracker(TrackerSettings(class_penalty_m=penalty))
+        tracker = MotionTracker(TrackerSettings(class_penalty_m=penalty))
         for k in range(5):
             tracker(dets([[0.0, 0, 1], [0.08, 0, 1]], k, classes=("apple", "banana")))
         out = tracker(dets([[0.045, 0, 1], [0.035, 0, 1]], 5, classes=("apple", "banana")))
@@ -144,14 +144,14 @@ def test_class_penalty_prefers_the_same_class_but_never_forbids() -> None:
 
     assert crossing(0.0) == [2, 1]  # nearest wins: the two swap
     assert crossing(0.05) == [1, 2]
-    tracker = Tracker()
+    tracker = MotionTracker()
     for k, cls in enumerate(["apple"] * 5 + ["banana", "unknown", "apple"]):
         out = tracker(dets([[0.0, 0, 1]], k, classes=(cls,)))
     assert out.track_ids.tolist() == [1]  # classifier flicker keeps the id
 
 
 def test_detection_without_depth_is_untracked() -> None:
-    tracker = Tracker()
+    tracker = MotionTracker()
     for k in range(5):
         out = tracker(dets([[0.0, 0, 1], [np.nan, np.nan, np.nan]], k))
     assert out.track_ids.tolist() == [1, -1] and out.states == (STATIC, UNKNOWN)
@@ -159,7 +159,7 @@ def test_detection_without_depth_is_untracked() -> None:
 
 
 def test_stamps_that_do_not_advance_use_the_nominal_rate() -> None:
-    tracker = Tracker()
+    tracker = MotionTracker()
     for k in range(40):
         d = dets([[0.03 * k / FPS, 0, 1]], k)
         out = tracker(d.replace(stamp_ns=0))
@@ -172,7 +172,7 @@ def test_kinect_noise_never_flips_a_still_object() -> None:
     rng = np.random.default_rng(2)
     z = np.linspace(0.6, 2.5, 8)
     points = np.stack([np.linspace(-0.5, 0.5, 8) * z, 0.1 * z, z], axis=1)
-    tracker = Tracker()
+    tracker = MotionTracker()
     for k in range(1500):
         out = tracker(dets(kinect(points, rng, 0.01), k))
         assert DYNAMIC not in out.states
@@ -181,7 +181,7 @@ def test_kinect_noise_never_flips_a_still_object() -> None:
 
 def test_slow_mover_turns_dynamic_then_static_again() -> None:
     s = TrackerSettings()
-    tracker, rng = Tracker(s), np.random.default_rng(3)
+    tracker, rng = MotionTracker(s), np.random.default_rng(3)
     speed, stop = 0.03, 90  # 3 cm/s for 6 s, then still
     states, disp, speeds = [], [], []
     for k in range(stop + 60):
@@ -207,7 +207,7 @@ def test_segmentation_changes_are_not_motion() -> None:
     apart), sometimes for several frames, stays static with one id."""
     whole = ([0.0, 0.10, 1.0], [100, 100, 60, 140], [0.12, 0.28, 0.05])
     half = ([0.0, 0.17, 1.0], [100, 170, 60, 70], [0.12, 0.14, 0.05])
-    rng, tracker = np.random.default_rng(5), Tracker()
+    rng, tracker = np.random.default_rng(5), MotionTracker()
     pattern = [half if (rng.random() < 0.3 or 60 <= k < 70) else whole for k in range(200)]
     for k, (c, b, size) in enumerate(pattern):
         out = tracker(dets([c], k, boxes=np.array([b], np.int32), sizes=[size]))
@@ -219,7 +219,7 @@ def test_neighbours_merged_for_a_few_frames_keep_their_ids() -> None:
     a = ([-0.03, 0.1, 1.0], [100, 100, 30, 30], [0.06, 0.06, 0.05])
     b = ([0.03, 0.1, 1.0], [131, 100, 30, 30], [0.06, 0.06, 0.05])
     merged = ([0.0, 0.1, 1.0], [100, 100, 61, 30], [0.12, 0.06, 0.05])
-    tracker = Tracker()
+    tracker = MotionTracker()
     for k in range(40):
         objs = [merged] if 10 <= k < 14 or 20 <= k < 21 else [a, b]
         out = tracker(dets([o[0] for o in objs], k, boxes=np.array([o[1] for o in objs], np.int32),
@@ -241,7 +241,7 @@ def pose(yaw: float, t: Sequence[float]) -> NDArray[np.float64]:
 def test_moving_camera_with_poses_leaves_a_static_table_static() -> None:
     rng = np.random.default_rng(4)
     world_pts = np.array([[-0.3, 0.2, 1.0], [0.0, 0.2, 1.2], [0.3, 0.2, 1.1], [0.1, 0.2, 0.8]])
-    cam_mode, world_mode = Tracker(), Tracker(TrackerSettings(coordinates=Coordinates.WORLD))
+    cam_mode, world_mode = MotionTracker(), MotionTracker(TrackerSettings(coordinates=Coordinates.WORLD))
     cam_dynamic = 0
     for k in range(90):  # the camera slides 40 cm and turns 25 degrees
         p = pose(np.radians(25) * k / 90, [0.4 * k / 90, 0.0, 0.0])
@@ -268,11 +268,11 @@ def test_fixed_extrinsic_from_a_file(tmp_path: Path, suffix: str) -> None:
     out = make_tracker_factory(s)("cam")(dets(TABLE))
     np.testing.assert_allclose(out.centers, TABLE @ m[:3, :3].T + m[:3, 3])
     inline = TrackerSettings(coordinates="world", extrinsic=tuple(m.ravel()))  # type: ignore[arg-type]
-    np.testing.assert_allclose(Tracker(inline)(dets(TABLE)).centers, out.centers)
+    np.testing.assert_allclose(MotionTracker(inline)(dets(TABLE)).centers, out.centers)
 
 
 def test_world_mode_without_any_pose_passes_frames_through() -> None:
-    out = Tracker(TrackerSettings(coordinates=Coordinates.WORLD))(dets(TABLE))
+    out = MotionTracker(TrackerSettings(coordinates=Coordinates.WORLD))(dets(TABLE))
     assert out.track_ids.tolist() == [-1] * 3 and out.frame_id == "camera"
 
 
@@ -284,7 +284,7 @@ def test_bad_settings_and_files(tmp_path: Path) -> None:
     with pytest.raises(ValidationError, match="extrinsic"):
         TrackerSettings(extrinsic=(2.0,) * 16)  # not a rotation
     with pytest.raises(ValidationError, match="pose"):
-        Tracker(TrackerSettings(coordinates=Coordinates.WORLD))(dets(TABLE), pose=np.ones((3, 3)))
+        MotionTracker(TrackerSettings(coordinates=Coordinates.WORLD))(dets(TABLE), pose=np.ones((3, 3)))
     bad = tmp_path / "bad.toml"
     bad.write_text("matrix = 1\n")
     with pytest.raises(ConfigError, match="camera_to_world"):
