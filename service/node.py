@@ -1,9 +1,10 @@
 """The Zenoh service: frames in on ``<prefix>/<source>/frame``, detections out.
 
-Zenoh callbacks only admit the source, copy the payload into :class:`PendingFrames` (newest
-wins per source, within a byte budget; what is dropped is counted) and wake a worker.
-Workers decode, run the pipeline and publish, each source's frames in order (scheduling
-below).  ``<prefix>/detect`` queries wait in a bounded queue and are answered by a worker.
+Zenoh callbacks only admit the source, copy the payload into the scheduler's waiting frames
+(newest wins per source, within a byte budget; what is dropped is counted) and wake a worker.
+Workers decode, run the pipeline and publish, each source's frames in order (the rules are
+:mod:`service.scheduler`'s).  ``<prefix>/detect`` queries wait in a bounded queue and are
+answered by a worker.
 """
 
 from __future__ import annotations
@@ -12,7 +13,6 @@ import json
 import logging
 import threading
 import time
-from collections import deque
 from typing import Any
 
 import zenoh
@@ -26,8 +26,9 @@ from service.client import list_services
 from service.config import ServiceSettings, open_zenoh_session
 from service.detections import Detections
 from service.messages import detections_to_json, error_of, refusal_json, with_frame_id
-from service.pending import Pending, PendingFrames
+from service.pending import Pending
 from service.pipeline import Pipeline, Prepared
+from service.scheduler import QueryJob, Scheduler
 from service.sinks import Sink
 from service.sources import SourceRegistry, refusal_message
 from service.stats import ServiceStats
@@ -47,6 +48,9 @@ _LOG_EVERY = 100  # a failure repeating every frame (a log, a junk source) is lo
 _LOG_FIRST_REJECTS = 3  # ... after the first few rejected frames of a source
 _PEERS_TIMEOUT_S = 0.3  # start waits this long for other instances' tokens; longer delays start
 
+_Query = tuple[zenoh.Query, bytes, str, int]  # a waiting query: it, its payload, source, received ns
+_Ready = tuple[Prepared, str, Pending]  # a prepared frame: its frame_id and how it arrived
+
 
 class DetectionService:
     """Run with ``with DetectionService(settings) as svc: svc.wait()`` (or ``start``/``stop``)."""
@@ -64,11 +68,8 @@ class DetectionService:
         self._session = session
         self._own_session = session is None
         self._cond = threading.Condition()
-        self._pending = PendingFrames(budget_bytes=self.settings.max_pending_mb * 2**20)
-        self._preparing: set[str] = set()
-        self._prepared: dict[str, tuple[Prepared, str, Pending]] = {}
-        self._finishing: set[str] = set()
-        self._queries: deque[tuple[zenoh.Query, bytes, str, int]] = deque()
+        self._scheduler: Scheduler[_Query, _Ready] = Scheduler(
+            budget_bytes=self.settings.max_pending_mb * 2**20, max_queries=self.settings.max_queries)
         self._last: dict[str, Detections] = {}
         self._stop = False
         self._workers: list[threading.Thread] = []
@@ -123,8 +124,7 @@ class DetectionService:
             obj.undeclare()
         self._declared.clear()
         with self._cond:
-            left = list(self._queries)
-            self._queries.clear()
+            left = self._scheduler.take_queries()
         for q, _, source, _ in left:
             self._refuse_query(q, refusal_json(
                 source, "stopping", "the service is stopping; accepted: a query to a live instance"))
@@ -141,8 +141,7 @@ class DetectionService:
     def idle(self) -> bool:
         """No frame or query waiting or in progress."""
         with self._cond:
-            return not (self._pending or self._preparing or self._prepared or self._finishing
-                        or self._queries)
+            return self._scheduler.idle()
 
     # ---------------------------------------------------------------- zenoh callbacks (cheap)
     def _source_of(self, key: str, suffix: str) -> str:
@@ -165,7 +164,7 @@ class DetectionService:
         payload = sample.payload.to_bytes()
         now = time.time_ns()
         with self._cond:  # a newer frame replaces one not yet started; the budget keeps the newest
-            for gone in self._pending.put(source, Pending(payload, now)):
+            for gone in self._scheduler.put_frame(source, Pending(payload, now)):
                 self.stats.dropped(gone)
             self._cond.notify()
 
@@ -181,9 +180,8 @@ class DetectionService:
             return
         payload = query.payload.to_bytes() if query.payload is not None else b""
         with self._cond:
-            busy = len(self._queries) >= self.settings.max_queries
+            busy = not self._scheduler.put_query((query, payload, source, time.time_ns()))
             if not busy:
-                self._queries.append((query, payload, source, time.time_ns()))
                 self._cond.notify()
         if busy:
             n = self.settings.max_queries
@@ -232,7 +230,7 @@ class DetectionService:
     # ---------------------------------------------------------------- status
     def status(self) -> dict[str, Any]:
         with self._cond:
-            waiting = len(self._queries)
+            waiting = self._scheduler.queries_waiting
         return {"version": 1, "id": self.settings.instance, "instance": self.settings.instance,
                 "prefix": self.prefix,
                 **self.stats.snapshot(), "queries_waiting": waiting,
@@ -240,39 +238,22 @@ class DetectionService:
                 "config": to_mapping(self.settings)}
 
     # ---------------------------------------------------------------- workers
-    # Two stages per frame: "prepare" (decode, segment, measure, crop) and "finish"
-    # (classify, track, publish, sinks).  The worker that prepared a frame finishes it
-    # itself (no hand-off, its caches stay warm), and as soon as a frame is prepared the
-    # source's next frame may be prepared by another worker: one camera keeps both cores
-    # busy when it needs them.  A frame prepared while its predecessor is still finishing is
-    # parked and finished next by that same worker, so finishes stay in frame order.
-    # Invariant (under the lock): a source in ``_prepared`` is also in ``_finishing``.
-    def _next_job(self) -> tuple[str, Any] | None:
-        """Under the lock: a query, or the oldest frame whose source is free to prepare."""
-        if self._queries:
-            return ("query", self._queries.popleft())
-        ready = [(p.received_ns, src) for src, p in self._pending.items()
-                 if src not in self._preparing and src not in self._prepared]
-        if not ready:
-            return None
-        _, src = min(ready)
-        self._preparing.add(src)
-        return ("prepare", (src, self._pending.pop(src)))
-
+    # What runs next, and in which order each source's frames are prepared and finished, is
+    # the scheduler's; here a worker runs the jobs it is given under the lock, and wakes
+    # another worker when the scheduler says a job may be ready for it.
     def _work(self) -> None:
         while True:
             with self._cond:
-                job = self._next_job()
+                job = self._scheduler.next_job()
                 while job is None and not self._stop:
                     self._cond.wait()
-                    job = self._next_job()
+                    job = self._scheduler.next_job()
                 if job is None:
                     return
-            kind, item = job
-            if kind == "query":
-                self._answer_query(*item)
+            if isinstance(job, QueryJob):
+                self._answer_query(*job.query)
             else:
-                self._prepare_then_finish(*item)
+                self._prepare_then_finish(job.source, job.frame)
 
     def _prepare_then_finish(self, source: str, pending: Pending) -> None:
         ready = None
@@ -280,36 +261,27 @@ class DetectionService:
             ready = self._prepare(source, pending)
         finally:
             with self._cond:
-                self._preparing.discard(source)
-                if ready is not None:
-                    if source in self._finishing:  # its predecessor's worker finishes it next
-                        self._prepared[source] = ready
-                        ready = None
-                    else:
-                        self._finishing.add(source)
-                if source in self._pending and source not in self._prepared:
+                ready, wake = self._scheduler.prepared(source, ready)
+                if wake:
                     self._cond.notify()  # the next frame may be prepared meanwhile
         if ready is not None:
             self._finish_in_order(source, ready)
 
-    def _finish_in_order(self, source: str, ready: tuple[Prepared, str, Pending]) -> None:
+    def _finish_in_order(self, source: str, ready: _Ready) -> None:
         """Finish ``ready``, then each frame of ``source`` prepared meanwhile, in order."""
-        item: tuple[Prepared, str, Pending] | None = ready
+        item: _Ready | None = ready
         try:
             while item is not None:
                 self._finish(source, *item)
                 with self._cond:
-                    item = self._prepared.pop(source, None)
-                    if item is None:
-                        self._finishing.discard(source)
-                    elif source in self._pending:  # no longer held back by the parked frame
+                    item, wake = self._scheduler.finished(source)
+                    if wake:  # no longer held back by the parked frame
                         self._cond.notify()
         finally:
             if item is not None:  # only when something escaped _finish (it catches Exception)
                 with self._cond:
-                    if self._prepared.pop(source, None) is not None:
+                    if self._scheduler.abandon(source):
                         self.stats.dropped(source)  # parked behind it: counted, not lost silently
-                    self._finishing.discard(source)
                     self._cond.notify()
 
     def _decode(self, payload: bytes, source: str) -> tuple[Frame, str]:
@@ -325,7 +297,7 @@ class DetectionService:
         frame, frame_id = self._decode(payload, source)
         return frame, with_frame_id(self.pipeline(frame), frame_id)
 
-    def _prepare(self, source: str, pending: Pending) -> tuple[Prepared, str, Pending] | None:
+    def _prepare(self, source: str, pending: Pending) -> _Ready | None:
         try:
             frame, frame_id = self._decode(pending.payload, source)
             return self.pipeline.prepare(frame), frame_id, pending
