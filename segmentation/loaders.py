@@ -1,6 +1,6 @@
 """Read real RGB-D file formats into float32 metres and build :class:`Frame` objects.
 
-Depth encodings (:class:`DepthEncoding`), all returned as float32 metres with NaN for "no reading":
+Depth encodings (:class:`DepthFileEncoding`), all returned as float32 metres with NaN for "no reading":
 
 - ``m``: float metres, from ``.npy`` or a 32-bit float TIFF.
 - ``mm``: 16-bit unsigned millimetres in PNG/PGM (Kinect, RealSense, Astra, rtabmap, slambook).
@@ -42,7 +42,7 @@ from segmentation.errors import FormatError, ValidationError, describe
 from segmentation.frame import DepthUnit, Frame, Intrinsics, depth_to_metres
 
 __all__ = [
-    "DepthEncoding",
+    "DepthFileEncoding",
     "PathLike",
     "format_error",
     "load_frame",
@@ -74,8 +74,11 @@ DEPTH_ACCEPTED = "a 16-bit PNG/PGM depth image, a 32-bit float TIFF, or a .npy a
 INTRINSICS_ACCEPTED = ".json (rgbd-detect or Open3D) or .yaml/.yml (ROS camera_info, OpenCV)"
 
 
-class DepthEncoding(StrEnum):
-    """How the samples of a depth file encode distance (see the module docstring)."""
+class DepthFileEncoding(StrEnum):
+    """How the samples of a depth file encode distance (see the module docstring).
+
+    Files only: frames on the wire say theirs with ``service.wireheader.WireDepthEncoding``;
+    :class:`~segmentation.frame.DepthUnit` is the metres per raw unit of a decoded array."""
 
     M = "m"  # float metres
     MM = "mm"  # uint16 millimetres
@@ -143,12 +146,12 @@ def read_color(path: PathLike) -> ColorImage:
     return np.ascontiguousarray(img, dtype=np.uint8)
 
 
-def _encoding(unit: DepthEncoding | DepthUnit | str) -> DepthEncoding:
+def _encoding(unit: DepthFileEncoding | DepthUnit | str) -> DepthFileEncoding:
     try:
-        return DepthEncoding(unit)
+        return DepthFileEncoding(unit)
     except ValueError as err:
         raise ValidationError(
-            "depth unit", repr(unit), "one of " + ", ".join(repr(e.value) for e in DepthEncoding)
+            "depth unit", repr(unit), "one of " + ", ".join(repr(e.value) for e in DepthFileEncoding)
         ) from err
 
 
@@ -185,7 +188,7 @@ def _kinect_disparity_to_metres(disp: NDArray[np.uint16], source: str) -> DepthI
     return depth_to_metres(metres.astype(np.float32), DepthUnit.M)  # beyond-range (< 0) -> NaN
 
 
-def read_depth(path: PathLike, unit: DepthEncoding | DepthUnit | str) -> DepthImage:
+def read_depth(path: PathLike, unit: DepthFileEncoding | DepthUnit | str) -> DepthImage:
     """Read a depth file in ``unit`` as (H, W) float32 metres, NaN where there is no reading."""
     enc = _encoding(unit)
     p = Path(path)
@@ -194,7 +197,7 @@ def read_depth(path: PathLike, unit: DepthEncoding | DepthUnit | str) -> DepthIm
     if raw.ndim != 2:
         got = f"{raw.shape[2]}-channel image" if raw.ndim == 3 else describe(raw)
         raise ValidationError(source, got, "a single-channel (H, W) depth image")
-    if enc is DepthEncoding.M:
+    if enc is DepthFileEncoding.M:
         if raw.dtype.kind != "f":
             raise ValidationError(
                 source, _dtype_text(raw),
@@ -204,9 +207,9 @@ def read_depth(path: PathLike, unit: DepthEncoding | DepthUnit | str) -> DepthIm
     if raw.dtype != np.uint16:
         raise ValidationError(source, _dtype_text(raw),
                               f"16-bit unsigned (uint16) samples for depth unit {enc.value!r}")
-    if enc is DepthEncoding.SUN:
+    if enc is DepthFileEncoding.SUN:
         return depth_to_metres(_unrotate_sun(raw), DepthUnit.MM)
-    if enc is DepthEncoding.NYU:
+    if enc is DepthFileEncoding.NYU:
         disp = raw.byteswap() if p.suffix.lower() in NETPBM_SUFFIXES else raw
         return _kinect_disparity_to_metres(disp, source)
     return depth_to_metres(raw, DepthUnit(enc.value))
@@ -365,7 +368,7 @@ def read_intrinsics(path: PathLike, *, width: int | None = None,
 
 
 def load_frame(
-    color_path: PathLike, depth_path: PathLike, *, unit: DepthEncoding | DepthUnit | str,
+    color_path: PathLike, depth_path: PathLike, *, unit: DepthFileEncoding | DepthUnit | str,
     intrinsics: Intrinsics | PathLike, timestamp_ns: int = 0, sequence: int = 0,
     source: str = "default", pose: NDArray[np.float64] | None = None,
 ) -> Frame:

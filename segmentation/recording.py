@@ -15,7 +15,7 @@ Recording folder (:func:`write_recording`, :class:`RecordingReader`)::
       truth/000000.json optional per-frame ground truth (an opaque JSON object to this module)
 
 Every file is written atomically and meta.json last, so a folder without meta.json is not
-(yet) a recording.  The reader accepts any ``depth_unit`` of :class:`DepthEncoding`.
+(yet) a recording.  The reader accepts any ``depth_unit`` of :class:`DepthFileEncoding`.
 
 Single-frame folder (:func:`write_frame_dir`, :func:`load_frame_dir`)::
 
@@ -48,7 +48,7 @@ from tqdm import tqdm
 from segmentation.errors import ValidationError, describe
 from segmentation.frame import Frame, Intrinsics
 from segmentation.loaders import (
-    DepthEncoding,
+    DepthFileEncoding,
     PathLike,
     format_error,
     load_frame,
@@ -76,7 +76,7 @@ MM_PER_M = 1000.0  # stored depth unit: millimetres
 UINT16_MAX = 65535  # largest storable depth in mm (65.535 m)
 JPEG_QUALITY = 95  # cv2.IMWRITE_JPEG_QUALITY for color_format="jpg"
 FRAME_DIR_COLOR = ("color.png", "color.jpg")  # single-frame folder: color candidates, in order
-FRAME_DIR_DEPTH = (("depth.png", DepthEncoding.MM), ("depth.npy", DepthEncoding.M))
+FRAME_DIR_DEPTH = (("depth.png", DepthFileEncoding.MM), ("depth.npy", DepthFileEncoding.M))
 FRAME_DIR_INTRINSICS = "intrinsics.json"  # single-frame folder: intrinsics file
 POSE_ACCEPTED = "a finite 4x4 list of numbers (camera-to-world)"
 
@@ -243,7 +243,7 @@ def write_recording(
     if truths is not None and next(truths, sentinel) is not sentinel:
         raise ValidationError("truth", "more entries than frames", "one entry per frame")
     meta = {"format": RECORDING_FORMAT, "version": RECORDING_VERSION,
-            "intrinsics": first.intrinsics.to_dict(), "depth_unit": DepthEncoding.MM.value,
+            "intrinsics": first.intrinsics.to_dict(), "depth_unit": DepthFileEncoding.MM.value,
             "fps": float(fps), "source": first.source, "frames": entries}
     atomic_write_bytes(root / META_NAME, _json_bytes(meta, "meta"))
     return len(entries)
@@ -329,10 +329,10 @@ class RecordingReader:
                                f"{RECORDING_VERSION} (this reader's version)")
         self._intrinsics = self._parse_intrinsics(source, data.get("intrinsics"))
         try:
-            self._unit = DepthEncoding(str(data.get("depth_unit")))
+            self._unit = DepthFileEncoding(str(data.get("depth_unit")))
         except ValueError as err:
             raise format_error(f"{source}: depth_unit", describe(data.get("depth_unit")),
-                               ", ".join(repr(e.value) for e in DepthEncoding)) from err
+                               ", ".join(repr(e.value) for e in DepthFileEncoding)) from err
         fps = data.get("fps")
         if not _is_positive_number(fps):
             raise format_error(f"{source}: fps", describe(fps), "a finite number > 0")
@@ -383,7 +383,7 @@ class RecordingReader:
         return self._source
 
     @property
-    def depth_unit(self) -> DepthEncoding:
+    def depth_unit(self) -> DepthFileEncoding:
         """Encoding of the stored depth images."""
         return self._unit
 

@@ -33,9 +33,9 @@ from service.wireheader import (
     SUPPORTED_VERSIONS,
     VERSION,
     ColorEncoding,
-    DepthEncoding,
     ImageSpec,
     Payload,
+    WireDepthEncoding,
     WireError,
     WireLimits,
     bad,
@@ -222,7 +222,7 @@ def _encode_depth(depth: NDArray[np.float32], encoding: str, scale: float) -> by
 
 
 def encode_frame(frame: Frame, *, color_encoding: ColorEncoding = "bgr8",
-                 depth_encoding: DepthEncoding = "16UC1", depth_scale: float = 0.001,
+                 depth_encoding: WireDepthEncoding = "16UC1", depth_scale: float = 0.001,
                  jpeg_quality: int = 90, frame_id: str | None = None) -> bytes:
     """Encode ``frame`` as a frame message (its source goes in the Zenoh key, not here).
 
@@ -235,7 +235,7 @@ def encode_frame(frame: Frame, *, color_encoding: ColorEncoding = "bgr8",
 
 
 def encode_frame_parts(frame: Frame, *, color_encoding: ColorEncoding = "bgr8",
-                       depth_encoding: DepthEncoding = "16UC1", depth_scale: float = 0.001,
+                       depth_encoding: WireDepthEncoding = "16UC1", depth_scale: float = 0.001,
                        jpeg_quality: int = 90,
                        frame_id: str | None = None) -> tuple[bytes, bytes, bytes]:
     """:func:`encode_frame` as its three parts (preamble and header, color, depth), whose

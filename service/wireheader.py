@@ -19,7 +19,7 @@ from segmentation.errors import FormatError, ValidationError, describe
 from segmentation.frame import Intrinsics
 
 __all__ = ["COLOR_ENCODINGS", "DEPTH_ENCODINGS", "MAGIC", "PREAMBLE", "PREAMBLE_SIZE", "SCALED_DEPTH",
-           "SUPPORTED_VERSIONS", "VERSION", "ColorEncoding", "DepthEncoding", "ImageSpec", "Payload",
+           "SUPPORTED_VERSIONS", "VERSION", "ColorEncoding", "ImageSpec", "Payload", "WireDepthEncoding",
            "WireError", "WireLimits", "bad", "bytes_view", "check_size", "get_int", "get_key",
            "get_number", "peek_header", "read_header", "read_image_spec", "read_intrinsics",
            "read_pose"]
@@ -32,7 +32,7 @@ PREAMBLE_SIZE = PREAMBLE.size  # 10 bytes
 
 Payload = bytes | bytearray | memoryview
 ColorEncoding = Literal["bgr8", "rgb8", "jpeg", "png"]
-DepthEncoding = Literal["16UC1", "32FC1", "png16"]
+WireDepthEncoding = Literal["16UC1", "32FC1", "png16"]  # on the wire; files: loaders.DepthFileEncoding
 COLOR_ENCODINGS: tuple[str, ...] = ("bgr8", "rgb8", "jpeg", "png")
 DEPTH_ENCODINGS: tuple[str, ...] = ("16UC1", "32FC1", "png16")
 #: bytes per pixel of the raw encodings

@@ -12,7 +12,7 @@ import pytest
 from segmentation.errors import FormatError, ValidationError
 from segmentation.frame import DepthUnit, Frame, Intrinsics
 from segmentation.loaders import (
-    DepthEncoding,
+    DepthFileEncoding,
     load_frame,
     read_color,
     read_depth,
@@ -85,7 +85,7 @@ def test_tum_depth_is_value_over_5000() -> None:
 
 
 def test_nyu_depth_is_byteswapped_kinect_disparity() -> None:
-    d = read_depth(O3D / "NYU_depth.pgm", DepthEncoding.NYU)
+    d = read_depth(O3D / "NYU_depth.pgm", DepthFileEncoding.NYU)
     _check_metres(d)
     valid, median = _stats(d)
     assert 0.06 < 1.0 - valid < 0.085  # 2047 = invalid, about 7%
