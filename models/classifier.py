@@ -54,10 +54,11 @@ class ClassifierSettings:
 
     model: str = ""
     """An ONNX file, or a shipped model's name ("default", "tabletop"); empty means "default"."""
-    predict_percent: float | None = None
-    """Minimum best-class probability to answer a class (else "unknown"); higher gives fewer but
-    surer labels.  Unset: the model's own calibrated threshold (open-set models, chosen for a
-    stated false-accept rate on negatives, see its metadata), else 0.4."""
+    min_confidence: float | None = None
+    """Minimum best-class probability, a fraction 0 to 1, to answer a class (else "unknown");
+    higher gives fewer but surer labels.  Unset: the model's own calibrated threshold
+    (open-set models, chosen for a stated false-accept rate on negatives, see its metadata),
+    else 0.4."""
     batch_size: int = 32
     """Crops per onnxruntime call; larger amortises call overhead, costs memory."""
     intra_op_threads: int = 1
@@ -67,9 +68,9 @@ class ClassifierSettings:
     """onnxruntime threads across operators; these small nets gain nothing above 1."""
 
     def __post_init__(self) -> None:
-        if self.predict_percent is not None and (
-                not 0.0 <= self.predict_percent <= 1.0 or math.isnan(self.predict_percent)):
-            raise ModelError(f"predict_percent: got {self.predict_percent!r}; accepted: 0 to 1")
+        if self.min_confidence is not None and (
+                not 0.0 <= self.min_confidence <= 1.0 or math.isnan(self.min_confidence)):
+            raise ModelError(f"min_confidence: got {self.min_confidence!r}; accepted: 0 to 1")
         if self.batch_size < 1:
             raise ModelError(f"batch_size: got {self.batch_size!r}; accepted: an integer >= 1")
         for name in ("intra_op_threads", "inter_op_threads"):
@@ -111,18 +112,18 @@ class Classifier:
     """
 
     def __init__(
-        self, path: str | os.PathLike[str] | None = None, *, predict_percent: float | None = None,
+        self, path: str | os.PathLike[str] | None = None, *, min_confidence: float | None = None,
         batch_size: int = 32, intra_op_threads: int = 1, inter_op_threads: int = 1,
     ) -> None:
         self.settings = ClassifierSettings(
-            model=str(path or ""), predict_percent=predict_percent, batch_size=batch_size,
+            model=str(path or ""), min_confidence=min_confidence, batch_size=batch_size,
             intra_op_threads=intra_op_threads, inter_op_threads=inter_op_threads)
         self.path = model_path(path)
         self._session, self.metadata = _open(self.path, self.settings)
 
     @classmethod
     def from_settings(cls, settings: ClassifierSettings) -> Classifier:
-        return cls(settings.model or None, predict_percent=settings.predict_percent,
+        return cls(settings.model or None, min_confidence=settings.min_confidence,
                    batch_size=settings.batch_size, intra_op_threads=settings.intra_op_threads,
                    inter_op_threads=settings.inter_op_threads)
 
@@ -136,10 +137,10 @@ class Classifier:
         return self.metadata.class_names
 
     @property
-    def predict_percent(self) -> float:
+    def min_confidence(self) -> float:
         """The rejection threshold in use: the setting, else the model's calibrated one."""
-        if self.settings.predict_percent is not None:
-            return self.settings.predict_percent
+        if self.settings.min_confidence is not None:
+            return self.settings.min_confidence
         if self.metadata.open_set is not None:
             return self.metadata.open_set.threshold
         return _CLOSED_SET_THRESHOLD
@@ -173,7 +174,7 @@ class Classifier:
         return out
 
     def classify(self, crops: Sequence[NDArray[Any]] | NDArray[np.uint8]) -> Classification:
-        """Probabilities and labels; a label is "unknown" below ``predict_percent``."""
+        """Probabilities and labels; a label is "unknown" below ``min_confidence``."""
         return self.decide(self.predict_proba(crops))
 
     __call__ = classify
@@ -184,7 +185,7 @@ class Classifier:
 
     def decide(self, probabilities: NDArray[np.float32]) -> Classification:
         """Labels from the network's probabilities (see :meth:`predict_proba`): the best class,
-        or "unknown" where its probability is below :attr:`predict_percent`."""
+        or "unknown" where its probability is below :attr:`min_confidence`."""
         out = np.asarray(probabilities, dtype=np.float32)
         c = self.metadata.num_classes
         probs = np.ascontiguousarray(out[:, :c])
@@ -193,7 +194,7 @@ class Classifier:
         n = probs.shape[0]
         best = probs.argmax(axis=1).astype(np.int64) if n else np.zeros(0, np.int64)
         conf = probs[np.arange(n), best] if n else np.zeros(0, np.float32)
-        indices = np.where(conf >= self.predict_percent, best, -1).astype(np.int64)
+        indices = np.where(conf >= self.min_confidence, best, -1).astype(np.int64)
         names = np.asarray((*self.classes, UNKNOWN))
         labels = names[indices]  # -1 picks UNKNOWN, the last entry
         return Classification(make_read_only(probs), make_read_only(indices),

@@ -7,6 +7,7 @@ flags); ``[service]`` the runtime; ``[pipeline]`` the stages.
 from __future__ import annotations
 
 import json
+import logging
 import os
 import re
 import socket
@@ -26,6 +27,8 @@ from service.sinks import SinkSettings
 
 __all__ = ["ServiceSettings", "SessionError", "ZenohSettings", "load_service_settings",
            "open_zenoh_session", "service_toml", "zenoh_config"]
+
+log = logging.getLogger("rgbd_detect.service")
 
 
 class SessionError(RgbdDetectError):
@@ -151,8 +154,23 @@ def load_service_settings(path: str | os.PathLike[str] | None,
             raise ConfigError(f"{path}: unknown table [{sorted(data)[0]}]; accepted: [service], "
                               "[zenoh], [pipeline]")
         data = svc
-    merged = _merge(data, overrides or {})
+    merged = _merge(_renamed_keys(data, path), overrides or {})
     return from_mapping(ServiceSettings, merged, prefix="service.")
+
+
+def _renamed_keys(data: dict[str, Any], path: str | os.PathLike[str] | None) -> dict[str, Any]:
+    """``data`` with ``[pipeline.classifier] predict_percent`` read as ``min_confidence`` (its
+    old name, still accepted with a deprecation warning)."""
+    pipe = data.get("pipeline")
+    if not isinstance(pipe, dict) or not isinstance(clf := pipe.get("classifier"), dict) \
+            or "predict_percent" not in clf:
+        return data
+    if "min_confidence" in clf:
+        raise ConfigError(f"{path}: [pipeline.classifier] sets predict_percent and min_confidence; "
+                          "accepted: min_confidence only (predict_percent is its old name)")
+    log.warning("%s: [pipeline.classifier] predict_percent is deprecated; use min_confidence", path)
+    clf = {("min_confidence" if k == "predict_percent" else k): v for k, v in clf.items()}
+    return {**data, "pipeline": {**pipe, "classifier": clf}}
 
 
 def service_toml(settings: ServiceSettings, *, example: bool = False) -> str:

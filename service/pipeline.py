@@ -85,7 +85,7 @@ class Pipeline:
                 "dataset_fingerprint": m.dataset_fingerprint, "metrics": dict(m.metrics),
                 "software_version": m.software_version,
                 "open_set": m.open_set.to_dict() if m.open_set is not None else None,
-                "threshold": self.classifier.predict_percent}
+                "threshold": self.classifier.min_confidence}
 
     def prepare(self, frame: Frame) -> Prepared:
         """Segmentation, measurement and crops of ``frame``."""

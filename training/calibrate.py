@@ -81,11 +81,11 @@ def score_open_set(model_path: Path, data: TrainData, run: Path, *, threads: int
     negatives = list(data.test_negatives or data.val_negatives)
     kb, kc = best_known(clf.run(known_x), c)
     neg_res = clf.classify(negatives)
-    metrics = open_set_metrics(kc, kb == known_y, neg_res.confidences, clf.predict_percent)
+    metrics = open_set_metrics(kc, kb == known_y, neg_res.confidences, clf.min_confidence)
     metrics["negatives_side"] = "test" if data.test_negatives else "val"
     metrics["negatives_per_side"] = dict(data.negative_counts or {})
     atomic_write_bytes(run / "open_set.png", open_set_png(
-        kc, neg_res.confidences, clf.predict_percent,
+        kc, neg_res.confidences, clf.min_confidence,
         title=f"known accuracy {metrics['known_accuracy']:.3f}, false accepts "
               f"{metrics['false_accept_rate']:.1%} of {len(negatives)} negatives"))
     wrong = np.flatnonzero(neg_res.indices >= 0)

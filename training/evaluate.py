@@ -61,15 +61,15 @@ def scan_negatives(folder: Path) -> DataIndex:
 
 def evaluate(model: str | Path, data_dir: str | Path, out_dir: str | Path | None = None, *,
              split_file: str | Path | None = None, subset: Subset = "test", worst: int = 24,
-             predict_percent: float | None = None, threads: int = 1) -> dict[str, Any]:
+             min_confidence: float | None = None, threads: int = 1) -> dict[str, Any]:
     """Metrics of ``model`` on ``data_dir`` (or on one side of a saved split of it).
 
     ``accuracy`` is the best class's; ``accuracy_with_rejection`` counts an ``unknown``
-    answer (below ``predict_percent``, unset: the model's calibrated threshold) as a mistake.
+    answer (below ``min_confidence``, unset: the model's calibrated threshold) as a mistake.
     The data folder's ``unknown/`` crops (negatives) give the ``false_accept_rate``.
     With ``out_dir``, the report files are written there.  Returns the metrics dict.
     """
-    clf = Classifier(model, predict_percent=predict_percent, intra_op_threads=threads)
+    clf = Classifier(model, min_confidence=min_confidence, intra_op_threads=threads)
     classes = clf.classes
     index = _select(data_dir, classes, split_file, subset)
     images = load_images(index)
@@ -81,7 +81,7 @@ def evaluate(model: str | Path, data_dir: str | Path, out_dir: str | Path | None
     open_confusion = confusion_matrix(y_true, np.where(result.indices < 0, len(classes), y_pred),
                                       len(classes) + 1)[:len(classes)]
     metrics.update(unknown_rate=float((result.indices < 0).mean()),
-                   predict_percent=clf.predict_percent,
+                   predict_percent=clf.min_confidence,  # the metrics.json key runs have written
                    accuracy_with_rejection=float((result.indices == y_true).mean()),
                    confusion_with_unknown=open_confusion.tolist(),
                    open_set_model=clf.metadata.open_set is not None,
@@ -104,7 +104,7 @@ def evaluate(model: str | Path, data_dir: str | Path, out_dir: str | Path | None
     far = (f", false accepts {metrics['false_accept_rate']:.1%} of {metrics['negatives_n']} "
            "negatives" if "negatives_n" in metrics else "")
     conf_png = confusion_png(open_confusion, classes, title=(
-        f"accuracy {metrics['accuracy']:.3f}, with 'unknown' at p<{clf.predict_percent:.2f} "
+        f"accuracy {metrics['accuracy']:.3f}, with 'unknown' at p<{clf.min_confidence:.2f} "
         f"{metrics['accuracy_with_rejection']:.3f} (n={metrics['n']}){far}"))
     buf = io.StringIO()
     writer = csv.writer(buf)

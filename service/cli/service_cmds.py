@@ -12,6 +12,7 @@ from pathlib import Path
 from types import FrameType
 from typing import Any
 
+from service.cli.classifier_args import add_min_confidence_flag
 from service.cli.recording_args import add_recording_flags, open_from_args
 from service.publisher import SHM_POOL_MB
 
@@ -56,8 +57,8 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
                    help="classifier: an ONNX file or a shipped model's name, default (fruit outline "
                    "photos; the default) or tabletop (the generated scenes' objects)")
     p.add_argument("--preset", choices=["rgbd", "seed"], default=None, help="segmentation preset")
-    p.add_argument("--predict-percent", type=float, default=None,
-                   help="confidence below which the class is 'unknown' (default 0.4)")
+    add_min_confidence_flag(p, help="confidence (0 to 1) below which the class is 'unknown' "
+                            "(default 0.4)")
     p.add_argument("--workers", type=int, default=None, help="worker threads (default 2)")
     p.add_argument("--sources", default=None, metavar="KEYEXPR",
                    help="sources this instance serves (default **: all); instances under one "
@@ -125,8 +126,8 @@ def _service_settings(args: argparse.Namespace) -> Any:
         o["publish_annotated"] = True
     if args.model:
         pipe.setdefault("classifier", {})["model"] = args.model
-    if args.predict_percent is not None:
-        pipe.setdefault("classifier", {})["predict_percent"] = args.predict_percent
+    if args.min_confidence is not None:
+        pipe.setdefault("classifier", {})["min_confidence"] = args.min_confidence
     if args.preset:
         pipe["segment"] = {"preset": args.preset}
     if pipe:

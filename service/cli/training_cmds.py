@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from service.cli import capture_cmd
+from service.cli.classifier_args import add_min_confidence_flag
 
 __all__ = ["register"]
 
@@ -124,7 +125,7 @@ def _evaluate(args: argparse.Namespace) -> int:
     from training.evaluate import evaluate
 
     m = evaluate(args.model, args.data_dir, args.out, split_file=args.split, subset=args.subset,
-                 predict_percent=args.predict_percent, worst=args.worst)
+                 min_confidence=args.min_confidence, worst=args.worst)
     print(f"evaluate: accuracy {m['accuracy']:.4f}, macro F1 {m['macro_f1']:.4f} on {m['n']} crops; "
           f"unknown at p<{m['predict_percent']:.3f}: {m['unknown_rate']:.1%}, accuracy counting "
           f"unknown as a mistake {m['accuracy_with_rejection']:.4f}"
@@ -219,9 +220,9 @@ def register(subparsers: Any) -> None:
     e.add_argument("--split", type=Path, help="score only one side of this split.json")
     e.add_argument("--subset", choices=["train", "val", "test"], default="test",
                    help="side of --split to score (test)")
-    e.add_argument("--predict-percent", type=float, default=None,
-                   help="confidence below which a crop is 'unknown' (default: the model's "
-                        "calibrated threshold, 0.4 for a model without one)")
+    add_min_confidence_flag(e, help="confidence (0 to 1) below which a crop is 'unknown' "
+                            "(default: the model's calibrated threshold, 0.4 for a model "
+                            "without one)")
     e.add_argument("--worst", type=int, default=24, help="mistakes on the contact sheet (24)")
     e.set_defaults(handler=_evaluate)
 

@@ -92,8 +92,8 @@ def test_open_set_metadata_round_trip_and_checks() -> None:
 def test_a_closed_set_model_keeps_the_fixed_threshold() -> None:
     clf = Classifier(TABLETOP_MODEL)
     if clf.metadata.open_set is None:
-        assert clf.predict_percent == 0.4
-    assert Classifier(TABLETOP_MODEL, predict_percent=0.8).predict_percent == 0.8
+        assert clf.min_confidence == 0.4
+    assert Classifier(TABLETOP_MODEL, min_confidence=0.8).min_confidence == 0.8
 
 
 def test_missing_and_garbage_files(tmp_path: Path) -> None:
@@ -132,13 +132,13 @@ def test_default_model_classifies_batches_and_thresholds() -> None:
     np.testing.assert_allclose(res.probabilities.sum(axis=1) + res.unknown_probabilities, 1.0,
                                atol=1e-5)
     assert (res.unknown_probabilities > 0).all()
-    assert clf.predict_percent == clf.metadata.open_set.threshold
-    rejected = res.confidences < clf.predict_percent
+    assert clf.min_confidence == clf.metadata.open_set.threshold
+    rejected = res.confidences < clf.min_confidence
     np.testing.assert_array_equal(res.indices < 0, rejected)
     best = res.probabilities.argmax(axis=1)
     np.testing.assert_array_equal(res.indices[res.indices >= 0], best[res.indices >= 0])
     assert not res.probabilities.flags.writeable
-    sure = Classifier.default(predict_percent=1.0).classify(crops)
+    sure = Classifier.default(min_confidence=1.0).classify(crops)
     assert set(sure.labels.tolist()) == {UNKNOWN} and (sure.indices == -1).all()
     empty = clf.classify([])
     assert empty.probabilities.shape == (0, len(clf.classes))
@@ -175,7 +175,7 @@ def test_classify_regions_cuts_the_squares() -> None:
 
 
 def test_settings_are_checked() -> None:
-    with pytest.raises(ModelError, match="predict_percent"):
-        ClassifierSettings(predict_percent=1.5)
+    with pytest.raises(ModelError, match="min_confidence"):
+        ClassifierSettings(min_confidence=1.5)
     with pytest.raises(ModelError, match="batch_size"):
         Classifier.from_settings(ClassifierSettings(batch_size=0))

@@ -35,12 +35,40 @@ def test_toml_tables_and_overrides(tmp_path: Path) -> None:
     toml = tmp_path / "svc.toml"
     toml.write_text('[service]\nprefix = "lab/rgbd"\nworkers = 1\n'
                     '[zenoh]\nmode = "client"\nconnect = ["tcp/10.0.0.1:7447"]\n'
-                    '[pipeline.classifier]\nmodel = "tabletop"\npredict_percent = 0.6\n')
+                    '[pipeline.classifier]\nmodel = "tabletop"\nmin_confidence = 0.6\n')
     s = load_service_settings(toml, {"zenoh": {"multicast": False}, "workers": 2})
     assert (s.prefix, s.workers) == ("lab/rgbd", 2)  # the override wins over the file
     assert s.zenoh == ZenohSettings(mode="client", connect=("tcp/10.0.0.1:7447",), multicast=False)
-    assert s.pipeline.classifier.model == "tabletop" and s.pipeline.classifier.predict_percent == 0.6
+    assert s.pipeline.classifier.model == "tabletop" and s.pipeline.classifier.min_confidence == 0.6
     assert s.instance  # generated when empty
+
+
+def test_the_old_name_predict_percent_still_works_with_a_warning(
+        tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
+    toml = tmp_path / "svc.toml"
+    toml.write_text('[pipeline.classifier]\npredict_percent = 0.6\n')
+    with caplog.at_level("WARNING"):
+        s = load_service_settings(toml)
+    assert s.pipeline.classifier.min_confidence == 0.6
+    assert [r.getMessage() for r in caplog.records] == [
+        f"{toml}: [pipeline.classifier] predict_percent is deprecated; use min_confidence"]
+    toml.write_text('[pipeline.classifier]\npredict_percent = 0.6\nmin_confidence = 0.5\n')
+    with pytest.raises(ConfigError, match="predict_percent and min_confidence"):
+        load_service_settings(toml)
+
+
+@pytest.mark.parametrize("command", [["serve"], ["evaluate", "m.onnx", "data", "--out", "ev"]])
+def test_the_old_flag_predict_percent_still_works_with_a_warning(
+        command: list[str], caplog: pytest.LogCaptureFixture) -> None:
+    from service.cli import build_parser
+
+    parser = build_parser()
+    assert parser.parse_args([*command, "--min-confidence", "0.7"]).min_confidence == 0.7
+    assert not caplog.records
+    with caplog.at_level("WARNING"):
+        assert parser.parse_args([*command, "--predict-percent", "0.7"]).min_confidence == 0.7
+    assert [r.getMessage() for r in caplog.records] == [
+        "--predict-percent is deprecated; use --min-confidence"]
 
 
 @pytest.mark.parametrize(("text", "match"), [

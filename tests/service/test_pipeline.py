@@ -33,7 +33,7 @@ def test_detections_columns_and_distances(pipeline: Pipeline) -> None:
 def test_unknown_below_the_confidence_threshold() -> None:
     frame, _ = generate_scene(SceneConfig(n_objects=(3, 3)), seed=5)
     sure = Pipeline(PipelineSettings(classifier=PipelineSettings().classifier.__class__(
-        predict_percent=1.0), track=False))
+        min_confidence=1.0), track=False))
     det = sure(frame)
     assert det.class_names == ("unknown",) * len(det)
     assert (det.class_ids == -1).all()

@@ -53,7 +53,7 @@ def test_train_resume_export_evaluate(tmp_path: Path, shapes_dir: MakeDir,
     # open set: an unknown output, calibrated, its threshold in the file and the reports
     open_set = clf.metadata.open_set
     assert open_set is not None and clf.metadata.num_outputs == 4
-    assert clf.predict_percent == pytest.approx(open_set.threshold)
+    assert clf.min_confidence == pytest.approx(open_set.threshold)
     assert open_set.threshold >= 0.5
     reported = metrics["open_set"]
     assert reported["threshold"] == pytest.approx(open_set.threshold)
@@ -132,6 +132,6 @@ def test_closed_set_run_without_negatives(tmp_path: Path, shapes_dir: MakeDir) -
     train(data, tmp_path / "run", cfg, progress=False)
     clf = Classifier(tmp_path / "run" / "model.onnx")
     assert clf.metadata.open_set is None and clf.metadata.num_outputs == 3
-    assert clf.predict_percent == 0.4
+    assert clf.min_confidence == 0.4
     assert "open_set" not in json.loads((tmp_path / "run" / "metrics.json").read_text())
     assert "closed set" in (tmp_path / "run" / "MODEL_CARD.md").read_text()
