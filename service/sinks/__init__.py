@@ -25,13 +25,13 @@ from service.sinks.base import (
     normalize_run_info,
     totals_from_stats,
 )
-from service.sinks.csvsink import CsvSink
+from service.sinks.csv_sink import CsvSink
 from service.sinks.journal import journal_path, read_journal, workbook_path
-from service.sinks.jsonl import JsonlSink
+from service.sinks.jsonl_sink import JsonlSink
 from service.sinks.rowfile import RowFileSink
 from service.sinks.rows import DETECTION_COLUMNS, DETECTION_HEADERS, DETECTION_KEYS, OBJECT_COLUMNS
-from service.sinks.workbook import BuildReport, build_workbook
-from service.sinks.xlsx import WorkbookSink
+from service.sinks.workbook_build import BuildReport, build_workbook
+from service.sinks.workbook_sink import WorkbookSink
 
 __all__ = [
     "DETECTION_COLUMNS",

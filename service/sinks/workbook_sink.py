@@ -32,7 +32,7 @@ from service.sinks.journal import (
     totals_record,
 )
 from service.sinks.rows import RowBuilder
-from service.sinks.workbook import BuildCancelledError, BuildReport, build_workbook
+from service.sinks.workbook_build import BuildCancelledError, BuildReport, build_workbook
 
 __all__ = ["WorkbookSink"]
 
