@@ -12,12 +12,13 @@
 5. Sure background = plane inliers and out-of-range points away from the foreground;
    everything else is unknown and ``cv2.watershed`` decides it on the color image.
 6. Regions filtered by area (scaled with image size) and valid-depth fraction.
+
+Steps 1-2 (the foreground and the wall decision) live in :mod:`segmentation.rgbdforeground`.
 """
 
 from __future__ import annotations
 
 import logging
-import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -28,22 +29,14 @@ from scipy import ndimage
 
 from segmentation.colorcues import color_markers
 from segmentation.colorpath import color_regions
-from segmentation.depthmaps import (
-    creases,
-    depth_edges,
-    distance_markers,
-    enclosed,
-    fallback_foreground,
-    step_threshold,
-)
+from segmentation.depthmaps import creases, depth_edges, distance_markers, enclosed
 from segmentation.fragments import merge_fragments
 from segmentation.frame import Frame, Intrinsics
-from segmentation.objects3d import objects_on_supports
 from segmentation.pieces import merge_by_color, merge_pieces
-from segmentation.plane import Plane, find_backdrop, find_plane, height_map, plane_tolerance
+from segmentation.plane import Plane, find_plane
 from segmentation.regions import Regions, label_counts, label_lut
+from segmentation.rgbdforeground import Backdrop, Foreground, depth_foreground
 from segmentation.rgbdsettings import RgbdSettings
-from segmentation.supports import find_supports, organized_points, reuse_supports, up_from_pose
 
 __all__ = ["Backdrop", "RgbdResult", "RgbdSettings", "segment_rgbd"]
 
@@ -51,20 +44,7 @@ logger = logging.getLogger(__name__)
 
 _K3 = np.ones((3, 3), np.uint8)
 _BRIDGE = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5))  # hole gaps bridged inside objects
-_SPECK_DIVISOR = 4  # 3D components under a quarter of the smallest object area are specks
 _WINDOW_RING_PX = 2  # sure background kept around the watershed's window (its outer ring is lost)
-
-
-@dataclass(frozen=True, slots=True)
-class Backdrop:
-    """The wall decision of a frame: the wall behind the table (None: there is none) and the
-    frames since it was searched for (0: searched on this frame)."""
-
-    wall: Plane | None
-    age: int = 0
-    supports: tuple[tuple[float, Plane], ...] | None = None
-    """The further supports searched with it (level above the dominant plane, own plane),
-    reused with it; None: not searched."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -102,64 +82,6 @@ def _subsample(z: NDArray[np.float32], intr: Intrinsics, step: int) -> tuple[NDA
     return zs, Intrinsics(intr.fx / step, intr.fy / step, intr.cx / step, intr.cy / step, w, h)
 
 
-@dataclass(frozen=True, slots=True)
-class _Foreground:
-    """What depth says on the grid: the object foreground and the support pixels; with a
-    support plane, each pixel's height above its own support and the object groups and 3D
-    components of the object pixels (None without one)."""
-
-    above: NDArray[np.bool_]
-    support: NDArray[np.bool_]
-    height: NDArray[np.float32] | None = None
-    groups: NDArray[np.int32] | None = None
-    parts: NDArray[np.int32] | None = None
-    backdrop: Backdrop | None = None
-
-
-def _depth_foreground(frame: Frame, z: NDArray[np.float32], intr: Intrinsics,
-                      valid: NDArray[np.bool_], plane: Plane | None, edges: NDArray[np.bool_],
-                      min_area: int, prior_backdrop: Backdrop | None, s: RgbdSettings,
-                      debug: dict[str, Any] | None) -> _Foreground:
-    """The foreground: objects on the supports in view (a support plane), points before a
-    wall (a backdrop plane), or depth components minus large surfaces (no plane)."""
-    if plane is None:
-        above = fallback_foreground(valid, edges, s)
-        return _Foreground(above, valid & ~above)
-    height = height_map(z, intr, plane)
-    tol = plane_tolerance(z, s.plane)
-    with np.errstate(invalid="ignore"):
-        support = valid & (np.abs(height) < tol)
-    if not _is_support(plane, up_from_pose(frame.pose), s):  # a backdrop (wall): objects
-        with np.errstate(invalid="ignore"):  # stand before it, not on it
-            return _Foreground(valid & (height > np.float32(s.min_height_m) + tol), support)
-    with np.errstate(invalid="ignore"):
-        above = valid & (height > np.float32(s.min_height_m) + tol) & (height < s.max_height_m)
-    walls = _backdrop(z, intr, above, plane, prior_backdrop, s)  # a wall behind the table
-    on_wall = np.zeros(z.shape, bool)
-    if walls.wall is not None:
-        with np.errstate(invalid="ignore"):
-            on_wall = valid & (np.abs(height_map(z, intr, walls.wall)) < tol)
-    if walls.age > 0 and prior_backdrop is not None and prior_backdrop.supports is not None:
-        supports = reuse_supports(z, valid, intr, plane, height, prior_backdrop.supports,
-                                  settings=s.supports, plane_settings=s.plane)  # a still camera
-    else:
-        supports = find_supports(z, valid, intr, plane, height, settings=s.supports,
-                                 plane_settings=s.plane, jump=step_threshold(z, s))
-    backdrop = Backdrop(walls.wall, walls.age,
-                        tuple((x.level, x.plane) for x in supports[1:] if x.plane is not None))
-    objs = objects_on_supports(lambda: organized_points(z, intr), np.asarray(plane.normal), height, valid,
-                               edges, on_wall, supports, tol, settings=s.objects,
-                               min_height_m=s.min_height_m, max_height_m=s.max_height_m,
-                               max_base_height_m=s.max_base_height_m,
-                               min_component_px=max(1, min_area // _SPECK_DIVISOR))
-    if debug is not None:
-        debug.update(supports=supports, verdict=objs.verdict, groups=objs.components)
-    for sup in supports[1:]:
-        support = support | sup.mask
-    return _Foreground(objs.foreground, support, objs.own_height, objs.components, objs.parts,
-                       backdrop)
-
-
 def segment_rgbd(frame: Frame, *, settings: RgbdSettings | None = None,
                  prior: Plane | None = None, prior_backdrop: Backdrop | None = None,
                  debug: dict[str, Any] | None = None) -> RgbdResult:
@@ -181,14 +103,40 @@ def segment_rgbd(frame: Frame, *, settings: RgbdSettings | None = None,
     plane = find_plane(z, intr, valid, settings=s.plane, prior=prior)
     edges = depth_edges(z, valid, s)
     min_area = max(1, round(s.min_area_fraction * h * w))
-    fgd = _depth_foreground(frame, z, intr, valid, plane, edges, min_area, prior_backdrop, s, debug)
-    above, support, height, groups, parts, backdrop = (
-        fgd.above, fgd.support, fgd.height, fgd.groups, fgd.parts, fgd.backdrop)
+    fgd = depth_foreground(frame, z, intr, valid, plane, edges, min_area, prior_backdrop, s, debug)
+    fg = _object_mask(fgd.above, valid, edges)
+    folds = creases(z, valid, s)
+    markers, k, cue = _markers(bgr, fg, folds, fgd.support, valid, min_area, s)
+    cuts = edges | folds  # where depth parts objects: its steps and creases
+    if debug is not None:
+        debug.update(grid_bgr=np.ascontiguousarray(bgr[:: s.depth_step, :: s.depth_step]),
+                     valid=valid, edges=cuts, foreground=fg > 0, markers=markers)
+    if k == 0:
+        why = _no_depth_relief(valid, plane, s)
+        if why:
+            return _color_path(frame, bgr, plane, why, s)
+        return RgbdResult(Regions.empty(frame.shape, "rgbd"), plane, fgd.backdrop)
+    shed = _watershed(bgr, markers, fg, cue, s)
+    pieces = _objects(shed, k, fgd, z, intr.fx, cuts, s, debug)
+    return RgbdResult(_regions(frame, shed, pieces, s), plane, fgd.backdrop)
+
+
+def _object_mask(above: NDArray[np.bool_], valid: NDArray[np.bool_], edges: NDArray[np.bool_],
+                 ) -> NDArray[np.uint8]:
+    """The foreground of the markers and the watershed: ``above`` with the depth holes inside
+    an object filled (small gaps bridged), cut at the depth steps, then opened."""
     bridged = (cv2.morphologyEx(above.astype(np.uint8), cv2.MORPH_CLOSE, _BRIDGE) > 0) & ~valid
     body = (above | bridged) & ~edges
     holes = enclosed(body) & ~valid  # depth holes inside an object
-    fg = np.asarray(cv2.morphologyEx((body | holes).astype(np.uint8), cv2.MORPH_OPEN, _K3), np.uint8)
-    folds = creases(z, valid, s)
+    return np.asarray(cv2.morphologyEx((body | holes).astype(np.uint8), cv2.MORPH_OPEN, _K3), np.uint8)
+
+
+def _markers(bgr: NDArray[np.uint8], fg: NDArray[np.uint8], folds: NDArray[np.bool_],
+             support: NDArray[np.bool_], valid: NDArray[np.bool_], min_area: int, s: RgbdSettings,
+             ) -> tuple[NDArray[np.int32], int, NDArray[np.bool_]]:
+    """Object markers 1..k on the depth-analysis grid, their number k and the color cue
+    (missing-depth pixels of a non-support color): distance-transform cores of ``fg`` cut at
+    the creases, then color markers where depth is missing."""
     markers, k = distance_markers(np.where(folds, np.uint8(0), fg).astype(np.uint8), s, min_area)
     cmarks, kc, cue = color_markers(bgr, s.depth_step, support, ~valid, fg, min_area=min_area,
                                     color_distance=s.color_distance,
@@ -196,14 +144,25 @@ def segment_rgbd(frame: Frame, *, settings: RgbdSettings | None = None,
     if kc:
         markers = np.where(cmarks > 0, cmarks + k, markers)
         k += kc
-    if debug is not None:
-        debug.update(grid_bgr=np.ascontiguousarray(bgr[:: s.depth_step, :: s.depth_step]),
-                     valid=valid, edges=edges | folds, foreground=fg > 0, markers=markers)
-    if k == 0:
-        why = _no_depth_relief(valid, plane, s)
-        if why:
-            return _color_path(frame, bgr, plane, why, s)
-        return RgbdResult(Regions.empty(frame.shape, "rgbd"), plane, backdrop)
+    return markers, k, cue
+
+
+@dataclass(frozen=True, slots=True)
+class _Watershed:
+    """The watershed's labels in its window (-1 boundary, 1 sure background, m + 1 for marker
+    m), the window's color image, and the window as (rows, cols) on the depth-analysis grid
+    and at working resolution."""
+
+    labels: NDArray[np.int32]
+    bgr: NDArray[np.uint8]
+    grid: tuple[slice, slice]
+    work: tuple[slice, slice]
+    work_shape: tuple[int, int]
+
+
+def _watershed(bgr: NDArray[np.uint8], markers: NDArray[np.int32], fg: NDArray[np.uint8],
+               cue: NDArray[np.bool_], s: RgbdSettings) -> _Watershed:
+    """The color watershed from ``markers`` inside its window (see :func:`_watershed_window`)."""
     near_fg = cv2.dilate((fg | (markers > 0)).astype(np.uint8), _K3,
                          iterations=s.unknown_band_px) > 0
     # unknown (for the color watershed): a band around the depth foreground and color blobs, and
@@ -219,6 +178,16 @@ def segment_rgbd(frame: Frame, *, settings: RgbdSettings | None = None,
     win = np.ascontiguousarray(win[: wys.stop - wys.start, : wxs.stop - wxs.start])
     bgr_win = np.ascontiguousarray(bgr[wys, wxs])
     ws = np.asarray(cv2.watershed(bgr_win, win), np.int32)
+    return _Watershed(ws, bgr_win, (ys, xs), (wys, wxs), (bgr.shape[0], bgr.shape[1]))
+
+
+def _objects(shed: _Watershed, k: int, fgd: Foreground, z: NDArray[np.float32], fx: float,
+             cuts: NDArray[np.bool_], s: RgbdSettings, debug: dict[str, Any] | None,
+             ) -> NDArray[np.int32]:
+    """The watershed's window relabelled to objects: pieces of one 3D component merged (when
+    depth grouped the foreground), oversized objects split again, unsupported ones dropped."""
+    ws = shed.labels
+    ys, xs = shed.grid
     # watershed labels: -1 boundary, 1 sure background, m + 1 for marker m; lookups map them
     # to objects (pieces of one 3D component merged) and then to the kept regions 1..n
     # (index -1 reads a table's last entry, a 0)
@@ -227,16 +196,16 @@ def segment_rgbd(frame: Frame, *, settings: RgbdSettings | None = None,
     grid = np.take(ws_lut, ws[:: s.depth_step, :: s.depth_step])
     gh, gw = grid.shape
     cut = (slice(ys.start, ys.start + gh), slice(xs.start, xs.start + gw))  # the window's grid
-    hwin = None if height is None else height[cut]
-    gwin = None if groups is None else groups[cut]
-    if gwin is not None and parts is not None and hwin is not None:
+    hwin = None if fgd.height is None else fgd.height[cut]
+    gwin = None if fgd.groups is None else fgd.groups[cut]
+    if gwin is not None and fgd.parts is not None and hwin is not None:
         if debug is not None:
             debug.update(pieces=grid, window_grid=(xs.start, ys.start))
-        bgr_grid = bgr_win[:: s.depth_step, :: s.depth_step]
-        obj_lut = merge_pieces(grid, k, gwin, parts[cut], hwin, (edges | folds)[cut], bgr_grid,
+        bgr_grid = shed.bgr[:: s.depth_step, :: s.depth_step]
+        obj_lut = merge_pieces(grid, k, gwin, fgd.parts[cut], hwin, cuts[cut], bgr_grid,
                                foot_height_m=s.foot_height_m, min_evidence=s.split_min_evidence,
                                min_color_lab=s.split_min_color_lab)
-        obj_lut = _unmerge_oversized(grid, obj_lut, z[cut], bgr_grid, intr.fx,
+        obj_lut = _unmerge_oversized(grid, obj_lut, z[cut], bgr_grid, fx,
                                      max_width_m=s.max_object_width_m,
                                      max_color_lab=s.split_min_color_lab, max_depth_m=s.max_depth_m)
         ws_lut = np.take(obj_lut, ws_lut)
@@ -244,10 +213,17 @@ def segment_rgbd(frame: Frame, *, settings: RgbdSettings | None = None,
     n_obj = int(ws_lut.max(initial=0))
     vetted = None if gwin is None else label_counts(grid, n_obj + 1, gwin > 0) > 0
     ws_lut = np.take(_supported(grid, n_obj, hwin, s, vetted), ws_lut)
-    pieces = np.take(ws_lut, ws)
-    labels = np.zeros((bgr.shape[0], bgr.shape[1]), np.int32)
+    return np.take(ws_lut, ws)
+
+
+def _regions(frame: Frame, shed: _Watershed, pieces: NDArray[np.int32], s: RgbdSettings,
+             ) -> Regions:
+    """The final regions at frame resolution: ``pieces`` with their fragments merged, filtered
+    by area and valid-depth fraction."""
+    wys, wxs = shed.work
+    labels = np.zeros(shed.work_shape, np.int32)
     labels[wys, wxs] = merge_fragments(
-        pieces, ws, bgr_win, max_area_ratio=s.merge_max_area_ratio,
+        pieces, shed.labels, shed.bgr, max_area_ratio=s.merge_max_area_ratio,
         min_shared=s.merge_min_shared, max_lab_distance=s.merge_max_lab, n=int(pieces.max(initial=0)))
     window: tuple[int, int, int, int] | None = (
         wxs.start, wys.start, wxs.stop - wxs.start, wys.stop - wys.start)
@@ -262,7 +238,7 @@ def segment_rgbd(frame: Frame, *, settings: RgbdSettings | None = None,
     keep = ((regions.areas >= s.min_area_fraction * total)
             & (regions.areas <= s.max_area_fraction * total)
             & (regions.valid_depth >= s.min_valid_fraction))
-    return RgbdResult(regions if bool(keep.all()) else regions.select(keep), plane, backdrop)
+    return regions if bool(keep.all()) else regions.select(keep)
 
 
 def _unmerge_oversized(grid: NDArray[np.int32], obj_lut: NDArray[np.int32], z: NDArray[np.float32],
@@ -299,16 +275,6 @@ def _unmerge_oversized(grid: NDArray[np.int32], obj_lut: NDArray[np.int32], z: N
     return out
 
 
-def _is_support(plane: Plane, up: NDArray[np.float64] | None, s: RgbdSettings) -> bool:
-    """Whether objects stand on ``plane`` (a table, a floor) rather than before it (a wall):
-    its normal is gravity's 'up' (from the frame's pose) within ``pose_up_max_deg``, or,
-    without a pose, points up the image."""
-    n = np.asarray(plane.normal, np.float64)
-    if up is not None:
-        return float(n @ up) >= math.cos(math.radians(s.pose_up_max_deg))
-    return -float(n[1]) >= s.support_min_up
-
-
 def _no_depth_relief(valid: NDArray[np.bool_], plane: Plane | None, s: RgbdSettings) -> str:
     """Why the depth cannot show objects ("" when it can): too little of it, or one plane."""
     share = float(valid.mean())
@@ -333,19 +299,6 @@ def _color_path(frame: Frame, bgr: NDArray[np.uint8], plane: Plane | None, why: 
     keep = (regions.areas >= s.min_area_fraction * total) & (regions.areas <= s.max_area_fraction * total)
     return RgbdResult(regions if bool(keep.all()) else regions.select(keep), plane, None,
                       note=f"{why}: regions from color")
-
-
-def _backdrop(z: NDArray[np.float32], intr: Intrinsics, above: NDArray[np.bool_], plane: Plane,
-              prior: Backdrop | None, s: RgbdSettings) -> Backdrop:
-    """The wall behind the table: the previous frame's decision while the camera holds still
-    (the support plane was reused) and it is younger than ``backdrop_reuse_frames``, else a
-    new search."""
-    if plane.reused and prior is not None and prior.age < s.backdrop_reuse_frames:
-        return Backdrop(prior.wall, prior.age + 1)
-    wall = find_backdrop(z, intr, above, plane, settings=s.plane, min_points=s.backdrop_min_points,
-                         min_extent_m=s.backdrop_min_extent_m, max_cos=s.backdrop_max_cos,
-                         min_coverage=s.backdrop_min_coverage)
-    return Backdrop(wall)
 
 
 def _watershed_window(seeds: NDArray[np.int32], step: int, shape: tuple[int, int],

@@ -6,17 +6,19 @@ depth.png + intrinsics.json), a ROS bag (ROS 1 ``.bag``, a ROS 2 bag folder with
 ``metadata.yaml``, or a ROS 2 ``.mcap``/``.db3`` file; depth registered to color, see
 :mod:`service.ros`), and ``synthetic[:SEED[:FRAMES]]`` (a generated sequence).
 
-``depth_model="radial"`` converts every kind's depth from distance-along-the-ray
-(time-of-flight) to z-depth.  See docs/recordings.md.
+Each kind is one small class behind the :class:`FrameSource` protocol (name, fps, length,
+frames); :func:`open_recording` recognises the spec and picks the class.  A new kind is one more
+class and one more line there.  ``depth_model="radial"`` converts every kind's depth from
+distance-along-the-ray (time-of-flight) to z-depth.  See docs/recordings.md.
 """
 
 from __future__ import annotations
 
 import bisect
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Protocol, runtime_checkable
 
 from segmentation.errors import FormatError, ValidationError
 from segmentation.frame import Frame, Intrinsics
@@ -27,60 +29,135 @@ from segmentation.registration import DepthModel, to_z_depth
 if TYPE_CHECKING:
     from service.ros.bag import BagOptions, BagReader
 
-__all__ = ["Recording", "open_recording"]
+__all__ = ["BagRecording", "FolderRecording", "FrameFolder", "FrameSource", "SyntheticRecording",
+           "TumFolder", "open_recording"]
 
 #: TUM freiburg1 defaults (the benchmark's published calibration); override with --intrinsics
 TUM_DEFAULT = (517.3, 516.5, 318.6, 255.3)
 TUM_MAX_DT_S = 0.02  # color and depth stamps further apart than this are not paired
 SYNTHETIC_FRAMES = 150  # frames of a generated sequence when not given (10 s at 15 fps)
+SYNTHETIC_FPS = 15.0
 
 
-@dataclass(frozen=True, slots=True)
-class Recording:
-    """Frames (loaded lazily by iteration) with the recording's rate."""
+@runtime_checkable
+class FrameSource(Protocol):
+    """Frames (loaded lazily by :meth:`frames`) with the recording's rate: one class per kind.
 
-    name: str
-    fps: float
-    length: int
-    _kind: str
-    _path: Path | None
-    _args: tuple[int, ...] = ()
-    _intrinsics: Intrinsics | None = None
-    _depth_model: DepthModel = DepthModel.Z
-    _bag: BagReader | None = None
+    A new kind (a live camera, a capture) is one more class with these members, and a line in
+    :func:`open_recording` that recognises its spec.
+    """
+
+    @property
+    def name(self) -> str:
+        """What the CLI shows: a file or folder name."""
+        ...
+
+    @property
+    def fps(self) -> float:
+        """Frames per second the recording was made at (replay publishes at this rate)."""
+        ...
 
     def __len__(self) -> int:
-        return self.length
+        """The number of frames :meth:`frames` yields."""
+        ...
 
     def frames(self, *, source: str | None = None) -> Iterator[Frame]:
-        """The frames in order (with ``source`` as their source id if given)."""
-        radial = self._depth_model is DepthModel.RADIAL and self._bag is None  # bags convert themselves
-        for f in self._frames():
-            if source is None and not radial:
-                yield f
-                continue
-            depth = to_z_depth(f.depth, f.intrinsics, DepthModel.RADIAL) if radial else f.depth
-            yield Frame(f.color, depth, f.intrinsics, f.channel_order, f.timestamp_ns, f.sequence,
-                        source or f.source, f.pose)
+        """The frames in order (with ``source`` as their source id if given), depth as z."""
+        ...
+
+
+def _as_asked(frames: Iterator[Frame], *, source: str | None, radial: bool) -> Iterator[Frame]:
+    """``frames`` with ``source`` as their source id if given, radial depth converted to z."""
+    for f in frames:
+        if source is None and not radial:
+            yield f
+            continue
+        depth = to_z_depth(f.depth, f.intrinsics, DepthModel.RADIAL) if radial else f.depth
+        yield Frame(f.color, depth, f.intrinsics, f.channel_order, f.timestamp_ns, f.sequence,
+                    source or f.source, f.pose)
+
+
+def _set(obj: object, **values: object) -> None:
+    """Fill a frozen dataclass's derived (``init=False``) fields in ``__post_init__``."""
+    for key, value in values.items():
+        object.__setattr__(obj, key, value)
+
+
+class _Reader(Protocol):
+    @property
+    def fps(self) -> float: ...
+
+    def __len__(self) -> int: ...
+
+
+class _ReaderBacked:
+    """A kind read by a reader opened at construction: the path's name, the reader's rate
+    and length."""
+
+    __slots__ = ()
+    path: Path
+    _reader: _Reader
+
+    @property
+    def name(self) -> str:
+        return self.path.name
+
+    @property
+    def fps(self) -> float:
+        return self._reader.fps
+
+    def __len__(self) -> int:
+        return len(self._reader)
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class FolderRecording(_ReaderBacked):
+    """Our recording folder (``meta.json``, written by ``demo`` / ``write_recording``)."""
+
+    path: Path
+    depth_model: DepthModel = DepthModel.Z
+    _reader: RecordingReader = field(init=False, repr=False, compare=False)
+
+    @staticmethod
+    def accepts(path: Path) -> bool:
+        return is_recording(path)
+
+    def __post_init__(self) -> None:
+        _set(self, _reader=RecordingReader(self.path))
+
+    def frames(self, *, source: str | None = None) -> Iterator[Frame]:
+        reader = self._reader
+        frames = (reader.frame(i) for i in range(len(reader)))
+        return _as_asked(frames, source=source, radial=self.depth_model is DepthModel.RADIAL)
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class FrameFolder:
+    """A single-frame folder: color.png, depth.png and intrinsics.json (one frame, 1 fps)."""
+
+    path: Path
+    depth_model: DepthModel = DepthModel.Z
+
+    @staticmethod
+    def accepts(path: Path) -> bool:
+        return (path / "intrinsics.json").is_file()
+
+    @property
+    def name(self) -> str:
+        return self.path.name
+
+    @property
+    def fps(self) -> float:
+        return 1.0
+
+    def __len__(self) -> int:
+        return 1
+
+    def frames(self, *, source: str | None = None) -> Iterator[Frame]:
+        return _as_asked(self._frames(), source=source, radial=self.depth_model is DepthModel.RADIAL)
 
     def _frames(self) -> Iterator[Frame]:
-        if self._bag is not None:
-            yield from self._bag.frames()
-        elif self._kind == "recording" and self._path is not None:
-            reader = RecordingReader(self._path)
-            for i in range(len(reader)):
-                yield reader.frame(i)
-        elif self._kind == "frame_dir" and self._path is not None:
-            yield load_frame_dir(self._path)
-        elif self._kind == "tum" and self._path is not None:
-            yield from _tum_frames(self._path, self._intrinsics)
-        else:
-            from segmentation.synthetic import SceneConfig, generate_sequence
-
-            seed, n = self._args
-            cfg = SceneConfig(n_frames=n, n_objects=(4, 6), moving_fraction=0.4)
-            for frame, _ in generate_sequence(cfg, seed=seed):
-                yield frame
+        yield load_frame_dir(self.path)
 
 
 def _read_list(path: Path) -> list[tuple[float, str]]:
@@ -110,11 +187,123 @@ def _tum_pairs(root: Path) -> list[tuple[float, str, str]]:
     return pairs
 
 
-def _tum_frames(root: Path, intr: Intrinsics | None) -> Iterator[Frame]:
-    for i, (t, c, d) in enumerate(_tum_pairs(root)):
-        k = intr or Intrinsics(*TUM_DEFAULT, 640, 480)
-        yield load_frame(root / c, root / d, unit="tum", intrinsics=k, timestamp_ns=round(t * 1e9),
-                         sequence=i, source="tum")
+@dataclass(frozen=True, slots=True, kw_only=True)
+class TumFolder:
+    """A TUM RGB-D folder: ``rgb.txt`` and ``depth.txt``, each color image paired with the
+    nearest depth stamp within ``TUM_MAX_DT_S``; depth = value / 5000 m.  ``intrinsics``
+    replaces the TUM freiburg1 calibration."""
+
+    path: Path
+    intrinsics: Intrinsics | None = None
+    depth_model: DepthModel = DepthModel.Z
+    _pairs: tuple[tuple[float, str, str], ...] = field(init=False, repr=False, compare=False)
+
+    @staticmethod
+    def accepts(path: Path) -> bool:
+        return (path / "rgb.txt").is_file() and (path / "depth.txt").is_file()
+
+    def __post_init__(self) -> None:
+        pairs = tuple(_tum_pairs(self.path))
+        if not pairs:
+            raise FormatError(f"recording {self.path}: no rgb/depth pair within "
+                              f"{TUM_MAX_DT_S * 1000:.0f} ms")
+        _set(self, _pairs=pairs)
+
+    @property
+    def name(self) -> str:
+        return self.path.name
+
+    @property
+    def fps(self) -> float:
+        span = self._pairs[-1][0] - self._pairs[0][0]
+        return (len(self._pairs) - 1) / span if span > 0 else 30.0
+
+    def __len__(self) -> int:
+        return len(self._pairs)
+
+    def frames(self, *, source: str | None = None) -> Iterator[Frame]:
+        return _as_asked(self._frames(), source=source, radial=self.depth_model is DepthModel.RADIAL)
+
+    def _frames(self) -> Iterator[Frame]:
+        root, k = self.path, self.intrinsics or Intrinsics(*TUM_DEFAULT, 640, 480)
+        for i, (t, c, d) in enumerate(self._pairs):
+            yield load_frame(root / c, root / d, unit="tum", intrinsics=k,
+                             timestamp_ns=round(t * 1e9), sequence=i, source="tum")
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class BagRecording(_ReaderBacked):
+    """A ROS bag (ROS 1 ``.bag``, a ROS 2 bag folder, ``.mcap``, ``.db3``), depth registered to
+    color by :class:`service.ros.BagReader`.  ``intrinsics`` replaces the color CameraInfo;
+    ``depth_model`` (None: ``options``') is applied by the reader."""
+
+    path: Path
+    intrinsics: Intrinsics | None = None
+    depth_model: DepthModel | None = None
+    options: BagOptions | None = None
+    _reader: BagReader = field(init=False, repr=False, compare=False)
+
+    @staticmethod
+    def accepts(path: Path) -> bool:
+        from service.ros.bag import is_bag
+
+        return is_bag(path)
+
+    def __post_init__(self) -> None:
+        from service.ros.bag import BagOptions, BagReader
+
+        options = self.options or BagOptions()
+        if self.depth_model is not None:
+            options = replace(options, depth_model=self.depth_model)
+        _set(self, _reader=BagReader(self.path, options=options, color_intrinsics=self.intrinsics))
+
+    def frames(self, *, source: str | None = None) -> Iterator[Frame]:
+        return _as_asked(self._reader.frames(), source=source, radial=False)  # bags convert themselves
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class SyntheticRecording:
+    """A generated sequence (``synthetic[:SEED[:FRAMES]]``): 4 to 6 objects, 40% moving."""
+
+    seed: int = 0
+    n_frames: int = SYNTHETIC_FRAMES
+    depth_model: DepthModel = DepthModel.Z
+
+    @staticmethod
+    def accepts(spec: str) -> bool:
+        return spec == "synthetic" or spec.startswith("synthetic:")
+
+    @classmethod
+    def parse(cls, spec: str, *, depth_model: DepthModel = DepthModel.Z) -> SyntheticRecording:
+        """``synthetic[:SEED[:FRAMES]]`` as a recording."""
+        parts = spec.split(":")[1:]
+        try:
+            seed = int(parts[0]) if parts else 0
+            n = int(parts[1]) if len(parts) > 1 else SYNTHETIC_FRAMES
+        except ValueError as err:
+            raise FormatError(f"recording {spec!r}: accepted: synthetic[:SEED[:FRAMES]]") from err
+        return cls(seed=seed, n_frames=n, depth_model=depth_model)
+
+    @property
+    def name(self) -> str:
+        return f"synthetic seed {self.seed}"
+
+    @property
+    def fps(self) -> float:
+        return SYNTHETIC_FPS
+
+    def __len__(self) -> int:
+        return self.n_frames
+
+    def frames(self, *, source: str | None = None) -> Iterator[Frame]:
+        return _as_asked(self._frames(), source=source, radial=self.depth_model is DepthModel.RADIAL)
+
+    def _frames(self) -> Iterator[Frame]:
+        from segmentation.synthetic import SceneConfig, generate_sequence
+
+        cfg = SceneConfig(n_frames=self.n_frames, n_objects=(4, 6), moving_fraction=0.4)
+        for frame, _ in generate_sequence(cfg, seed=self.seed):
+            yield frame
 
 
 ACCEPTED = ("a recording folder (meta.json), a TUM RGB-D folder (rgb.txt, depth.txt), a frame "
@@ -131,19 +320,9 @@ def _depth_model(value: DepthModel | str | None, bag: BagOptions | None) -> Dept
                               "one of " + ", ".join(m.value for m in DepthModel)) from err
 
 
-def _open_bag(p: Path, *, intrinsics: Intrinsics | None, model: DepthModel, bag: BagOptions | None
-              ) -> Recording:
-    from dataclasses import replace
-
-    from service.ros.bag import BagOptions, BagReader
-
-    options = replace(bag or BagOptions(), depth_model=model)
-    reader = BagReader(p, options=options, color_intrinsics=intrinsics)
-    return Recording(p.name, reader.fps, len(reader), "rosbag", p, (), intrinsics, model, reader)
-
-
 def open_recording(spec: str | Path, *, intrinsics: Intrinsics | None = None,
-                   depth_model: DepthModel | str | None = None, bag: BagOptions | None = None) -> Recording:
+                   depth_model: DepthModel | str | None = None, bag: BagOptions | None = None
+                   ) -> FrameSource:
     """Open ``spec``: a path of a supported kind, or ``synthetic[:SEED[:FRAMES]]``.
 
     ``intrinsics`` overrides a TUM folder's default calibration or a bag's color CameraInfo;
@@ -152,31 +331,17 @@ def open_recording(spec: str | Path, *, intrinsics: Intrinsics | None = None,
     """
     model = _depth_model(depth_model, bag)
     spec = str(spec)
-    if spec == "synthetic" or spec.startswith("synthetic:"):
-        parts = spec.split(":")[1:]
-        try:
-            seed = int(parts[0]) if parts else 0
-            n = int(parts[1]) if len(parts) > 1 else SYNTHETIC_FRAMES
-        except ValueError as err:
-            raise FormatError(f"recording {spec!r}: accepted: synthetic[:SEED[:FRAMES]]") from err
-        return Recording(f"synthetic seed {seed}", 15.0, n, "synthetic", None, (seed, n), None, model)
+    if SyntheticRecording.accepts(spec):
+        return SyntheticRecording.parse(spec, depth_model=model)
     p = Path(spec)
     if not p.exists():
         raise FormatError(f"recording {spec}: not found; accepted: {ACCEPTED}")
-    from service.ros.bag import is_bag
-
-    if is_bag(p):
-        return _open_bag(p, intrinsics=intrinsics, model=model, bag=bag)
-    if is_recording(p):
-        reader = RecordingReader(p)
-        return Recording(p.name, reader.fps, len(reader), "recording", p, (), None, model)
-    if (p / "rgb.txt").is_file() and (p / "depth.txt").is_file():
-        pairs = _tum_pairs(p)
-        if not pairs:
-            raise FormatError(f"recording {p}: no rgb/depth pair within {TUM_MAX_DT_S * 1000:.0f} ms")
-        span = pairs[-1][0] - pairs[0][0]
-        fps = (len(pairs) - 1) / span if span > 0 else 30.0
-        return Recording(p.name, fps, len(pairs), "tum", p, (), intrinsics, model)
-    if (p / "intrinsics.json").is_file():
-        return Recording(p.name, 1.0, 1, "frame_dir", p, (), None, model)
+    if BagRecording.accepts(p):
+        return BagRecording(path=p, intrinsics=intrinsics, depth_model=model, options=bag)
+    if FolderRecording.accepts(p):
+        return FolderRecording(path=p, depth_model=model)
+    if TumFolder.accepts(p):
+        return TumFolder(path=p, intrinsics=intrinsics, depth_model=model)
+    if FrameFolder.accepts(p):
+        return FrameFolder(path=p, depth_model=model)
     raise FormatError(f"recording {p}: not a supported kind; accepted: {ACCEPTED}")

@@ -4,7 +4,10 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from service.recordings import FrameSource
 
 __all__ = ["add_recording_flags", "open_from_args"]
 
@@ -28,7 +31,7 @@ def add_recording_flags(p: argparse.ArgumentParser) -> None:
                    help="bags: register depth to color (default), color to depth, or neither")
 
 
-def open_from_args(args: argparse.Namespace, spec: str) -> Any:
+def open_from_args(args: argparse.Namespace, spec: str) -> FrameSource:
     """``open_recording`` with the flags of :func:`add_recording_flags`."""
     from segmentation.frame import Intrinsics
     from segmentation.loaders import read_intrinsics
