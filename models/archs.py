@@ -16,7 +16,8 @@ __all__ = ["ARCH_SPECS", "Arch", "ArchSpec", "parse_arch"]
 
 
 class Arch(StrEnum):
-    """The CNN architectures, chosen by name."""
+    """The CNN architectures, chosen by name (``seed``: the original network, as the ``seed``
+    segmentation preset and tracker mode are the original pipeline's; never a random seed)."""
 
     SEED = "seed"
     """The original network: 220x220 input, three conv3x3+pool blocks, dense 512 (~20 M params)."""

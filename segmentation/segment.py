@@ -22,7 +22,8 @@ __all__ = ["Preset", "SegmentSettings", "Segmenter", "segment"]
 
 
 class Preset(StrEnum):
-    """Segmentation presets."""
+    """Segmentation presets (``seed``: the original pipeline, as in the ``seed`` architecture
+    and tracker mode; never a random seed)."""
 
     RGBD = "rgbd"  # depth-aware watershed (the default)
     SEED = "seed"  # the original color-only pipeline, for reproducing old runs

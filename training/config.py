@@ -208,15 +208,15 @@ class TrainConfig:
     """How ``train`` fits a network."""
 
     arch: Arch = Arch.FAST
-    """Architecture: fast (CPU default) or seed (the original)."""
+    """Architecture: fast (CPU default) or seed (the original network, not a random seed)."""
     seed: int = 0
-    """Seed of the split, the initial weights, the sampling and the augmentation."""
+    """Random seed of the split, the initial weights, the sampling and the augmentation."""
     epochs: int = 60
     """Maximum number of epochs (early stopping usually ends sooner)."""
     batch_size: int = 32
     """Crops per step; larger is faster per crop on CPU but gives fewer updates per epoch."""
     learning_rate: float | None = None
-    """Peak AdamW learning rate; unset picks the architecture's (fast 3e-3, seed 5e-4)."""
+    """Peak AdamW learning rate; unset picks the architecture's (arch fast 3e-3, arch seed 5e-4)."""
     weight_decay: float = 1e-4
     """AdamW decoupled weight decay."""
     schedule: Schedule = "cosine"

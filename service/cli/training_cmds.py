@@ -155,7 +155,7 @@ def _add_dataset(sub: Any) -> None:
     dsub = p.add_subparsers(dest="dataset_command", metavar="SUBCOMMAND", required=True)
     b = dsub.add_parser(
         "build", help="segment raw photos into square crops (the original procedure)",
-        description="Segment each photo (seed watershed), square the boxes, keep the square "
+        description="Segment each photo (the seed preset's watershed), square the boxes, keep the square "
         "closest to the centre, crop and resize. RAW_DIR holds one folder of photos per class; "
         "several RAW_DIRs are merged (file names prefixed by the folder name). Writes crops, "
         "manifest.csv, contact_sheet.png and reject.txt (listed crops are left out next time).")
@@ -171,7 +171,7 @@ def _add_dataset(sub: Any) -> None:
     b.add_argument("--augment", action="store_true",
                    help="also write the five augmented copies of each crop (x6)")
     b.add_argument("--reject", type=Path, help="reject list (default OUT_DIR/reject.txt)")
-    b.add_argument("--seed", type=int, default=0, help="seed of the noise copies (0)")
+    b.add_argument("--seed", type=int, default=0, help="random seed of the noise copies (0)")
     b.add_argument("--quiet", action="store_true", help="no progress bar")
     b.set_defaults(handler=_build)
     capture_cmd.register(dsub)
@@ -188,12 +188,13 @@ def register(subparsers: Any) -> None:
         "model.onnx, metrics.json and the test-set report.")
     t.add_argument("data_dir", type=Path, metavar="DATA_DIR")
     t.add_argument("--out", type=Path, required=True, metavar="RUN_DIR", help="run folder")
-    t.add_argument("--arch", choices=["fast", "seed"], help="architecture (fast)")
+    t.add_argument("--arch", choices=["fast", "seed"],
+                   help="architecture: fast, or seed (the original network) (fast)")
     t.add_argument("--config", type=Path, help="TOML file with [train] and [train.augment]")
     t.add_argument("--epochs", type=int, help="maximum epochs (60)")
     t.add_argument("--batch-size", type=int, help="batch size (32)")
-    t.add_argument("--lr", type=float, help="peak learning rate (fast 3e-3, seed 5e-4)")
-    t.add_argument("--seed", type=int, help="random seed (0)")
+    t.add_argument("--lr", type=float, help="peak learning rate (arch fast 3e-3, arch seed 5e-4)")
+    t.add_argument("--seed", type=int, help="random seed of split, weights and augmentation (0)")
     t.add_argument("--patience", type=int, help="early-stopping patience in epochs (12)")
     t.add_argument("--threads", type=int, help="torch threads (1)")
     t.add_argument("--balance", choices=["weights", "sampler", "none"],
