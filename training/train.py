@@ -139,6 +139,40 @@ def _check_run_dir(run_dir: Path, resume: bool) -> None:
                            "continue it or choose a new folder")
 
 
+@dataclass(frozen=True, slots=True)
+class _Run:
+    """What an epoch works with: the run's folder, data and configuration, the model and its
+    optimizer and schedule, and what every checkpoint holds (``base``)."""
+
+    dir: Path
+    data_dir: str | Path
+    cfg: TrainConfig
+    data: TrainData
+    choice: AugmentChoice
+    model: ClassifierNet
+    opt: torch.optim.AdamW
+    sched: torch.optim.lr_scheduler.LambdaLR
+    steps: int
+    """Batches per epoch."""
+    weights: torch.Tensor | None
+    """The loss's class weights (``balance = "weights"``), else None."""
+    base: dict[str, Any]
+    progress: bool
+
+
+@dataclass(frozen=True, slots=True)
+class _Progress:
+    """Where the run stands after ``epoch`` epochs (0: none yet)."""
+
+    history: list[dict[str, float]]
+    best_score: float | None
+    best_epoch: int
+    bad: int
+    """Epochs since the last improvement."""
+    epoch: int
+    elapsed: float
+
+
 def train(data_dir: str | Path, run_dir: str | Path, cfg: TrainConfig | None = None, *,
           resume: bool = False, split_file: str | Path | None = None,
           progress: bool = True, epochs: int | None = None) -> TrainResult:
@@ -147,9 +181,38 @@ def train(data_dir: str | Path, run_dir: str | Path, cfg: TrainConfig | None = N
     With ``resume``, the run continues from ``last.pt`` with its saved configuration and
     split (``cfg`` is ignored); ``epochs`` may raise its maximum number of epochs.
     """
-    run = Path(run_dir)
-    _check_run_dir(run, resume)
-    state: dict[str, Any] | None = load_checkpoint(run / "last.pt") if resume else None
+    run_path = Path(run_dir)
+    _check_run_dir(run_path, resume)
+    state: dict[str, Any] | None = load_checkpoint(run_path / "last.pt") if resume else None
+    run = _setup(data_dir, run_path, cfg, state, split_file, progress, epochs)
+    if state is None:
+        done = _Progress([], None, 0, 0, 0, run.choice.evidence.get("seconds", 0.0))
+    else:
+        done = _resumed(run, state)
+    _describe(run)
+    t_start = time.perf_counter() - done.elapsed
+    for epoch in range(done.epoch + 1, run.cfg.epochs + 1):
+        t0 = time.perf_counter()
+        train_loss, train_acc = _fit_epoch(run, epoch)
+        val_loss, val_acc = _held_out(run.model, run.data.val_x, run.data.val_y)
+        row = {"epoch": epoch, "train_loss": train_loss, "train_accuracy": train_acc,
+               "val_loss": val_loss, "val_accuracy": val_acc,
+               "lr": float(run.opt.param_groups[0]["lr"]), "epoch_s": time.perf_counter() - t0}
+        better = _improved(run.cfg, row, done.best_score)
+        done = _checkpoint(run, done, epoch, row, better, t_start)
+        tqdm.write(f"epoch {epoch:3d}  loss {row['train_loss']:.4f}  acc {row['train_accuracy']:.3f}"
+                   f"  val_loss {val_loss:.4f}  val_acc {val_acc:.3f}  lr {row['lr']:.2e}"
+                   f"  {row['epoch_s']:.1f} s{'  *' if better else ''}")
+        if _stopped(run.cfg, done):
+            break
+    return _finish(run_path, run.data, run.cfg, data_dir, done.elapsed, len(done.history),
+                   done.best_epoch, run.choice)
+
+
+def _setup(data_dir: str | Path, run: Path, cfg: TrainConfig | None, state: dict[str, Any] | None,
+           split_file: str | Path | None, progress: bool, epochs: int | None) -> _Run:
+    """The run's configuration (a resumed run's own), data and augmentation choice, its
+    ``config.toml`` and ``split.json``, and a new model, optimizer and schedule."""
     if state is not None:
         from segmentation.settings import from_mapping
 
@@ -186,96 +249,108 @@ def train(data_dir: str | Path, run_dir: str | Path, cfg: TrainConfig | None = N
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     steps = max(1, len(data.epoch_labels(cfg)) // cfg.batch_size)
     sched = torch.optim.lr_scheduler.LambdaLR(opt, _schedule(cfg, steps))
-    history: list[dict[str, float]] = []
-    best_score: float | None = None
-    best_epoch, bad, start, elapsed = 0, 0, 0, choice.evidence.get("seconds", 0.0)
-    if state is not None:
-        model.load_state_dict(state["model"])
-        opt.load_state_dict(state["optimizer"])
-        sched.load_state_dict(state["scheduler"])
-        history, best_score = list(state["history"]), state["best_score"]
-        best_epoch, bad, start, elapsed = (state["best_epoch"], state["bad_epochs"],
-                                           state["epoch"], state["elapsed_s"])
     weights = (torch.from_numpy(class_weights(data.epoch_labels(cfg), data.num_outputs))
                if cfg.balance == "weights" else None)
     base = {"arch": cfg.arch.value, "classes": list(data.classes), "config": config_map,
             "fingerprint": data.fingerprint, "split": data.split.to_dict(),
             "unknown_output": data.open_set,
             "augment_choice": choice.to_dict()}
+    return _Run(run, data_dir, cfg, data, choice, model, opt, sched, steps, weights, base, progress)
+
+
+def _resumed(run: _Run, state: dict[str, Any]) -> _Progress:
+    """Load the checkpoint's model, optimizer and schedule into ``run``; its progress."""
+    run.model.load_state_dict(state["model"])
+    run.opt.load_state_dict(state["optimizer"])
+    run.sched.load_state_dict(state["scheduler"])
+    return _Progress(list(state["history"]), state["best_score"], state["best_epoch"],
+                     state["bad_epochs"], state["epoch"], state["elapsed_s"])
+
+
+def _describe(run: _Run) -> None:
+    """The run's line: the net, the crops (and negatives) it trains on, the sides, the classes."""
+    cfg, data = run.cfg, run.data
     n_known = int((data.train_labels < len(data.classes)).sum())
     negatives = (f", {len(data.train_images) - n_known} negatives ({data.negatives_per_epoch(cfg)}"
                  " drawn per epoch)" if data.open_set else "")
-    tqdm.write(f"train: {cfg.arch.value} ({count_parameters(model):,} parameters), "
+    tqdm.write(f"train: {cfg.arch.value} ({count_parameters(run.model):,} parameters), "
                f"{n_known} training crops"
                f"{' (x6 offline)' if any(data.train_ops) else ''}{negatives} + on-the-fly "
                f"augmentation, {len(data.val_y)} val, {len(data.test_y)} test, classes "
                f"{', '.join(data.classes)}")
-    t_start = time.perf_counter() - elapsed
-    for epoch in range(start + 1, cfg.epochs + 1):
-        t0 = time.perf_counter()
-        rng = np.random.default_rng([cfg.seed, epoch])
-        torch.manual_seed(cfg.seed * 100_003 + epoch)
-        order = _order(data, cfg, rng)
-        model.train()
-        tot_loss, tot_ok, seen = 0.0, 0, 0
-        bar = tqdm(range(steps), desc=f"epoch {epoch}/{cfg.epochs}", unit="batch",
-                   leave=False, disable=not progress)
 
-        def make(b: int, order: np.ndarray = order, rng: np.random.Generator = rng,
-                 ) -> tuple[np.ndarray, np.ndarray]:
-            return data.batch(order[b * cfg.batch_size:(b + 1) * cfg.batch_size], cfg, rng)
 
-        # one worker thread augments the next batch while torch computes this one (OpenCV
-        # and numpy release the GIL); batches are made in order, so the RNG stream is fixed
-        pool = ThreadPoolExecutor(max_workers=1)
-        pending = pool.submit(make, 0)
-        for b in bar:
-            x, y = pending.result()
-            if b + 1 < steps:
-                pending = pool.submit(make, b + 1)
-            xt, yt = torch.from_numpy(x), torch.from_numpy(y)
-            logits = model.logits(xt)
-            loss = F.cross_entropy(logits, yt, weight=weights,
-                                   label_smoothing=cfg.label_smoothing)
-            opt.zero_grad(set_to_none=True)
-            loss.backward()  # type: ignore[no-untyped-call]
-            opt.step()
-            sched.step()
-            tot_loss += float(loss.detach()) * len(y)
-            tot_ok += int((logits.argmax(1) == yt).sum())
-            seen += len(y)
-            bar.set_postfix(loss=f"{tot_loss / seen:.3f}", acc=f"{tot_ok / seen:.3f}")
-        bar.close()
-        pool.shutdown()
-        val_loss, val_acc = _held_out(model, data.val_x, data.val_y)
-        row = {"epoch": epoch, "train_loss": tot_loss / seen, "train_accuracy": tot_ok / seen,
-               "val_loss": val_loss, "val_accuracy": val_acc,
-               "lr": float(opt.param_groups[0]["lr"]), "epoch_s": time.perf_counter() - t0}
-        history.append(row)
-        better = _improved(cfg, row, best_score)
-        if better:
-            best_score = row["val_loss"] if cfg.monitor == "val_loss" else row["val_accuracy"]
-            best_epoch, bad = epoch, 0
-            save_checkpoint(run / "best.pt", {**base, "model": model.state_dict(),
+def _fit_epoch(run: _Run, epoch: int) -> tuple[float, float]:
+    """One pass over the epoch's augmented training crops (seeded by the epoch): its mean loss
+    and accuracy."""
+    cfg, data, model = run.cfg, run.data, run.model
+    rng = np.random.default_rng([cfg.seed, epoch])
+    torch.manual_seed(cfg.seed * 100_003 + epoch)
+    order = _order(data, cfg, rng)
+    model.train()
+    tot_loss, tot_ok, seen = 0.0, 0, 0
+    bar = tqdm(range(run.steps), desc=f"epoch {epoch}/{cfg.epochs}", unit="batch",
+               leave=False, disable=not run.progress)
+
+    def make(b: int) -> tuple[np.ndarray, np.ndarray]:
+        return data.batch(order[b * cfg.batch_size:(b + 1) * cfg.batch_size], cfg, rng)
+
+    # one worker thread augments the next batch while torch computes this one (OpenCV
+    # and numpy release the GIL); batches are made in order, so the RNG stream is fixed
+    pool = ThreadPoolExecutor(max_workers=1)
+    pending = pool.submit(make, 0)
+    for b in bar:
+        x, y = pending.result()
+        if b + 1 < run.steps:
+            pending = pool.submit(make, b + 1)
+        xt, yt = torch.from_numpy(x), torch.from_numpy(y)
+        logits = model.logits(xt)
+        loss = F.cross_entropy(logits, yt, weight=run.weights,
+                               label_smoothing=cfg.label_smoothing)
+        run.opt.zero_grad(set_to_none=True)
+        loss.backward()  # type: ignore[no-untyped-call]
+        run.opt.step()
+        run.sched.step()
+        tot_loss += float(loss.detach()) * len(y)
+        tot_ok += int((logits.argmax(1) == yt).sum())
+        seen += len(y)
+        bar.set_postfix(loss=f"{tot_loss / seen:.3f}", acc=f"{tot_ok / seen:.3f}")
+    bar.close()
+    pool.shutdown()
+    return tot_loss / seen, tot_ok / seen
+
+
+def _checkpoint(run: _Run, done: _Progress, epoch: int, row: dict[str, float], better: bool,
+                t_start: float) -> _Progress:
+    """Record ``epoch`` (its history ``row``; ``better``: it improved the monitored score):
+    ``best.pt`` when it improved, ``last.pt`` (all a resume needs), ``history.csv`` and the
+    learning curve; the progress after it."""
+    cfg = run.cfg
+    history = [*done.history, row]
+    best_score, best_epoch, bad = done.best_score, done.best_epoch, done.bad + 1
+    if better:
+        best_score = row["val_loss"] if cfg.monitor == "val_loss" else row["val_accuracy"]
+        best_epoch, bad = epoch, 0
+        save_checkpoint(run.dir / "best.pt", {**run.base, "model": run.model.state_dict(),
                                               "epoch": epoch, "val_metrics": dict(row)})
-        else:
-            bad += 1
-        elapsed = time.perf_counter() - t_start
-        save_checkpoint(run / "last.pt", {
-            **base, "model": model.state_dict(), "optimizer": opt.state_dict(),
-            "scheduler": sched.state_dict(), "history": history, "best_score": best_score,
-            "best_epoch": best_epoch, "bad_epochs": bad, "epoch": epoch, "elapsed_s": elapsed})
-        _write_history(run, history, f"{cfg.arch.value} on {Path(data_dir).name}")
-        tqdm.write(f"epoch {epoch:3d}  loss {row['train_loss']:.4f}  acc {row['train_accuracy']:.3f}"
-                   f"  val_loss {val_loss:.4f}  val_acc {val_acc:.3f}  lr {row['lr']:.2e}"
-                   f"  {row['epoch_s']:.1f} s{'  *' if better else ''}")
-        if bad >= cfg.patience:
-            tqdm.write(f"early stop: no {cfg.monitor} improvement for {bad} epochs")
-            break
-        if cfg.time_budget_s and elapsed >= cfg.time_budget_s:
-            tqdm.write(f"time budget of {cfg.time_budget_s:.0f} s reached")
-            break
-    return _finish(run, data, cfg, data_dir, elapsed, len(history), best_epoch, choice)
+    elapsed = time.perf_counter() - t_start
+    save_checkpoint(run.dir / "last.pt", {
+        **run.base, "model": run.model.state_dict(), "optimizer": run.opt.state_dict(),
+        "scheduler": run.sched.state_dict(), "history": history, "best_score": best_score,
+        "best_epoch": best_epoch, "bad_epochs": bad, "epoch": epoch, "elapsed_s": elapsed})
+    _write_history(run.dir, history, f"{cfg.arch.value} on {Path(run.data_dir).name}")
+    return _Progress(history, best_score, best_epoch, bad, epoch, elapsed)
+
+
+def _stopped(cfg: TrainConfig, done: _Progress) -> bool:
+    """Whether to stop early: ``patience`` epochs without improvement, or the time budget."""
+    if done.bad >= cfg.patience:
+        tqdm.write(f"early stop: no {cfg.monitor} improvement for {done.bad} epochs")
+        return True
+    if cfg.time_budget_s and done.elapsed >= cfg.time_budget_s:
+        tqdm.write(f"time budget of {cfg.time_budget_s:.0f} s reached")
+        return True
+    return False
 
 
 def _finish(run: Path, data: TrainData, cfg: TrainConfig, data_dir: str | Path, elapsed: float,
