@@ -58,7 +58,8 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
                    "photos; the default) or tabletop (the generated scenes' objects)")
     p.add_argument("--preset", choices=["rgbd", "seed"], default=None, help="segmentation preset")
     add_min_confidence_flag(p, help="confidence (0 to 1) below which the class is 'unknown' "
-                            "(default 0.4)")
+                            "(default: the model's calibrated threshold, 0.4 for a model "
+                            "without one)")
     p.add_argument("--workers", type=int, default=None, help="worker threads (default 2)")
     p.add_argument("--sources", default=None, metavar="KEYEXPR",
                    help="sources this instance serves (default **: all); instances under one "
