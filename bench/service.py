@@ -56,12 +56,12 @@ sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__)
 from segmentation.frame import DepthUnit, Frame
 from segmentation.synthetic import SceneConfig, generate_scene
 from service.allocator import keep_freed_blocks
-from service.client import open_session, status
-from service.config import ServiceSettings, ZenohSettings
-from service.messages import detections_from_json
+from service.net.client import open_session, status
+from service.net.config import ServiceSettings, ZenohSettings
+from service.net.messages import detections_from_json
+from service.net.publisher import FramePublisher
+from service.net.wire import encode_frame_parts
 from service.pipeline import Pipeline
-from service.publisher import FramePublisher
-from service.wire import encode_frame_parts
 
 PREFIX = "bench"
 N_SCENES = 8  # distinct frames cycled through

@@ -50,7 +50,7 @@ ARCH_SPECS: dict[Arch, ArchSpec] = {
 
 def parse_arch(name: str | Arch) -> Arch:
     """The :class:`Arch` called ``name``; a ValidationError naming the accepted ones otherwise."""
-    from segmentation.errors import ValidationError
+    from segmentation.core.errors import ValidationError
 
     try:
         return Arch(name)

@@ -19,7 +19,7 @@ from numpy.typing import NDArray
 
 from models.metadata import INPUT_NAME, UNKNOWN, ModelError, ModelMetadata
 from models.preprocess import preprocess
-from segmentation.arrays import make_read_only
+from segmentation.core.arrays import make_read_only
 from segmentation.regions import Regions
 
 __all__ = ["DEFAULT_MODEL", "SHIPPED_MODELS", "TABLETOP_MODEL", "Classification", "Classifier",

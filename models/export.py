@@ -19,7 +19,7 @@ import torch
 
 from models.metadata import INPUT_NAME, OUTPUT_NAME, ModelError, ModelMetadata
 from models.nets import ClassifierNet
-from segmentation.settings import atomic_write_bytes
+from segmentation.core.settings import atomic_write_bytes
 
 __all__ = ["OPSET", "PARITY_TOLERANCE", "export_onnx", "onnx_bytes", "parity_inputs"]
 

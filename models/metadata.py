@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 from importlib import metadata as importlib_metadata
 from typing import Any
 
-from segmentation.errors import RgbdDetectError
+from segmentation.core.errors import RgbdDetectError
 from segmentation.frame import ChannelOrder
 
 __all__ = [

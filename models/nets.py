@@ -10,7 +10,7 @@ import torch
 from torch import nn
 
 from models.archs import ARCH_SPECS, Arch, parse_arch
-from segmentation.errors import ValidationError
+from segmentation.core.errors import ValidationError
 
 __all__ = ["ClassifierNet", "FastNet", "SeedNet", "build", "count_parameters"]
 

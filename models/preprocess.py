@@ -16,7 +16,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from segmentation.errors import ValidationError, describe
+from segmentation.core.errors import ValidationError, describe
 from segmentation.frame import ChannelOrder
 
 __all__ = ["as_bgr", "preprocess", "resize_square"]

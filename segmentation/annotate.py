@@ -9,7 +9,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from segmentation.errors import ValidationError, describe
+from segmentation.core.errors import ValidationError, describe
 
 __all__ = ["annotate", "colorize_depth", "encode_jpeg", "encode_png", "palette"]
 

@@ -26,7 +26,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from segmentation.errors import ValidationError, describe
+from segmentation.core.errors import ValidationError, describe
 from segmentation.regions import label_counts, label_lut
 
 __all__ = ["ColorPathSettings", "color_regions"]

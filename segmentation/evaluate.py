@@ -13,7 +13,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import linear_sum_assignment
 
-from segmentation.errors import ValidationError, describe
+from segmentation.core.errors import ValidationError, describe
 
 __all__ = ["FrameScore", "SegmentationScore", "mask_iou_matrix", "score_frame"]
 

@@ -38,7 +38,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from segmentation.errors import FormatError, ValidationError, describe
+from segmentation.core.errors import FormatError, ValidationError, describe
 from segmentation.frame import DepthUnit, Frame, Intrinsics, depth_to_metres
 
 __all__ = [
@@ -77,7 +77,7 @@ INTRINSICS_ACCEPTED = ".json (rgbd-detect or Open3D) or .yaml/.yml (ROS camera_i
 class DepthFileEncoding(StrEnum):
     """How the samples of a depth file encode distance (see the module docstring).
 
-    Files only: frames on the wire say theirs with ``service.wireheader.WireDepthEncoding``;
+    Files only: frames on the wire say theirs with ``service.net.wireheader.WireDepthEncoding``;
     :class:`~segmentation.frame.DepthUnit` is the metres per raw unit of a decoded array."""
 
     M = "m"  # float metres

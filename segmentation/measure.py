@@ -17,8 +17,8 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from segmentation.arrays import read_only_view
-from segmentation.errors import ValidationError, describe
+from segmentation.core.arrays import read_only_view
+from segmentation.core.errors import ValidationError, describe
 from segmentation.frame import Frame
 from segmentation.regions import Regions
 

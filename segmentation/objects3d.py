@@ -24,7 +24,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import ndimage
 
-from segmentation.errors import ValidationError
+from segmentation.core.errors import ValidationError
 from segmentation.regions import label_lut
 from segmentation.supports import Support
 from segmentation.unionfind import roots, union

@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from segmentation.errors import ValidationError
+from segmentation.core.errors import ValidationError
 from segmentation.frame import Intrinsics
 
 __all__ = ["Plane", "PlaneSettings", "find_backdrop", "find_plane", "fit_plane_lsq", "height_map",

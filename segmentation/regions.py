@@ -13,8 +13,8 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import ndimage
 
-from segmentation.arrays import read_only_view
-from segmentation.errors import ValidationError, describe
+from segmentation.core.arrays import read_only_view
+from segmentation.core.errors import ValidationError, describe
 
 __all__ = ["Regions", "crop_square", "label_counts", "label_lut", "square_from_box"]
 

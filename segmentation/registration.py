@@ -34,7 +34,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from segmentation.errors import ValidationError, describe
+from segmentation.core.errors import ValidationError, describe
 from segmentation.frame import Intrinsics, radial_to_z
 
 __all__ = [

@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from segmentation.colorpath import ColorPathSettings
-from segmentation.errors import ValidationError
+from segmentation.core.errors import ValidationError
 from segmentation.objects3d import ObjectsSettings
 from segmentation.plane import PlaneSettings
 from segmentation.seed import ORIGINAL_MARGIN_FRACTION

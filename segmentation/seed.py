@@ -21,7 +21,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from segmentation.errors import ValidationError, describe
+from segmentation.core.errors import ValidationError, describe
 from segmentation.regions import Regions, square_from_box
 
 __all__ = ["SeedSettings", "seed_contours", "seed_markers", "seed_watershed"]

@@ -17,7 +17,7 @@ from typing import Any
 
 import tomli_w
 
-from segmentation.settings import to_mapping
+from segmentation.core.settings import to_mapping
 
 __all__ = ["commented_toml", "field_docs"]
 

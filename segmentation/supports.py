@@ -18,7 +18,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from segmentation.errors import ValidationError
+from segmentation.core.errors import ValidationError
 from segmentation.frame import Intrinsics
 from segmentation.plane import Plane, PlaneSettings, fit_plane_lsq, height_map, plane_tolerance
 

@@ -18,7 +18,7 @@ import ctypes
 import ctypes.util
 import logging
 
-from segmentation.errors import ValidationError
+from segmentation.core.errors import ValidationError
 
 __all__ = ["MAX_KEEP_MB", "keep_freed_blocks"]
 

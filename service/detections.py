@@ -15,8 +15,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from segmentation.arrays import read_only_view as _ro  # short name used in Detections
-from segmentation.errors import ValidationError, describe
+from segmentation.core.arrays import read_only_view as _ro  # short name used in Detections
+from segmentation.core.errors import ValidationError, describe
 
 __all__ = ["Detections", "MotionState"]
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 from collections.abc import ItemsView
 from dataclasses import dataclass
 
-from segmentation.errors import ValidationError
+from segmentation.core.errors import ValidationError
 
 __all__ = ["Pending", "PendingFrames"]
 

@@ -24,7 +24,7 @@ from collections import deque
 from dataclasses import dataclass
 from typing import Generic, TypeVar
 
-from segmentation.errors import ValidationError
+from segmentation.core.errors import ValidationError
 from service.pending import Pending, PendingFrames
 
 __all__ = ["Job", "PrepareJob", "QueryJob", "Scheduler"]

@@ -14,7 +14,7 @@ from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from segmentation.errors import ValidationError
+from segmentation.core.errors import ValidationError
 
 __all__ = ["Admission", "SourceRegistry", "refusal_message"]
 

@@ -26,9 +26,9 @@ from numpy.typing import NDArray
 from tqdm import tqdm
 
 from models.metadata import UNKNOWN
+from segmentation.core.settings import make_dirs, save_toml, to_mapping
 from segmentation.regions import crop_square, square_from_box
 from segmentation.seed import SeedSettings, seed_watershed
-from segmentation.settings import make_dirs, save_toml, to_mapping
 from training.augment import offline_variants
 from training.config import BuildConfig, DatasetError
 from training.data import list_class_images, negatives_dir, read_image

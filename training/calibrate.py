@@ -16,7 +16,7 @@ import torch
 
 from models.classifier import Classifier
 from models.nets import ClassifierNet
-from segmentation.settings import atomic_write_bytes
+from segmentation.core.settings import atomic_write_bytes
 from training.config import TrainConfig
 from training.openset import (
     best_known,

@@ -32,12 +32,12 @@ from numpy.typing import NDArray
 from tqdm import tqdm
 
 from models.metadata import UNKNOWN
-from segmentation.errors import OutputError, RgbdDetectError, ValidationError
+from segmentation.core.errors import OutputError, RgbdDetectError, ValidationError
+from segmentation.core.settings import atomic_write_bytes, atomic_write_text, make_dirs
 from segmentation.frame import Frame
 from segmentation.measure import measure
 from segmentation.regions import crop_square
 from segmentation.segment import Segmenter
-from segmentation.settings import atomic_write_bytes, atomic_write_text, make_dirs
 from training.capture_pick import (
     CaptureSettings,
     DuplicateFilter,

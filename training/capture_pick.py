@@ -15,7 +15,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from segmentation.errors import ValidationError
+from segmentation.core.errors import ValidationError
 from segmentation.measure import Measurements
 from segmentation.plane import Plane
 from segmentation.regions import Regions

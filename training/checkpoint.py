@@ -14,7 +14,7 @@ from models.archs import ARCH_SPECS, Arch, parse_arch
 from models.export import export_onnx
 from models.metadata import ModelError, ModelMetadata, OpenSet
 from models.nets import ClassifierNet, build
-from segmentation.settings import atomic_write_bytes
+from segmentation.core.settings import atomic_write_bytes
 
 __all__ = ["CHECKPOINT_FORMAT", "export_checkpoint", "load_checkpoint", "metadata_for",
            "model_from_checkpoint", "save_checkpoint"]

@@ -14,8 +14,8 @@ from enum import StrEnum
 from typing import Any, Literal, TypeVar
 
 from models.archs import Arch
-from segmentation.errors import ConfigError, RgbdDetectError
-from segmentation.settings import from_mapping, load_toml
+from segmentation.core.errors import ConfigError, RgbdDetectError
+from segmentation.core.settings import from_mapping, load_toml
 
 __all__ = ["AugmentConfig", "AugmentPreset", "BuildConfig", "DatasetError", "MissingExtraError",
            "NegativesConfig", "TrainConfig", "load_section"]

@@ -20,7 +20,7 @@ from numpy.typing import NDArray
 
 from models.metadata import UNKNOWN
 from models.preprocess import as_bgr
-from segmentation.errors import ValidationError
+from segmentation.core.errors import ValidationError
 from training.config import DatasetError
 
 __all__ = [

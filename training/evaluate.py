@@ -19,7 +19,7 @@ import numpy as np
 
 from models.classifier import Classifier
 from models.metadata import UNKNOWN
-from segmentation.settings import atomic_write_bytes, atomic_write_text
+from segmentation.core.settings import atomic_write_bytes, atomic_write_text
 from training.config import DatasetError
 from training.data import IMAGE_SUFFIXES, DataIndex, load_images, negatives_dir, scan
 from training.metrics import classification_metrics, confusion_matrix

@@ -16,7 +16,7 @@ from typing import Any
 
 from models.archs import ARCH_SPECS, Arch
 from models.metadata import software_version
-from segmentation.settings import atomic_write_text
+from segmentation.core.settings import atomic_write_text
 from training.config import TrainConfig
 from training.data import source_key
 from training.trainset import TrainData

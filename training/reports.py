@@ -16,7 +16,7 @@ from numpy.typing import NDArray
 
 from models.preprocess import resize_square
 from segmentation import annotate
-from segmentation.errors import OutputError, describe
+from segmentation.core.errors import OutputError, describe
 
 __all__ = ["confusion_png", "contact_sheet_png", "encode_png", "learning_curve_png", "open_set_png"]
 

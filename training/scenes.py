@@ -20,9 +20,9 @@ from pathlib import Path
 from tqdm import tqdm
 
 from segmentation.annotate import encode_png
+from segmentation.core.settings import atomic_write_bytes
 from segmentation.evaluate import score_frame
 from segmentation.segment import segment
-from segmentation.settings import atomic_write_bytes
 from segmentation.synthetic import PhotoSplit, SceneConfig, generate_scene
 
 __all__ = ["harvest"]

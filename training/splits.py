@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from segmentation.settings import atomic_write_text
+from segmentation.core.settings import atomic_write_text
 from training.config import DatasetError
 from training.data import DataIndex, source_key
 

@@ -29,7 +29,7 @@ from torch.nn import functional as F  # noqa: N812
 from tqdm import tqdm
 
 from models.nets import ClassifierNet, build, count_parameters
-from segmentation.settings import (
+from segmentation.core.settings import (
     atomic_write_bytes,
     atomic_write_text,
     make_dirs,
@@ -214,7 +214,7 @@ def _setup(data_dir: str | Path, run: Path, cfg: TrainConfig | None, state: dict
     """The run's configuration (a resumed run's own), data and augmentation choice, its
     ``config.toml`` and ``split.json``, and a new model, optimizer and schedule."""
     if state is not None:
-        from segmentation.settings import from_mapping
+        from segmentation.core.settings import from_mapping
 
         cfg = from_mapping(TrainConfig, state["config"])
         if cfg.augment_preset is AugmentPreset.AUTO:  # a checkpoint from before the presets

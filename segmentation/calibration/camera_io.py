@@ -29,8 +29,8 @@ from numpy.typing import NDArray
 
 from segmentation.calibration.errors import CalibrationError
 from segmentation.calibration.mono import CameraCalibration
-from segmentation.errors import FormatError, ValidationError
-from segmentation.settings import atomic_write_text
+from segmentation.core.errors import FormatError, ValidationError
+from segmentation.core.settings import atomic_write_text
 
 __all__ = [
     "Extrinsic",

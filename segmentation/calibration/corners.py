@@ -31,7 +31,7 @@ from numpy.typing import NDArray
 from tqdm import tqdm
 
 from segmentation.calibration.errors import CalibrationError
-from segmentation.errors import ValidationError
+from segmentation.core.errors import ValidationError
 
 __all__ = [
     "DEFAULT_SUBPIX_WINDOW",

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from segmentation.errors import RgbdDetectError
+from segmentation.core.errors import RgbdDetectError
 
 __all__ = ["CalibrationError"]
 

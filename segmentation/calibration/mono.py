@@ -18,7 +18,7 @@ from numpy.typing import NDArray
 
 from segmentation.calibration.corners import Board, BoardViews
 from segmentation.calibration.errors import CalibrationError
-from segmentation.errors import ValidationError
+from segmentation.core.errors import ValidationError
 from segmentation.frame import Intrinsics
 
 __all__ = [

@@ -23,8 +23,8 @@ from segmentation.calibration.errors import CalibrationError
 from segmentation.calibration.mono import CameraCalibration
 from segmentation.calibration.pose import BoardPose
 from segmentation.calibration.stereo import StereoCalibration
+from segmentation.core.settings import atomic_write_bytes
 from segmentation.frame import Intrinsics
-from segmentation.settings import atomic_write_bytes
 
 __all__ = ["error_chart", "pose_preview", "rectified_preview", "undistort_preview", "write_png"]
 

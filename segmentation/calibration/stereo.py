@@ -30,7 +30,7 @@ from segmentation.calibration.mono import (
     calibrate_camera,
     find_outliers,
 )
-from segmentation.errors import ValidationError
+from segmentation.core.errors import ValidationError
 
 __all__ = ["Rectification", "StereoCalibration", "StereoOptions", "calibrate_stereo", "pair_views"]
 

@@ -2,7 +2,7 @@
 
 Every field has a one-line docstring giving its trade-off.  Ranges are ``(low, high)``
 tuples sampled uniformly per scene (or per object); a TOML table loads through
-:func:`segmentation.settings.from_mapping`.
+:func:`segmentation.core.settings.from_mapping`.
 """
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ import math
 from dataclasses import dataclass
 from enum import StrEnum
 
-from segmentation.errors import ValidationError, describe
+from segmentation.core.errors import ValidationError, describe
 
 __all__ = ["FruitTexture", "PhotoSplit", "SceneConfig"]
 

@@ -14,7 +14,7 @@ from enum import StrEnum
 import numpy as np
 from numpy.typing import NDArray
 
-from segmentation.errors import ConfigError
+from segmentation.core.errors import ConfigError
 from segmentation.synthetic.config import SceneConfig
 from segmentation.synthetic.geometry import (
     Shape,

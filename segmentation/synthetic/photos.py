@@ -17,7 +17,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from segmentation.errors import FormatError
+from segmentation.core.errors import FormatError
 from segmentation.synthetic.config import FruitTexture, PhotoSplit
 
 __all__ = ["PHOTO_ROOT", "Photo", "cut_silhouette", "load_photos", "photo_classes", "photos_by_class"]

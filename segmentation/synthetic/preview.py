@@ -9,7 +9,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from segmentation.settings import make_dirs
+from segmentation.core.settings import make_dirs
 from segmentation.synthetic.config import SceneConfig
 from segmentation.synthetic.sequence import generate_sequence
 

@@ -13,7 +13,8 @@ from collections.abc import Iterator
 
 import numpy as np
 
-from segmentation.errors import ValidationError, describe
+from segmentation.core.errors import ValidationError, describe
+from segmentation.core.units import NS_PER_S
 from segmentation.frame import Frame
 from segmentation.synthetic.config import SceneConfig
 from segmentation.synthetic.geometry import pixel_rays
@@ -23,7 +24,6 @@ from segmentation.synthetic.photos import Photo, load_photos
 from segmentation.synthetic.render import Render, render_background, render_frame, world_rays
 from segmentation.synthetic.sensor import sensor_color, sensor_depth
 from segmentation.synthetic.truth import GroundTruth
-from segmentation.units import NS_PER_S
 
 __all__ = ["SOURCE", "generate_scene", "generate_sequence"]
 

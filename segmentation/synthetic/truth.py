@@ -12,8 +12,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from segmentation.arrays import read_only_view
-from segmentation.errors import ValidationError, describe
+from segmentation.core.arrays import read_only_view
+from segmentation.core.errors import ValidationError, describe
 
 __all__ = ["GroundTruth"]
 

@@ -14,7 +14,7 @@ import sys
 from collections.abc import Sequence
 from importlib import metadata
 
-from segmentation.errors import RgbdDetectError
+from segmentation.core.errors import RgbdDetectError
 
 __all__ = ["build_parser", "main"]
 

@@ -46,9 +46,9 @@ from segmentation.calibration.plots import (
 )
 from segmentation.calibration.pose import Origin, pose_from_image
 from segmentation.calibration.stereo import StereoCalibration, StereoOptions, calibrate_stereo
-from segmentation.errors import ValidationError
+from segmentation.core.errors import ValidationError
+from segmentation.core.settings import atomic_write_text
 from segmentation.loaders import read_intrinsics
-from segmentation.settings import atomic_write_text
 
 __all__ = ["register", "run"]
 

@@ -26,16 +26,16 @@ from numpy.typing import NDArray
 from tqdm import tqdm
 
 from segmentation.annotate import annotate, colorize_depth, encode_png
-from segmentation.errors import ConfigError
-from segmentation.evaluate import SegmentationScore, score_frame
-from segmentation.frame import Frame
-from segmentation.settings import (
+from segmentation.core.errors import ConfigError
+from segmentation.core.settings import (
     atomic_write_bytes,
     atomic_write_text,
     make_dirs,
     save_toml,
     to_mapping,
 )
+from segmentation.evaluate import SegmentationScore, score_frame
+from segmentation.frame import Frame
 from segmentation.synthetic import GroundTruth, SceneConfig, generate_sequence
 from service.detections import Detections
 
@@ -88,9 +88,9 @@ def _fmt(v: float, unit: str = "m") -> str:
 
 def run(args: argparse.Namespace) -> int:
     from service.allocator import keep_freed_blocks
-    from service.client import open_session, subscribe_detections, wait_for
-    from service.config import ServiceSettings, ZenohSettings
-    from service.node import DetectionService
+    from service.net.client import open_session, subscribe_detections, wait_for
+    from service.net.config import ServiceSettings, ZenohSettings
+    from service.net.node import DetectionService
 
     demo = DemoSettings(seed=args.seed, frames=args.frames, width=args.width)
     if demo.frames < 1:
@@ -100,8 +100,8 @@ def run(args: argparse.Namespace) -> int:
     scene = SceneConfig(width=demo.width, height=demo.width * 3 // 4, n_frames=demo.frames,
                         n_objects=(4, 6), moving_fraction=0.4)
     from models.classifier import ClassifierSettings
+    from service.net.publisher import FramePublisher
     from service.pipeline import Pipeline, PipelineSettings
-    from service.publisher import FramePublisher
     from service.sinks import open_sink, totals_from_stats
 
     endpoint = f"tcp/127.0.0.1:{_free_port()}"

@@ -38,9 +38,9 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
 def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
-    from segmentation.errors import RgbdDetectError
-    from segmentation.settings import save_toml, to_mapping
-    from service.config import load_service_settings
+    from segmentation.core.errors import RgbdDetectError
+    from segmentation.core.settings import save_toml, to_mapping
+    from service.net.config import load_service_settings
     from service.pipeline import Pipeline
     from service.sinks import open_sink
 

@@ -38,7 +38,7 @@ def run_log_help(args: argparse.Namespace) -> int:
 
 def run_recover(args: argparse.Namespace) -> int:
     """Rebuild the workbook; prints what it wrote and anything it skipped.  Exit code 0."""
-    from segmentation.errors import FormatError
+    from segmentation.core.errors import FormatError
     from service.sinks import SinkSettings, build_workbook, journal_path
 
     journal: Path = args.journal

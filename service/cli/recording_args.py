@@ -7,7 +7,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
-    from service.recordings import FrameSource
+    from service.recording_sources import FrameSource
 
 __all__ = ["add_recording_flags", "open_from_args"]
 
@@ -35,7 +35,7 @@ def open_from_args(args: argparse.Namespace, spec: str) -> FrameSource:
     """``open_recording`` with the flags of :func:`add_recording_flags`."""
     from segmentation.frame import Intrinsics
     from segmentation.loaders import read_intrinsics
-    from service.recordings import open_recording
+    from service.recording_sources import open_recording
     from service.ros import Align, BagOptions
 
     bag_kw: dict[str, Any] = {}

@@ -11,14 +11,14 @@ from typing import Any
 import cv2
 
 from segmentation.annotate import annotate, encode_png
+from segmentation.core.errors import ConfigError
+from segmentation.core.settings import atomic_write_bytes, from_mapping, load_toml, save_toml, to_mapping
 from segmentation.debugviews import stage_pictures
-from segmentation.errors import ConfigError
 from segmentation.frame import Frame, Intrinsics
 from segmentation.loaders import load_frame, read_color, read_intrinsics
 from segmentation.measure import Measurements, MeasureSettings, measure
 from segmentation.regions import Regions
 from segmentation.segment import Preset, SegmentSettings, segment
-from segmentation.settings import atomic_write_bytes, from_mapping, load_toml, save_toml, to_mapping
 from segmentation.settings_doc import commented_toml
 
 __all__ = ["example_config", "regions_json", "register"]

@@ -14,7 +14,7 @@ from typing import Any
 
 from service.cli.classifier_args import add_min_confidence_flag
 from service.cli.recording_args import add_recording_flags, open_from_args
-from service.publisher import SHM_POOL_MB
+from service.net.publisher import SHM_POOL_MB
 
 __all__ = ["add_zenoh_flags", "register", "zenoh_overrides"]
 
@@ -113,7 +113,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
 
 
 def _service_settings(args: argparse.Namespace) -> Any:
-    from service.config import load_service_settings
+    from service.net.config import load_service_settings
 
     o: dict[str, Any] = {"zenoh": zenoh_overrides(args)}
     pipe: dict[str, Any] = {}
@@ -139,10 +139,10 @@ def _service_settings(args: argparse.Namespace) -> Any:
 
 
 def run_serve(args: argparse.Namespace) -> int:
-    from segmentation.settings import atomic_write_text, to_mapping
+    from segmentation.core.settings import atomic_write_text, to_mapping
     from service.allocator import keep_freed_blocks
-    from service.config import open_zenoh_session, service_toml
-    from service.node import DetectionService
+    from service.net.config import open_zenoh_session, service_toml
+    from service.net.node import DetectionService
     from service.pipeline import Pipeline
     from service.sinks import open_sink, totals_from_stats
 
@@ -206,7 +206,8 @@ def _ros2_bridge(path: Path | None, svc: Any) -> Any:
     """The ROS 2 bridge on the service's session and pipeline, started (None without --ros2)."""
     if path is None:
         return None
-    from service.ros2 import Ros2Bridge, load_ros2_settings
+    from service.net.ros2_bridge import Ros2Bridge
+    from service.ros2 import load_ros2_settings
 
     return Ros2Bridge(load_ros2_settings(path), session=svc.session, pipeline=svc.pipeline,
                       sinks=svc.sinks).start()
@@ -216,8 +217,8 @@ _TOTALS_EVERY_S = 2.0  # how often serve copies the frame counters into the log'
 
 
 def _zenoh(args: argparse.Namespace) -> Any:
-    from segmentation.settings import from_mapping
-    from service.config import ZenohSettings
+    from segmentation.core.settings import from_mapping
+    from service.net.config import ZenohSettings
 
     return from_mapping(ZenohSettings, zenoh_overrides(args), prefix="zenoh.")
 
@@ -225,8 +226,8 @@ def _zenoh(args: argparse.Namespace) -> Any:
 def run_replay(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
-    from service.client import open_session
-    from service.publisher import FramePublisher
+    from service.net.client import open_session
+    from service.net.publisher import FramePublisher
     rec = open_from_args(args, args.source_path)
     fps = args.fps or rec.fps
     prefix = args.prefix or "rgbd"
@@ -253,7 +254,7 @@ def run_replay(args: argparse.Namespace) -> int:
 def run_watch(args: argparse.Namespace) -> int:
     import sys
 
-    from service.client import open_session, subscribe_detections, subscribe_errors
+    from service.net.client import open_session, subscribe_detections, subscribe_errors
     from service.watch import WatchBoard
 
     board = WatchBoard()
@@ -280,7 +281,7 @@ _WATCH_REFRESH_S = 0.5  # watch redraws this often; faster flickers, slower lags
 
 
 def run_status(args: argparse.Namespace) -> int:
-    from service.client import list_services, open_session, status
+    from service.net.client import list_services, open_session, status
 
     prefix = args.prefix or "rgbd"
     with open_session(_zenoh(args)) as session:

@@ -73,7 +73,7 @@ def _build(args: argparse.Namespace) -> int:
         "min_side_fraction": args.min_side_fraction, "thicken_dark_px": args.thicken_dark_px,
         "augment": True if args.augment else None})
     if len(args.dirs) < 2:
-        from segmentation.errors import ConfigError
+        from segmentation.core.errors import ConfigError
 
         raise ConfigError("give RAW_DIR [RAW_DIR ...] OUT_DIR (at least two folders)")
     *raw, out = args.dirs

@@ -34,7 +34,8 @@ from rosbags.rosbag1 import ReaderError as Ros1ReaderError
 from rosbags.rosbag2 import ReaderError as Ros2ReaderError
 from rosbags.typesys import Stores, get_typestore
 
-from segmentation.errors import FormatError, ValidationError
+from segmentation.core.errors import FormatError, ValidationError
+from segmentation.core.units import NS_PER_S
 from segmentation.frame import ChannelOrder, Frame, Intrinsics, depth_to_metres
 from segmentation.registration import (
     DepthModel,
@@ -43,7 +44,6 @@ from segmentation.registration import (
     to_z_depth,
     validate_transform,
 )
-from segmentation.units import NS_PER_S
 from service.ros.extrinsics import find_depth_to_color
 from service.ros.images import (
     CAMERA_INFO_TYPE,

@@ -23,7 +23,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from segmentation.errors import FormatError, ValidationError
+from segmentation.core.errors import FormatError, ValidationError
 from segmentation.frame import Intrinsics
 
 __all__ = [

@@ -13,8 +13,8 @@ import struct
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from segmentation.errors import ValidationError
-from segmentation.units import NS_PER_S
+from segmentation.core.errors import ValidationError
+from segmentation.core.units import NS_PER_S
 
 __all__ = ["Pair", "header_stamp_ns", "pair_by_time"]
 

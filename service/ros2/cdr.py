@@ -22,9 +22,9 @@ from rosbags.serde import SerdeError
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosbags.typesys.store import Typestore
 
-from segmentation.errors import FormatError, ValidationError
+from segmentation.core.errors import FormatError, ValidationError
+from segmentation.core.units import NS_PER_S
 from segmentation.frame import ChannelOrder, DepthUnit, Intrinsics, depth_to_metres
-from segmentation.units import NS_PER_S
 from service.detections import Detections
 from service.ros.images import raw_pixels
 from service.ros2.keys import HUMBLE_TYPE_HASH

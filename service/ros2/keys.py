@@ -26,7 +26,7 @@ import struct
 from dataclasses import dataclass
 from enum import StrEnum
 
-from segmentation.errors import FormatError, ValidationError
+from segmentation.core.errors import FormatError, ValidationError
 
 __all__ = [
     "ADMIN_SPACE",

@@ -11,9 +11,9 @@ import os
 from dataclasses import dataclass
 from typing import Any, Literal
 
-from segmentation.errors import ConfigError, ValidationError
-from segmentation.settings import from_mapping, load_toml
-from segmentation.units import NS_PER_S
+from segmentation.core.errors import ConfigError, ValidationError
+from segmentation.core.settings import from_mapping, load_toml
+from segmentation.core.units import NS_PER_S
 from service.ros2.cdr import Distro
 from service.ros2.keys import KeyStyle, fully_qualified
 

@@ -14,7 +14,7 @@ from collections import deque
 from dataclasses import dataclass
 from enum import StrEnum
 
-from segmentation.errors import ValidationError
+from segmentation.core.errors import ValidationError
 
 __all__ = ["ApproximateSync", "Matched", "Stamped", "Stream"]
 

@@ -15,7 +15,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from segmentation.errors import ConfigError
+from segmentation.core.errors import ConfigError
 from service.sinks.base import (
     TOTAL_KEYS,
     Sink,

@@ -20,8 +20,8 @@ from importlib import metadata
 from types import TracebackType
 from typing import Any, Protocol, Self, runtime_checkable
 
-from segmentation.errors import RgbdDetectError, ValidationError, describe
-from segmentation.units import NS_PER_S
+from segmentation.core.errors import RgbdDetectError, ValidationError, describe
+from segmentation.core.units import NS_PER_S
 from service.detections import Detections
 
 __all__ = [

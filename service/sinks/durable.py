@@ -19,7 +19,7 @@ import sys
 import threading
 from pathlib import Path
 
-from segmentation.errors import ValidationError, describe
+from segmentation.core.errors import ValidationError, describe
 from service.sinks.base import SinkError
 
 if sys.platform != "win32":

@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from segmentation.errors import FormatError
+from segmentation.core.errors import FormatError
 from service.sinks.rows import DETECTION_KEYS
 
 __all__ = ["FORMAT", "FORMAT_VERSION", "JOURNAL_SUFFIX", "ReadReport", "encode", "end_record",

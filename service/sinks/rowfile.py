@@ -18,7 +18,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from segmentation.settings import atomic_write_bytes
+from segmentation.core.settings import atomic_write_bytes
 from service.detections import Detections
 from service.sinks.base import (
     BaseSink,

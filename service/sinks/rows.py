@@ -2,7 +2,7 @@
 
 A row is a dict keyed by :data:`DETECTION_KEYS` (the JSON-lines keys); the workbook and
 the CSV use the human headers of :data:`DETECTION_COLUMNS`.  Values are exactly the values
-of the published JSON message (``service.messages``): NaN becomes ``None`` (an empty cell,
+of the published JSON message (``service.net.messages``): NaN becomes ``None`` (an empty cell,
 an empty CSV field, JSON ``null``), numbers are the same Python floats and ints.
 """
 
@@ -13,7 +13,7 @@ import threading
 from dataclasses import dataclass
 from typing import Any
 
-from segmentation.units import NS_PER_S
+from segmentation.core.units import NS_PER_S
 from service.detections import Detections
 from service.sinks.base import iso_utc
 

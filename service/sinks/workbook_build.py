@@ -23,7 +23,7 @@ from typing import Any
 
 from openpyxl import Workbook
 
-from segmentation.errors import RgbdDetectError
+from segmentation.core.errors import RgbdDetectError
 from service.sinks.base import TOTAL_KEYS, SinkError, SinkSettings, iso_utc
 from service.sinks.journal import ReadReport, read_journal, workbook_path
 from service.sinks.objects import ObjectKey, ObjectTable

@@ -19,7 +19,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from segmentation.errors import RgbdDetectError
+from segmentation.core.errors import RgbdDetectError
 from service.detections import Detections
 from service.sinks.base import BaseSink, SinkError, SinkSettings, check_totals, normalize_run_info
 from service.sinks.durable import DurableAppender

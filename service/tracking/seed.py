@@ -18,7 +18,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import linear_sum_assignment
 
-from segmentation.units import NS_PER_S
+from segmentation.core.units import NS_PER_S
 from service.detections import Detections, MotionState
 from service.tracking.settings import TrackerMode, TrackerSettings
 

@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from segmentation.errors import ConfigError, ValidationError, describe
+from segmentation.core.errors import ConfigError, ValidationError, describe
 
 __all__ = ["Coordinates", "TrackerMode", "TrackerSettings", "check_pose", "load_extrinsic"]
 

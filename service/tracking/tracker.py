@@ -36,7 +36,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import linear_sum_assignment
 
-from segmentation.units import NS_PER_S
+from segmentation.core.units import NS_PER_S
 from service.detections import Detections, MotionState
 from service.tracking.motion import UNKNOWN_CLASS, Measurement, Track, measurement_variance
 from service.tracking.settings import Coordinates, TrackerSettings, check_pose

@@ -12,7 +12,7 @@ import pytest
 from models.classifier import DEFAULT_MODEL, TABLETOP_MODEL, Classifier, ClassifierSettings, model_path
 from models.metadata import FORMAT_KEY, UNKNOWN, ModelError, ModelMetadata, OpenSet
 from models.preprocess import as_bgr, preprocess
-from segmentation.errors import RgbdDetectError, ValidationError
+from segmentation.core.errors import RgbdDetectError, ValidationError
 from segmentation.frame import ChannelOrder
 from segmentation.regions import Regions
 

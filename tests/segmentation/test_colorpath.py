@@ -8,7 +8,7 @@ import pytest
 from scipy import ndimage
 
 from segmentation.colorpath import ColorPathSettings, color_regions
-from segmentation.errors import ValidationError
+from segmentation.core.errors import ValidationError
 from tests.conftest import DATA
 
 COINS = DATA / "skimage_coins" / "coins.png"

@@ -3,7 +3,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from segmentation.errors import RgbdDetectError, ValidationError
+from segmentation.core.errors import RgbdDetectError, ValidationError
 from segmentation.frame import (
     ChannelOrder,
     DepthUnit,

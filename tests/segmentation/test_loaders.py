@@ -9,7 +9,7 @@ import cv2
 import numpy as np
 import pytest
 
-from segmentation.errors import FormatError, ValidationError
+from segmentation.core.errors import FormatError, ValidationError
 from segmentation.frame import DepthUnit, Frame, Intrinsics
 from segmentation.loaders import (
     DepthFileEncoding,

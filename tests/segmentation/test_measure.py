@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from segmentation.errors import ValidationError
+from segmentation.core.errors import ValidationError
 from segmentation.frame import Frame, Intrinsics
 from segmentation.measure import DepthStatistic, MeasureSettings, measure
 from segmentation.regions import Regions

@@ -9,10 +9,8 @@ import cv2
 import numpy as np
 import pytest
 
-from segmentation.errors import FormatError, ValidationError
-from segmentation.frame import ChannelOrder, Frame, Intrinsics
-from segmentation.loaders import load_frame
-from segmentation.recording import (
+from segmentation.core.errors import FormatError, ValidationError
+from segmentation.folder_recording import (
     RECORDING_FORMAT,
     RecordingReader,
     depth_to_mm,
@@ -21,6 +19,8 @@ from segmentation.recording import (
     write_frame_dir,
     write_recording,
 )
+from segmentation.frame import ChannelOrder, Frame, Intrinsics
+from segmentation.loaders import load_frame
 
 DATA = Path(__file__).resolve().parents[1] / "data"
 CH7 = DATA / "slambook_rgbd" / "ch7"

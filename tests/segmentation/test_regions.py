@@ -3,7 +3,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from segmentation.errors import ValidationError
+from segmentation.core.errors import ValidationError
 from segmentation.regions import Regions, crop_square, label_counts, label_lut, square_from_box
 
 

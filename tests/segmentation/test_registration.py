@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from numpy.typing import NDArray
 
-from segmentation.errors import ValidationError
+from segmentation.core.errors import ValidationError
 from segmentation.frame import Intrinsics, z_to_radial
 from segmentation.registration import (
     DepthModel,

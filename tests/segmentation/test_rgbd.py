@@ -6,7 +6,7 @@ import cv2
 import numpy as np
 import pytest
 
-from segmentation.errors import ValidationError
+from segmentation.core.errors import ValidationError
 from segmentation.evaluate import score_frame
 from segmentation.frame import Frame, Intrinsics
 from segmentation.measure import measure

@@ -6,7 +6,7 @@ import cv2
 import numpy as np
 import pytest
 
-from segmentation.errors import ValidationError
+from segmentation.core.errors import ValidationError
 from segmentation.frame import Frame
 from segmentation.seed import SeedSettings, seed_watershed
 from segmentation.segment import segment

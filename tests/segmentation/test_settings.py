@@ -9,8 +9,8 @@ from pathlib import Path
 
 import pytest
 
-from segmentation.errors import ConfigError, OutputError, RgbdDetectError
-from segmentation.settings import (
+from segmentation.core.errors import ConfigError, OutputError, RgbdDetectError
+from segmentation.core.settings import (
     atomic_write_bytes,
     from_mapping,
     load_toml,

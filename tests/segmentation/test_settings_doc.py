@@ -5,7 +5,7 @@ from __future__ import annotations
 import tomllib
 from dataclasses import dataclass, field
 
-from segmentation.settings import to_mapping
+from segmentation.core.settings import to_mapping
 from segmentation.settings_doc import commented_toml, field_docs
 
 

@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
+from segmentation.core.errors import ValidationError
 from segmentation.depthmaps import step_threshold
-from segmentation.errors import ValidationError
 from segmentation.frame import Frame
 from segmentation.plane import PlaneSettings, find_plane, height_map
 from segmentation.rgbdsettings import RgbdSettings

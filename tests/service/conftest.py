@@ -17,8 +17,8 @@ from typing import Any
 import pytest
 import zenoh
 
-from service.client import open_session
-from service.config import ZenohSettings
+from service.net.client import open_session
+from service.net.config import ZenohSettings
 
 ROOT = Path(__file__).resolve().parents[2]
 START_TIMEOUT_S = 60.0  # a cold start loads onnxruntime and the model

@@ -10,12 +10,12 @@ from pathlib import Path
 
 import pytest
 
-from segmentation.errors import ConfigError
+from segmentation.core.errors import ConfigError
 from segmentation.frame import Frame
 from segmentation.synthetic import SceneConfig, generate_scene
 from service.allocator import MAX_KEEP_MB, keep_freed_blocks
-from service.client import open_session, publish_frame, subscribe_detections
-from service.config import ServiceSettings, ZenohSettings
+from service.net.client import open_session, publish_frame, subscribe_detections
+from service.net.config import ServiceSettings, ZenohSettings
 from tests.service.conftest import start_service, wait_alive
 
 _FRAMES = 40

@@ -9,10 +9,10 @@ from pathlib import Path
 
 import pytest
 
-from segmentation.errors import ConfigError
-from segmentation.settings import to_mapping
+from segmentation.core.errors import ConfigError
+from segmentation.core.settings import to_mapping
 from service.cli import main
-from service.config import (
+from service.net.config import (
     ServiceSettings,
     SessionError,
     ZenohSettings,
@@ -143,7 +143,7 @@ def test_the_example_config_is_every_default_setting_documented() -> None:
     example = ROOT / "docs" / "service.example.toml"
     assert example.read_text() == service_toml(ServiceSettings(), example=True), (
         "docs/service.example.toml is out of date: regenerate it with python -c 'from "
-        "service.config import *; print(service_toml(ServiceSettings(), example=True), end=\"\")'"
+        "service.net.config import *; print(service_toml(ServiceSettings(), example=True), end=\"\")'"
         " > docs/service.example.toml")
     loaded = to_mapping(load_service_settings(example))
     assert loaded == to_mapping(ServiceSettings(instance=loaded["instance"]))

@@ -3,7 +3,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from segmentation.errors import ValidationError
+from segmentation.core.errors import ValidationError
 from service.detections import Detections
 
 NAN = float("nan")

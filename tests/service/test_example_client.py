@@ -1,7 +1,7 @@
 """The example client's encoder, written from docs/protocol.md, is read by the service's decoder.
 
 This is the proof that the document is enough: examples/publish_frames.py imports nothing
-from the project, yet ``service.wire.decode_frame`` turns what it produces into the Frame it
+from the project, yet ``service.net.wire.decode_frame`` turns what it produces into the Frame it
 meant.  No Zenoh session is started here.
 """
 
@@ -21,7 +21,7 @@ import numpy as np
 import pytest
 
 from segmentation.frame import ChannelOrder, Frame, Intrinsics, depth_to_metres
-from service.wire import COLOR_ENCODINGS, DEPTH_ENCODINGS, decode_frame, peek_header
+from service.net.wire import COLOR_ENCODINGS, DEPTH_ENCODINGS, decode_frame, peek_header
 
 EXAMPLE = Path(__file__).resolve().parents[2] / "examples" / "publish_frames.py"
 PROJECT_PACKAGES = {"segmentation", "models", "training", "service"}

@@ -10,10 +10,10 @@ from typing import Any
 import numpy as np
 import pytest
 
-from segmentation.errors import ValidationError
+from segmentation.core.errors import ValidationError
 from service.detections import Detections
-from service.messages import detections_from_json, detections_to_json, error_from_json, error_to_json
-from service.wire import WireError
+from service.net.messages import detections_from_json, detections_to_json, error_from_json, error_to_json
+from service.net.wire import WireError
 
 PROTOCOL_MD = Path(__file__).resolve().parents[2] / "docs" / "protocol.md"
 NAN = math.nan

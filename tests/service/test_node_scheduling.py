@@ -13,13 +13,13 @@ import zenoh
 
 from segmentation.frame import Frame
 from segmentation.synthetic import SceneConfig, generate_scene
-from service.client import open_session, publish_frame, subscribe_detections, wait_for
-from service.config import ServiceSettings, ZenohSettings
 from service.detections import Detections
-from service.messages import detections_from_json, error_from_json
-from service.node import DetectionService
+from service.net.client import open_session, publish_frame, subscribe_detections, wait_for
+from service.net.config import ServiceSettings, ZenohSettings
+from service.net.messages import detections_from_json, error_from_json
+from service.net.node import DetectionService
+from service.net.wire import encode_frame
 from service.pipeline import Pipeline, PipelineSettings, Prepared
-from service.wire import encode_frame
 from tests.service.conftest import Answered
 
 PREFIX = "sched"

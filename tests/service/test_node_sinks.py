@@ -11,10 +11,10 @@ import pytest
 
 from segmentation.frame import Frame
 from segmentation.synthetic import SceneConfig, generate_scene
-from service.client import open_session, publish_frame, subscribe_detections, wait_for
-from service.config import ServiceSettings, ZenohSettings
 from service.detections import Detections
-from service.node import DetectionService
+from service.net.client import open_session, publish_frame, subscribe_detections, wait_for
+from service.net.config import ServiceSettings, ZenohSettings
+from service.net.node import DetectionService
 from service.pipeline import Pipeline, PipelineSettings
 from service.sinks import SinkError
 from tests.service.conftest import Answered

@@ -6,10 +6,10 @@ import numpy as np
 
 from segmentation.frame import Frame, radial_to_z
 from segmentation.synthetic import SceneConfig, generate_scene
-from service.config import ServiceSettings
-from service.node import DetectionService
+from service.net.config import ServiceSettings
+from service.net.node import DetectionService
+from service.net.wire import encode_frame
 from service.pipeline import Pipeline, PipelineSettings
-from service.wire import encode_frame
 
 
 def test_radial_sources_are_converted_to_z_depth() -> None:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from segmentation.errors import ValidationError
+from segmentation.core.errors import ValidationError
 from service.pending import Pending, PendingFrames
 
 

@@ -10,11 +10,11 @@ from collections.abc import Iterator
 import pytest
 import zenoh
 
-from segmentation.errors import ValidationError
-from service.client import open_session
-from service.config import ZenohSettings
-from service.publisher import FramePublisher
-from service.wire import decode_frame, encode_frame, encode_frame_parts
+from segmentation.core.errors import ValidationError
+from service.net.client import open_session
+from service.net.config import ZenohSettings
+from service.net.publisher import FramePublisher
+from service.net.wire import decode_frame, encode_frame, encode_frame_parts
 from tests.service.conftest import Collector, free_port
 from tests.service.test_wire import make_frame
 

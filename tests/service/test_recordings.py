@@ -7,10 +7,10 @@ from pathlib import Path
 
 import pytest
 
-from segmentation.errors import FormatError, ValidationError
-from segmentation.recording import write_frame_dir, write_recording
+from segmentation.core.errors import FormatError, ValidationError
+from segmentation.folder_recording import write_frame_dir, write_recording
 from segmentation.registration import DepthModel
-from service.recordings import (
+from service.recording_sources import (
     BagRecording,
     FolderRecording,
     FrameFolder,

@@ -23,11 +23,12 @@ from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from zenoh.ext import Int64, z_deserialize, z_serialize
 
 from models.metadata import UNKNOWN
-from segmentation.errors import ConfigError, FormatError, ValidationError
+from segmentation.core.errors import ConfigError, FormatError, ValidationError
 from segmentation.frame import ChannelOrder, Frame, Intrinsics, depth_to_metres
 from segmentation.synthetic import SceneConfig, generate_scene
+from service.net.ros2_bridge import Ros2Bridge
 from service.pipeline import Pipeline
-from service.ros2 import Attachment, KeyStyle, Ros2Bridge, Ros2Settings, cdr, load_ros2_settings
+from service.ros2 import Attachment, KeyStyle, Ros2Settings, cdr, load_ros2_settings
 from service.ros2.keys import fully_qualified, liveliness_key, subscription_key, topic_key
 from service.ros2.sync import ApproximateSync, Stamped, Stream
 from tests.service.conftest import free_port

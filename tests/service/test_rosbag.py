@@ -20,12 +20,12 @@ from rosbags.rosbag2 import StoragePlugin
 from rosbags.rosbag2 import Writer as Writer2
 from rosbags.typesys import Stores, get_typestore
 
-from segmentation.errors import FormatError, ValidationError
+from segmentation.core.errors import FormatError, ValidationError
 from segmentation.frame import Frame, Intrinsics
 from segmentation.measure import measure
 from segmentation.registration import DepthModel, edge_alignment
 from segmentation.segment import segment
-from service.recordings import open_recording
+from service.recording_sources import open_recording
 from service.ros import Align, BagOptions, BagReader
 from service.ros.images import decode, image_kind
 from service.ros.sync import pair_by_time

@@ -15,7 +15,7 @@ import pytest
 
 from segmentation.frame import Frame
 from segmentation.synthetic import SceneConfig, generate_scene
-from service.client import (
+from service.net.client import (
     ServiceError,
     detect,
     list_services,
@@ -24,9 +24,9 @@ from service.client import (
     status,
     wait_for,
 )
-from service.config import SessionError, ZenohSettings
-from service.messages import detections_from_json, error_from_json
-from service.wire import encode_frame
+from service.net.config import SessionError, ZenohSettings
+from service.net.messages import detections_from_json, error_from_json
+from service.net.wire import encode_frame
 from tests.service.conftest import Collector, Served, start_service, wait_alive
 
 CFG = SceneConfig(n_objects=(3, 5))

@@ -17,11 +17,11 @@ import numpy as np
 import openpyxl
 import pytest
 
-from segmentation.errors import ConfigError, FormatError, ValidationError
+from segmentation.core.errors import ConfigError, FormatError, ValidationError
 from segmentation.synthetic import SceneConfig, generate_scene
 from service.cli import log_cmds
 from service.detections import Detections
-from service.messages import detections_from_json, detections_to_json
+from service.net.messages import detections_from_json, detections_to_json
 from service.pipeline import Pipeline
 from service.sinks import (
     DETECTION_HEADERS,

@@ -10,16 +10,16 @@ from collections.abc import Iterator
 import pytest
 import zenoh
 
-from segmentation.errors import ValidationError
+from segmentation.core.errors import ValidationError
 from segmentation.frame import Frame
 from segmentation.synthetic import SceneConfig, generate_scene
-from service.client import ServiceError, detect, open_session, publish_frame, subscribe_detections
-from service.config import ServiceSettings, ZenohSettings
 from service.detections import Detections
-from service.node import DetectionService
+from service.net.client import ServiceError, detect, open_session, publish_frame, subscribe_detections
+from service.net.config import ServiceSettings, ZenohSettings
+from service.net.node import DetectionService
+from service.net.wire import WireLimits
 from service.pipeline import Pipeline, PipelineSettings
 from service.sources import Admission, SourceRegistry
-from service.wire import WireLimits
 
 PREFIX = "srcs"
 

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from numpy.typing import NDArray
 
-from segmentation.errors import ConfigError, ValidationError
+from segmentation.core.errors import ConfigError, ValidationError
 from segmentation.synthetic import SceneConfig, generate_sequence
 from service.detections import Detections, MotionState
 from service.pipeline import Pipeline, PipelineSettings

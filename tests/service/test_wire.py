@@ -14,9 +14,9 @@ import cv2
 import numpy as np
 import pytest
 
-from segmentation.errors import FormatError, RgbdDetectError, ValidationError
+from segmentation.core.errors import FormatError, RgbdDetectError, ValidationError
 from segmentation.frame import ChannelOrder, Frame, Intrinsics, depth_to_metres
-from service.wire import (
+from service.net.wire import (
     COLOR_ENCODINGS,
     DEPTH_ENCODINGS,
     MAGIC,

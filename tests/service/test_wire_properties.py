@@ -13,7 +13,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from segmentation.frame import ChannelOrder, Frame, Intrinsics, depth_to_metres
-from service.wire import MAGIC, VERSION, WireError, decode_frame, decode_message, encode_frame
+from service.net.wire import MAGIC, VERSION, WireError, decode_frame, decode_message, encode_frame
 
 FAST = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 SOURCE = "robot1/head_cam"

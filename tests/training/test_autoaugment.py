@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from segmentation.errors import ConfigError
+from segmentation.core.errors import ConfigError
 from training.augment import augment, preset_augment, preset_offline_ops
 from training.config import AugmentConfig, AugmentPreset, TrainConfig, load_section
 from training.data import AUG_OPS

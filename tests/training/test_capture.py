@@ -12,7 +12,7 @@ import cv2
 import numpy as np
 import pytest
 
-from segmentation.errors import ConfigError, ValidationError
+from segmentation.core.errors import ConfigError, ValidationError
 from segmentation.measure import Measurements
 from segmentation.plane import Plane
 from segmentation.regions import Regions

@@ -10,7 +10,7 @@ import cv2
 import numpy as np
 import pytest
 
-from segmentation.errors import ConfigError
+from segmentation.core.errors import ConfigError
 from training.build import build_dataset
 from training.config import BuildConfig, DatasetError, TrainConfig, load_section
 from training.data import fingerprint, load_images, negatives_dir, scan, source_key

@@ -23,7 +23,7 @@ from segmentation.calibration import (
     write_camera_files,
     write_extrinsic,
 )
-from segmentation.errors import FormatError, RgbdDetectError, ValidationError
+from segmentation.core.errors import FormatError, RgbdDetectError, ValidationError
 from segmentation.frame import Intrinsics
 from segmentation.loaders import read_intrinsics
 from tests.segmentation.calibration.conftest import KINECT_DIR

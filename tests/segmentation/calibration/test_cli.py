@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from segmentation.calibration import read_extrinsic
-from segmentation.errors import RgbdDetectError
+from segmentation.core.errors import RgbdDetectError
 from segmentation.loaders import read_intrinsics
 from service.cli import calibrate_cmd
 from tests.segmentation.calibration.conftest import OPENCV_DIR

@@ -17,7 +17,7 @@ from segmentation.calibration import (
     detect_board,
     load_gray,
 )
-from segmentation.errors import RgbdDetectError, ValidationError
+from segmentation.core.errors import RgbdDetectError, ValidationError
 from tests.segmentation.calibration.conftest import OPENCV_BOARD, OPENCV_DIR
 
 

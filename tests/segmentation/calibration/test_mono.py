@@ -15,7 +15,7 @@ from segmentation.calibration import (
     load_gray,
     read_corner_points,
 )
-from segmentation.errors import ValidationError
+from segmentation.core.errors import ValidationError
 from segmentation.loaders import read_intrinsics
 from tests.segmentation.calibration.conftest import (
     KINECT_BOARD,

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from segmentation.errors import ConfigError, ValidationError
-from segmentation.settings import from_mapping, to_mapping
+from segmentation.core.errors import ConfigError, ValidationError
+from segmentation.core.settings import from_mapping, to_mapping
 from segmentation.synthetic import FruitTexture, PhotoSplit, SceneConfig, generate_scene
 
 

@@ -168,7 +168,7 @@ def test_truth_json_and_high_resolution() -> None:
 def test_truth_validates_shapes(default_scenes: Scenes) -> None:
     from dataclasses import replace
 
-    from segmentation.errors import ValidationError
+    from segmentation.core.errors import ValidationError
 
     _, truth = default_scenes[0]
     with pytest.raises(ValidationError, match="^surface_xyz: "):

@@ -13,7 +13,7 @@ import cv2
 import numpy as np
 import pytest
 
-from segmentation.recording import write_recording
+from segmentation.folder_recording import write_recording
 from segmentation.synthetic import GroundTruth, SceneConfig, generate_sequence
 from service.cli import main
 from service.cli.capture_cmd import PICKS

@@ -30,15 +30,15 @@ import cv2
 import numpy as np
 import pytest
 
+from segmentation.folder_recording import write_recording
 from segmentation.frame import Frame
-from segmentation.recording import write_recording
 from segmentation.synthetic import FruitTexture, GroundTruth, SceneConfig, load_photos
 from segmentation.synthetic.layout import ObjectSpec, SceneSpec, _place, sample_scene
 from segmentation.synthetic.sequence import SCENE_STREAM, _frames, _rng
 from service.cli import main
-from service.client import open_session, publish_frame, subscribe_detections
-from service.config import ZenohSettings
 from service.detections import Detections
+from service.net.client import open_session, publish_frame, subscribe_detections
+from service.net.config import ZenohSettings
 from tests.conftest import box_iou
 from tests.service.conftest import start_service, wait_alive
 

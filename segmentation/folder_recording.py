@@ -45,7 +45,8 @@ import numpy as np
 from numpy.typing import NDArray
 from tqdm import tqdm
 
-from segmentation.errors import ValidationError, describe
+from segmentation.core.errors import ValidationError, describe
+from segmentation.core.settings import atomic_write_bytes, make_dirs
 from segmentation.frame import Frame, Intrinsics
 from segmentation.loaders import (
     DepthFileEncoding,
@@ -53,7 +54,6 @@ from segmentation.loaders import (
     format_error,
     load_frame,
 )
-from segmentation.settings import atomic_write_bytes, make_dirs
 
 __all__ = [
     "RECORDING_FORMAT",

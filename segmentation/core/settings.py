@@ -20,7 +20,7 @@ from typing import Any, TypeVar
 
 import tomli_w
 
-from segmentation.errors import ConfigError, OutputError
+from segmentation.core.errors import ConfigError, OutputError
 
 __all__ = ["atomic_write_bytes", "atomic_write_text", "from_mapping", "load_toml", "make_dirs",
            "save_toml", "to_mapping"]

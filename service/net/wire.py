@@ -20,10 +20,10 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from segmentation.errors import ValidationError, describe
+from segmentation.core.errors import ValidationError, describe
 from segmentation.frame import ChannelOrder, Frame, depth_to_metres
-from service.imageheaders import jpeg_size, png_info
-from service.wireheader import (
+from service.net.imageheaders import jpeg_size, png_info
+from service.net.wireheader import (
     COLOR_ENCODINGS,
     DEPTH_ENCODINGS,
     MAGIC,

@@ -18,22 +18,22 @@ from typing import Any
 import zenoh
 
 from segmentation.annotate import annotate, encode_jpeg
-from segmentation.errors import RgbdDetectError
+from segmentation.core.errors import RgbdDetectError
+from segmentation.core.settings import to_mapping
 from segmentation.frame import Frame
 from segmentation.registration import DepthModel, to_z_depth
-from segmentation.settings import to_mapping
-from service.client import list_services
-from service.config import ServiceSettings, open_zenoh_session
 from service.detections import Detections
-from service.messages import detections_to_json, error_of, refusal_json, with_frame_id
+from service.net.client import list_services
+from service.net.config import ServiceSettings, open_zenoh_session
+from service.net.messages import detections_to_json, error_of, refusal_json, with_frame_id
+from service.net.wire import WireLimits, decode_message
+from service.net.wireheader import WireError, check_size
 from service.pending import Pending
 from service.pipeline import Pipeline, Prepared
 from service.scheduler import QueryJob, Scheduler
 from service.sinks import Sink
 from service.sources import SourceRegistry, refusal_message
 from service.stats import ServiceStats
-from service.wire import WireLimits, decode_message
-from service.wireheader import WireError, check_size
 
 __all__ = ["DetectionService", "Sink"]
 

@@ -18,8 +18,8 @@ from typing import Any, Literal
 
 import zenoh
 
-from segmentation.errors import ConfigError, RgbdDetectError
-from segmentation.settings import from_mapping, load_toml
+from segmentation.core.errors import ConfigError, RgbdDetectError
+from segmentation.core.settings import from_mapping, load_toml
 from segmentation.settings_doc import commented_toml
 from service.allocator import MAX_KEEP_MB
 from service.pipeline import PipelineSettings

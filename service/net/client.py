@@ -16,12 +16,12 @@ from typing import Any
 
 import zenoh
 
-from segmentation.errors import RgbdDetectError
+from segmentation.core.errors import RgbdDetectError
 from segmentation.frame import Frame
-from service.config import ZenohSettings, open_zenoh_session
 from service.detections import Detections
-from service.messages import detections_from_json, error_from_json
-from service.wire import encode_frame
+from service.net.config import ZenohSettings, open_zenoh_session
+from service.net.messages import detections_from_json, error_from_json
+from service.net.wire import encode_frame
 
 __all__ = ["ServiceError", "detect", "list_services", "open_session", "publish_frame", "status",
            "subscribe_detections", "subscribe_errors"]
@@ -33,7 +33,7 @@ class ServiceError(RgbdDetectError):
 
 def open_session(settings: ZenohSettings | None = None) -> zenoh.Session:
     """A zenoh session (use it as a context manager so it is always closed); raises
-    :class:`~service.config.SessionError` when zenoh cannot open it."""
+    :class:`~service.net.config.SessionError` when zenoh cannot open it."""
     return open_zenoh_session(settings or ZenohSettings())
 
 
@@ -42,7 +42,7 @@ def publish_frame(session: zenoh.Session, frame: Frame, *, prefix: str = "rgbd",
     """Publish ``frame`` on ``<prefix>/<frame.source>/frame``; returns the bytes sent.
 
     One frame as plain bytes; a camera's stream goes faster through
-    :class:`~service.publisher.FramePublisher` (shared memory on one machine)."""
+    :class:`~service.net.publisher.FramePublisher` (shared memory on one machine)."""
     payload = encode_frame(frame, **encoding)
     session.put(f"{prefix}/{frame.source}/frame", payload)
     return len(payload)

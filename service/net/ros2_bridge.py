@@ -27,7 +27,7 @@ import cv2
 import numpy as np
 import zenoh
 
-from segmentation.errors import FormatError, RgbdDetectError
+from segmentation.core.errors import FormatError, RgbdDetectError
 from segmentation.frame import Frame
 from service.detections import Detections
 from service.ros2 import cdr

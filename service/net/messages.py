@@ -3,7 +3,7 @@
 Both are UTF-8 JSON objects with ``"version": 1`` (docs/protocol.md describes every key).
 Non-finite numbers (NaN: no depth, no track speed yet...) are written as JSON ``null`` and
 read back as NaN, so the messages are strict JSON any language can parse.  Parsing
-checks every key and raises :class:`~service.wire.WireError` naming the offending one.
+checks every key and raises :class:`~service.net.wire.WireError` naming the offending one.
 """
 
 from __future__ import annotations
@@ -15,9 +15,9 @@ from typing import Any
 
 import numpy as np
 
-from segmentation.errors import ValidationError, describe
+from segmentation.core.errors import ValidationError, describe
 from service.detections import Detections, MotionState
-from service.wire import WireError
+from service.net.wire import WireError
 
 __all__ = [
     "MESSAGE_VERSION",

@@ -20,10 +20,10 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Protocol, runtime_checkable
 
-from segmentation.errors import FormatError, ValidationError
+from segmentation.core.errors import FormatError, ValidationError
+from segmentation.folder_recording import RecordingReader, is_recording, load_frame_dir
 from segmentation.frame import Frame, Intrinsics
 from segmentation.loaders import load_frame
-from segmentation.recording import RecordingReader, is_recording, load_frame_dir
 from segmentation.registration import DepthModel, to_z_depth
 
 if TYPE_CHECKING:

@@ -1,6 +1,6 @@
 """The frame message's preamble and JSON header: limits, errors and every key, checked.
 
-:mod:`service.wire` decodes and encodes whole messages on top of this (docs/protocol.md is
+:mod:`service.net.wire` decodes and encodes whole messages on top of this (docs/protocol.md is
 the normative description).  Nothing here allocates more than the header itself.
 """
 
@@ -15,7 +15,7 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from segmentation.errors import FormatError, ValidationError, describe
+from segmentation.core.errors import FormatError, ValidationError, describe
 from segmentation.frame import Intrinsics
 
 __all__ = ["COLOR_ENCODINGS", "DEPTH_ENCODINGS", "MAGIC", "PREAMBLE", "PREAMBLE_SIZE", "SCALED_DEPTH",

@@ -20,9 +20,9 @@ from typing import Any
 import zenoh
 import zenoh.shm as zshm
 
-from segmentation.errors import ValidationError
+from segmentation.core.errors import ValidationError
 from segmentation.frame import Frame
-from service.wire import encode_frame_parts
+from service.net.wire import encode_frame_parts
 
 __all__ = ["SHM_POOL_MB", "EncodedFrame", "FramePublisher"]
 
@@ -69,7 +69,7 @@ class FramePublisher:
         self._full = False  # told once each time the pool fills up
 
     def publish(self, frame: Frame, **encoding: Any) -> int:
-        """Encode ``frame`` (``encoding`` as for :func:`~service.wire.encode_frame`) and
+        """Encode ``frame`` (``encoding`` as for :func:`~service.net.wire.encode_frame`) and
         publish it; returns the bytes sent."""
         return self.send(self.encode(frame, **encoding))
 
