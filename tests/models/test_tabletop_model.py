@@ -10,7 +10,7 @@ from models.classifier import TABLETOP_MODEL, Classifier
 from segmentation.synthetic import PhotoSplit
 from training.scenes import harvest
 
-RECORDED = 0.93  # models/tabletop/MODEL_CARD.md, 40 scenes from seed 200000
+RECORDED = 0.90  # models/tabletop/MODEL_CARD.md: 40 scenes from seed 200000, "unknown" counted wrong
 MARGIN = 0.08  # this test looks at fewer scenes
 
 
