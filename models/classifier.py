@@ -2,7 +2,9 @@
 
 No torch on this path (a test checks it): the service imports this module and nothing
 else from ``models``.  Crops are preprocessed by :func:`models.preprocess.preprocess`, the
-function training used, with the numbers read from the file's metadata.
+function training used, with the numbers read from the file's metadata: all crops of a
+call (up to ``batch_size``) are resized into one batch, normalised at once and run in one
+onnxruntime call.
 """
 
 from __future__ import annotations
@@ -18,7 +20,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from models.metadata import INPUT_NAME, UNKNOWN, ModelError, ModelMetadata
-from models.preprocess import preprocess
+from models.preprocess import crop_batch, preprocess
 from segmentation.core.arrays import make_read_only
 from segmentation.regions import Regions
 
@@ -145,15 +147,23 @@ class Classifier:
             return self.metadata.open_set.threshold
         return _CLOSED_SET_THRESHOLD
 
-    def preprocess(self, crops: Sequence[NDArray[Any]] | NDArray[np.uint8]) -> NDArray[np.float32]:
-        """The network input for ``crops``, exactly as training built it."""
+    def preprocess(self, crops: Sequence[NDArray[Any]] | NDArray[np.uint8], *,
+                   out: NDArray[np.float32] | None = None) -> NDArray[np.float32]:
+        """The network input for ``crops``, exactly as training built it (into ``out`` when
+        given: an (n, 3, S, S) float32 array)."""
         m = self.metadata
         return preprocess(crops, size=m.input_size, channel_order=m.channel_order,
-                          mean=m.mean, std=m.std)
+                          mean=m.mean, std=m.std, out=out)
+
+    def crops(self, image: NDArray[np.uint8], regions: Regions) -> NDArray[np.uint8]:
+        """The crop square of every region of ``image`` (BGR) cut at the network's input side,
+        as one (n, S, S, 3) uint8 batch for :meth:`classify`: the same pixels as cutting the
+        squares whole (``regions.crops(image)``) and letting :meth:`preprocess` resize them."""
+        return crop_batch(image, regions.squares, size=self.metadata.input_size)
 
     def run(self, batch: NDArray[np.float32]) -> NDArray[np.float32]:
         """The network's outputs (n, C, or C + 1 with ``unknown`` last for an open-set model)
-        for a preprocessed (n, 3, S, S) batch, in batches."""
+        for a preprocessed (n, 3, S, S) batch, ``batch_size`` crops per onnxruntime call."""
         n = int(batch.shape[0])
         out = np.empty((n, self.metadata.num_outputs), dtype=np.float32)
         step = self.settings.batch_size
@@ -164,13 +174,20 @@ class Classifier:
 
     def predict_proba(self, crops: Sequence[NDArray[Any]] | NDArray[np.uint8]) -> NDArray[np.float32]:
         """The network's probabilities (n, outputs) of BGR uint8 crops of any size: the classes,
-        then ``unknown`` for an open-set model."""
-        if len(crops) == 0:
-            return np.zeros((0, self.metadata.num_outputs), dtype=np.float32)
-        out = np.empty((len(crops), self.metadata.num_outputs), dtype=np.float32)
+        then ``unknown`` for an open-set model.  ``batch_size`` crops at a time are resized
+        into one batch, normalised at once and run in one onnxruntime call."""
+        n = len(crops)
+        out = np.empty((n, self.metadata.num_outputs), dtype=np.float32)
+        if n == 0:
+            return out
         step = self.settings.batch_size
-        for start in range(0, len(crops), step):
-            out[start:start + step] = self.run(self.preprocess(crops[start:start + step]))
+        side = self.metadata.input_size
+        buffer = np.empty((min(n, step), 3, side, side), dtype=np.float32)
+        for start in range(0, n, step):
+            chunk = crops[start:start + step]
+            batch = self.preprocess(chunk, out=buffer[:len(chunk)])
+            (probs,) = self._session.run(None, {INPUT_NAME: batch})[:1]
+            out[start:start + len(chunk)] = probs
         return out
 
     def classify(self, crops: Sequence[NDArray[Any]] | NDArray[np.uint8]) -> Classification:
@@ -181,7 +198,7 @@ class Classifier:
 
     def classify_regions(self, image: NDArray[np.uint8], regions: Regions) -> Classification:
         """Classify the crop square of every region of ``image`` (BGR), in region order."""
-        return self.classify(regions.crops(image))
+        return self.classify(self.crops(image, regions))
 
     def decide(self, probabilities: NDArray[np.float32]) -> Classification:
         """Labels from the network's probabilities (see :meth:`predict_proba`): the best class,

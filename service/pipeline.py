@@ -49,7 +49,9 @@ class Prepared:
     frame: Frame
     regions: Regions
     measurements: Measurements
-    crops: list[NDArray[np.uint8]]
+    crops: NDArray[np.uint8]
+    """(n, S, S, 3) uint8 BGR: each region's crop cut at the classifier's input side (S is 0
+    without a classifier)."""
     timings_ms: dict[str, float]
 
 
@@ -96,7 +98,8 @@ class Pipeline:
         m = measure(frame, regions, settings=self.settings.measure, with_extent=True)
         t_meas = _ms(t1)
         t2 = time.perf_counter()
-        crops = regions.crops(frame.bgr()) if self.classifier is not None else []
+        crops = (self.classifier.crops(frame.bgr(), regions) if self.classifier is not None
+                 else np.zeros((0, 0, 0, 3), np.uint8))
         return Prepared(frame, regions, m, crops,
                         {"segment": t_seg, "measure": t_meas, "crop": _ms(t2)})
 

@@ -11,10 +11,12 @@ import pytest
 
 from models.classifier import DEFAULT_MODEL, TABLETOP_MODEL, Classifier, ClassifierSettings, model_path
 from models.metadata import FORMAT_KEY, UNKNOWN, ModelError, ModelMetadata, OpenSet
-from models.preprocess import as_bgr, preprocess
+from models.preprocess import as_bgr, crop_batch, normalise, preprocess, resize_square, square_batch
 from segmentation.core.errors import RgbdDetectError, ValidationError
 from segmentation.frame import ChannelOrder
-from segmentation.regions import Regions
+from segmentation.regions import Regions, crop_square
+from segmentation.segment import Segmenter
+from tests.segmentation.real_scenes import load_scene
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -179,3 +181,64 @@ def test_settings_are_checked() -> None:
         ClassifierSettings(min_confidence=1.5)
     with pytest.raises(ModelError, match="batch_size"):
         Classifier.from_settings(ClassifierSettings(batch_size=0))
+
+
+def _per_crop_reference(crop: np.ndarray, clf: Classifier) -> np.ndarray:
+    """One crop's network input by the formula, on its own: resize, RGB, (x / 255 - mean) / std."""
+    m = clf.metadata
+    x = resize_square(as_bgr(crop), m.input_size)[..., ::-1].astype(np.float64) / 255.0
+    return ((x - np.asarray(m.mean)) / np.asarray(m.std)).transpose(2, 0, 1)
+
+
+@pytest.mark.parametrize("scene", ["desk_1", "uois_1", "realsense"])
+def test_batch_preprocessing_matches_the_per_crop_path_on_real_crops(scene: str) -> None:
+    frame = load_scene(scene)
+    regions = Segmenter()(frame)  # the service's default segmentation
+    clf = Classifier.default(batch_size=4)
+    img = frame.bgr()
+    whole = regions.crops(img)
+    assert len(whole) >= 5 and any(c.shape[0] > clf.metadata.input_size for c in whole)
+    want = np.stack([_per_crop_reference(c, clf) for c in whole])
+    at_size = clf.crops(img, regions)  # cut at the input side: the same pixels
+    assert at_size.shape == (len(whole), clf.metadata.input_size, clf.metadata.input_size, 3)
+    np.testing.assert_array_equal(at_size, np.stack([resize_square(c, clf.metadata.input_size)
+                                                     for c in whole]))
+    for got in (clf.preprocess(whole), clf.preprocess(at_size)):
+        assert got.dtype == np.float32 and got.flags.c_contiguous
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-5)
+    # the classifier's answers: batched, one crop at a time, from whole crops or cut at size
+    batched = clf.classify_regions(img, regions)
+    alone = np.concatenate([clf.predict_proba([c]) for c in whole])
+    np.testing.assert_allclose(batched.probabilities, alone[:, :len(clf.classes)], atol=1e-5)
+    np.testing.assert_allclose(batched.unknown_probabilities, alone[:, -1], atol=1e-5)
+    np.testing.assert_array_equal(batched.labels, clf.classify(whole).labels)
+
+
+def test_crops_past_the_border_are_padded_as_crop_square_pads_them() -> None:
+    rng = np.random.default_rng(1)
+    img = rng.integers(0, 256, (50, 70, 3), dtype=np.uint8)
+    squares = np.array([[-10, -5, 40], [50, 30, 30], [5, 5, 20], [0, 0, 64], [10, 10, 100]])
+    got = crop_batch(img, squares, size=32)
+    for i, sq in enumerate(squares):
+        np.testing.assert_array_equal(got[i], crop_square(img, sq, size=32))
+    with pytest.raises(ValidationError, match="square.side"):
+        crop_batch(img, np.array([[0, 0, 0]]), size=32)
+    with pytest.raises(ValidationError, match="overlapping"):
+        crop_batch(img, np.array([[100, 100, 10]]), size=32)
+    with pytest.raises(ValidationError, match="image"):
+        crop_batch(np.zeros((5, 5, 3), np.float32), squares, size=32)  # type: ignore[arg-type]
+
+
+def test_batch_steps_reject_bad_input() -> None:
+    with pytest.raises(ValidationError, match="size"):
+        square_batch([np.zeros((4, 4, 3), np.uint8)], size=0)
+    with pytest.raises(ValidationError, match=r"crops\[1\].*uint8"):
+        square_batch([np.zeros((4, 4, 3), np.uint8), np.zeros((4, 4, 3), np.float32)], size=8)
+    with pytest.raises(ValidationError, match="normalisation"):
+        preprocess([np.zeros((4, 4, 3), np.uint8)], size=8, std=(1.0, 0.0, 1.0))
+    with pytest.raises(ValidationError, match="pixels"):
+        normalise(np.zeros((2, 8, 8), np.uint8))
+    with pytest.raises(ValidationError, match="out"):
+        preprocess([np.zeros((4, 4, 3), np.uint8)], size=8, out=np.empty((2, 3, 8, 8), np.float32))
+    out = np.empty((1, 3, 8, 8), np.float32)
+    assert preprocess([np.zeros((4, 4, 3), np.uint8)], size=8, out=out) is out
