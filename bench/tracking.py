@@ -7,6 +7,7 @@ detection to its truth object by mask IoU, then replays the detections through t
 (missed frames are not given to it) and prints:
 
     python bench/tracking.py [--sequences 24] [--frames 50] [--jobs 2] [--cache FILE]
+    python bench/tracking.py --speed-only [--baseline 1c2bdb0] [--rounds 5]
 
 * static/dynamic correct on confirmed object-frames (goal >= 98 %; "correct" is defined in
   docs/tracking.md and service/tracking/evaluate.py),
@@ -17,6 +18,14 @@ detection to its truth object by mask IoU, then replays the detections through t
 for camera coordinates, world coordinates (the frames' poses passed in), and, for reference,
 the original rule (``mode="seed"``).  ``--cache FILE`` keeps the detections (a pickle) so a
 second run only replays the tracker.
+
+Then (alone with ``--speed-only``) the tracker's speed on busy desks of 5, 22 and 50 objects
+(``bench/tracking_scenes.crowd``: 60 frames at 15 fps, a third of the objects moving, noise,
+re-segmentations, missed detections): ms per frame (median over the frames after the first
+ten, the best of ``--rounds`` runs), today's code and the ``--baseline`` revision's (its
+``service``, ``segmentation`` and ``models`` from git, timed in a process of its own; today's
+in another, the two alternating each round), and their ratio.  The default baseline is the
+last commit before the tracker was vectorised (issue 17).
 """
 
 from __future__ import annotations
@@ -24,15 +33,20 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import functools
+import json
+import os
 import pickle
+import subprocess
 import sys
+import tempfile
 import time
 from multiprocessing import Pool
 from pathlib import Path
 
 # run as a script, this file's folder comes first on sys.path and its name would shadow the
 # ``segmentation`` package
-sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).resolve().parent]
+sys.path[:] = [str(Path(__file__).resolve().parent.parent),
+               *(p for p in sys.path if Path(p or ".").resolve() != Path(__file__).resolve().parent)]
 
 from segmentation.synthetic import SceneConfig
 from service.tracking import Coordinates, TrackerMode, TrackerSettings, make_tracker_factory
@@ -47,6 +61,32 @@ from service.tracking.evaluate import (
 
 GOAL_ACCURACY = 0.98
 GOAL_SWITCHES_PER_1000 = 1.0
+ROOT = Path(__file__).resolve().parent.parent
+BASELINE = "1c2bdb0"
+"""The last commit before the tracker was vectorised (issue 17)."""
+SPEED_SIZES = (5, 22, 50)
+SPEED_FRAMES = 60
+WARMUP_FRAMES = 10
+BASELINE_PATHS = ("service", "segmentation", "models/__init__.py", "models/metadata.py")
+
+# timed in a process of its own, with one revision's code first on sys.path
+_SPEED_TIMER = """
+import json, pickle, sys, time
+from service.tracking import MotionTracker
+with open(sys.argv[1], "rb") as f:
+    crowds = pickle.load(f)
+out = {}
+for n, frames in crowds.items():
+    best = float("inf")
+    for _ in range(int(sys.argv[2])):
+        tracker, ms = MotionTracker(), []
+        for det in frames:
+            t = time.perf_counter(); tracker(det); ms.append((time.perf_counter() - t) * 1000.0)
+        ms = sorted(ms[int(sys.argv[3]):])
+        best = min(best, ms[len(ms) // 2])
+    out[n] = best
+print(json.dumps(out))
+"""
 
 
 def _collect(seed: int, config: SceneConfig, classify: bool) -> list[FrameRecord]:
@@ -88,6 +128,47 @@ def report(name: str, r: TrackingScore, *, goals: bool = True) -> bool:
     return ok
 
 
+def _time_tree(tree: Path, crowds: Path, repeat: int) -> dict[str, float]:
+    """ms per frame of each crowd with the code under ``tree``."""
+    env = dict(os.environ, PYTHONPATH=str(tree), OMP_NUM_THREADS="1")
+    res = subprocess.run([sys.executable, "-c", _SPEED_TIMER, str(crowds), str(repeat), str(WARMUP_FRAMES)],
+                         check=False, capture_output=True, text=True, env=env, cwd=crowds.parent)
+    if res.returncode != 0:
+        raise SystemExit(f"timing the tracker under {tree} failed ({res.returncode}):\n{res.stderr.strip()}")
+    times: dict[str, float] = json.loads(res.stdout)
+    return times
+
+
+def speed(baseline: str, rounds: int, repeat: int = 3) -> None:
+    """Print ms per frame at 5, 22 and 50 objects, today's code and ``baseline``'s, and the ratio."""
+    from bench.tracking_scenes import crowd
+
+    with tempfile.TemporaryDirectory() as tmp:
+        old = Path(tmp) / "baseline"
+        old.mkdir()
+        got = subprocess.run(["git", "-C", str(ROOT), "archive", baseline, *BASELINE_PATHS],
+                             check=False, capture_output=True)
+        if got.returncode != 0:
+            raise SystemExit(f"--baseline: got {baseline!r}; accepted: a git revision of this "
+                             f"repository ({got.stderr.decode(errors='replace').strip()})")
+        subprocess.run(["tar", "-x", "-C", str(old)], input=got.stdout, check=True)
+        crowds = Path(tmp) / "crowds.pkl"
+        with crowds.open("wb") as f:
+            pickle.dump({n: crowd(n, frames=SPEED_FRAMES, seed=n) for n in SPEED_SIZES}, f)
+        new_ms: dict[str, float] = {}
+        old_ms: dict[str, float] = {}
+        for _ in range(rounds):  # alternate, so a slow spell of the machine falls on both
+            for best, tree in ((new_ms, ROOT), (old_ms, old)):
+                for size, ms in _time_tree(tree, crowds, repeat).items():
+                    best[size] = min(best.get(size, float("inf")), ms)
+    print(f"\ntracker speed, busy desks ({SPEED_FRAMES} frames at 15 fps; ms per frame, median after "
+          f"{WARMUP_FRAMES} frames, best of {rounds} rounds x {repeat}); baseline {baseline}")
+    print(f"  {'objects':>7}  {'now ms':>7}  {'baseline ms':>11}  {'faster':>6}")
+    for n in SPEED_SIZES:
+        k = str(n)
+        print(f"  {n:7d}  {new_ms[k]:7.3f}  {old_ms[k]:11.3f}  {old_ms[k] / new_ms[k]:5.2f}x")
+
+
 def main(argv: list[str] | None = None) -> int:
     """Collect (or read) the detections, replay them through each tracker, print; 1 if a goal fails."""
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -102,7 +183,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--no-classify", action="store_true", help="skip the CNN (all classes unknown)")
     ap.add_argument("--jobs", type=int, default=2, help="processes generating and segmenting")
     ap.add_argument("--cache", type=Path, help="pickle of the detections: read if present, else written")
+    ap.add_argument("--speed-only", action="store_true", help="only the speed table (no segmentation)")
+    ap.add_argument("--baseline", default=BASELINE, metavar="REV",
+                    help="git revision whose tracker the speed table compares with")
+    ap.add_argument("--rounds", type=int, default=5, help="speed: rounds of (today, baseline)")
     a = ap.parse_args(argv)
+    if a.speed_only:
+        speed(a.baseline, a.rounds)
+        return 0
     config = SceneConfig(n_frames=a.frames, dropout_probability=a.dropout, moving_fraction=a.moving,
                          slow_fraction=a.slow, depth_noise_at_1m=a.noise)
     seeds = list(range(a.seed, a.seed + a.sequences))
@@ -133,6 +221,7 @@ def main(argv: list[str] | None = None) -> int:
                  score(sequences, lambda: world("synthetic"), world=True))
     seed = make_tracker_factory(TrackerSettings(mode=TrackerMode.SEED))
     report("original rule (mode=seed)", score(sequences, lambda: seed("synthetic")), goals=False)
+    speed(a.baseline, a.rounds)
     return 0 if ok else 1
 
 

@@ -1,4 +1,5 @@
-"""One track's state: a small Kalman filter on position and the static/dynamic decision.
+"""The tracks' motion: a small Kalman filter on position and the static/dynamic decision, run
+on every matched track of a frame at once (:class:`~service.tracking.tracks.TrackTable` rows).
 
 The filter is constant velocity, the three axes independent with one shared 2x2 covariance:
 process noise is white acceleration (``accel_sigma_m_s2``), measurement noise
@@ -16,266 +17,210 @@ A region centroid also jumps when the segmentation changes (an object split, par
 whole again) though nothing moved.  Such a detection is told by its metric size: one whose
 width and height differ from the track's by more than ``resegment_gap`` (log-ratio) neither
 moves the track nor counts towards dynamic; a lasting change is adopted with its jump
-subtracted (see :meth:`Track.update`).
+subtracted (see :func:`update`).
 """
 
 from __future__ import annotations
 
-import math
-from collections import Counter
-from dataclasses import dataclass, field
-
 import numpy as np
 from numpy.typing import NDArray
 
-from models.metadata import UNKNOWN
-from service.detections import MotionState
 from service.tracking.settings import TrackerSettings
+from service.tracking.tracks import (
+    UNKNOWN_CLASS,
+    Measured,
+    State,
+    TrackTable,
+    measurement_variance,
+    row_norms,
+    scalar_variance,
+)
 
-__all__ = ["Measurement", "Track", "measurement_variance"]
+__all__ = ["UNKNOWN_CLASS", "Measured", "TrackTable", "decide", "measurement_variance", "predict",
+           "update"]
 
 F64 = NDArray[np.float64]
-UNKNOWN_CLASS = UNKNOWN
+I64 = NDArray[np.int64]
+B = NDArray[np.bool_]
 SETTLE_SHARE = 0.5
 """Settling stops early once the displacement passes this share of the dynamic threshold."""
 SIZE_GAIN = 0.3
 """Smoothing gain of a track's size (for the size cost)."""
-INITIAL_SPEED_SIGMAS = 2.0
-"""The velocity prior of a new track: max_speed_m_s is this many sigmas."""
+STATIC, DYNAMIC = int(State.STATIC), int(State.DYNAMIC)
+"""State codes as plain ints (numpy compares and stores them faster than enum members)."""
 
 
-def measurement_variance(depth: float | F64, s: TrackerSettings) -> F64:
-    """Per-axis variance (m²) of a detection's position at camera z-depth ``depth``."""
-    z = np.nan_to_num(np.asarray(depth, np.float64), nan=0.0)
-    return np.asarray(s.noise_floor_m ** 2 + (s.noise_at_1m_m * z * z) ** 2, np.float64)
+def predict(tracks: TrackTable, rows: I64, now: float) -> F64:
+    """Positions of tracks ``rows`` predicted at clock ``now``."""
+    return np.asarray(tracks.x[rows] + tracks.v[rows] * (now - tracks.t[rows])[:, None], np.float64)
 
 
-@dataclass(frozen=True, slots=True)
-class Measurement:
-    """One detection as the tracker sees it."""
-
-    z: F64
-    """Position (tracker coordinates)."""
-    depth: float
-    """Camera z-depth (sets the noise)."""
-    box: F64
-    """2D box x, y, w, h."""
-    log_size: F64
-    """Log metric width and height (NaN where unknown)."""
-    class_name: str
+def _predicted_cov(tracks: TrackTable, rows: I64, now: float, s: TrackerSettings) -> F64:
+    """Covariances of tracks ``rows`` moved on to ``now`` (F P Fᵀ + Q per track)."""
+    dt = np.maximum(0.0, now - tracks.t[rows])
+    f = np.zeros((len(rows), 2, 2))
+    f[:, 0, 0] = f[:, 1, 1] = 1.0
+    f[:, 0, 1] = dt
+    a2 = s.accel_sigma_m_s2 ** 2
+    same = bool((dt == dt[0]).all())  # most tracks were seen a frame ago
+    q = np.array([[[a2 * (d ** 4 / 4), a2 * (d ** 3 / 2)], [a2 * (d ** 3 / 2), a2 * d ** 2]]
+                  for d in (dt[:1] if same else dt).tolist()], np.float64)
+    return np.asarray(f @ tracks.cov[rows] @ f.transpose(0, 2, 1) + q, np.float64)
 
 
-@dataclass(slots=True, eq=False)
-class Track:
-    """A tentative or confirmed track (mutable; owned by one tracker)."""
+def update(tracks: TrackTable, rows: I64, m: Measured, now: float, s: TrackerSettings) -> B:
+    """Correct tracks ``rows`` with their measurements ``m`` (row k with measurement k) taken
+    at clock ``now``; whether each measurement was consistent.
 
-    x: F64
-    """Filtered position (tracker coordinates)."""
-    t: float
-    """Tracker clock (s) of the last update."""
-    last: Measurement
-    """The latest matched measurement."""
-    v: F64 = field(default_factory=lambda: np.zeros(3))
-    """Filtered velocity (m/s)."""
-    cov: F64 = field(default_factory=lambda: np.eye(2))
-    """Per-axis covariance of (position, velocity)."""
-    track_id: int = -1
-    """Public id, -1 until confirmed."""
-    hits: int = 1
-    clean_hits: int = 0
-    """Consecutive matches not suspected to be a fragment of another track."""
-    misses: int = 0
-    """Consecutive frames without a match."""
-    classes: Counter[str] = field(default_factory=Counter)
-    log_size: F64 = field(default_factory=lambda: np.full(2, np.nan))
-    """Smoothed log metric width and height (for the size cost)."""
-    usual_box: F64 = field(default_factory=lambda: np.zeros(4))
-    """2D box of the object's usual segmentation: of the latest consistent measurement, but not
-    within ``resegment_frames`` of a region that grew (which may be a merge with a neighbour)."""
-    usual_wait: int = 0
-    """Consistent measurements still to come before ``usual_box`` follows them again."""
-    undo: tuple[F64, F64] | None = None
-    """(size before, jump) of the latest adoption of a segmentation, while it can be undone."""
-    undo_left: int = 0
-    """Measurements left during which a return to the old segmentation undoes the adoption."""
-    measurements: list[F64] = field(default_factory=list)
-    """Raw positions while tentative (the settled point is their mean)."""
-    state: MotionState = MotionState.UNKNOWN
-    settled: F64 = field(default_factory=lambda: np.zeros(3))
-    settle_n: int = 0
-    """Measurements averaged into ``settled`` so far (up to ``settle_frames``)."""
-    over: int = 0
-    """Consecutive updates beyond the dynamic threshold."""
-    still_center: F64 = field(default_factory=lambda: np.zeros(3))
-    still_since: float = 0.0
-    odd: int = 0
-    """Consecutive matches of inconsistent size (a different segmentation)."""
+    A measurement of inconsistent size only keeps the track alive (a dynamic track coasts on
+    its velocity, a static one stays).  The track adopts the new segmentation at once if the
+    region grew (a split object whole again), else after ``resegment_frames`` of them in a row:
+    it jumps to the measurement and moves its settled point by the same jump, so a segmentation
+    change is never taken for motion.  Within ``resegment_frames`` after, a measurement closer
+    in size to the old segmentation undoes the adoption."""
+    if not len(rows):
+        return np.zeros(0, bool)
+    cov = _predicted_cov(tracks, rows, now, s)
+    noise = scalar_variance(m.depth, s)
+    _maybe_undo(tracks, rows, m)
+    gap = np.abs(m.log_size - tracks.log_size[rows])
+    consistent = ~(np.isfinite(gap).all(axis=1) & (gap.sum(axis=1) > s.resegment_gap))
+    pred = predict(tracks, rows, now)
+    if consistent.all():
+        _correct(tracks, rows, m, pred, cov, noise)
+    else:
+        ok, odd = np.flatnonzero(consistent), np.flatnonzero(~consistent)
+        _correct(tracks, rows[ok], _take(m, ok), pred[ok], cov[ok], noise[ok])
+        _inconsistent(tracks, rows[odd], _take(m, odd), pred[odd], cov[odd], noise[odd], s)
+    tracks.t[rows] = now
+    tracks.hits[rows] += 1
+    tracks.misses[rows] = 0
+    for r, name in zip(rows.tolist(), m.classes, strict=True):
+        tracks.count_class(r, name)
+    tracks.last_box[rows] = m.box
+    tracks.last_depth[rows] = m.depth
+    return np.asarray(consistent, bool)
 
-    @classmethod
-    def start(cls, m: Measurement, now: float, s: TrackerSettings) -> Track:
-        """A tentative track at its first measurement."""
-        v0 = s.max_speed_m_s / INITIAL_SPEED_SIGMAS
-        cov = np.diag([float(measurement_variance(m.depth, s)), v0 * v0])
-        track = cls(x=m.z.copy(), t=now, last=m, cov=cov, log_size=m.log_size.copy(),
-                    usual_box=m.box.copy(), measurements=[m.z.copy()])
-        track.classes[m.class_name] += 1
-        return track
 
-    @property
-    def confirmed(self) -> bool:
-        return self.track_id >= 0
+def _take(m: Measured, k: I64) -> Measured:
+    return Measured(m.z[k], m.depth[k], m.box[k], m.log_size[k], tuple(m.classes[i] for i in k.tolist()))
 
-    @property
-    def label(self) -> str:
-        """The most frequent known class seen (``unknown`` if none)."""
-        known = [(n, c) for c, n in self.classes.items() if c != UNKNOWN_CLASS]
-        return max(known)[1] if known else UNKNOWN_CLASS
 
-    @property
-    def displacement(self) -> float:
-        """Distance of the filtered position from where the track settled."""
-        return float(np.linalg.norm(self.x - self.settled))
+def _maybe_undo(tracks: TrackTable, rows: I64, m: Measured) -> None:
+    """Back to the previous segmentation where a measurement is closer in size to it than to
+    the adopted one (a flicker between two segmentations then never shifts the settled point)."""
+    on = tracks.undo_on[rows]
+    if not on.any():
+        return
+    r, ls = rows[on], m.log_size[on]
+    back = (np.nansum(np.abs(ls - tracks.undo_size[r]), axis=1)
+            < np.nansum(np.abs(ls - tracks.log_size[r]), axis=1))
+    b, jump = r[back], tracks.undo_jump[r[back]]
+    tracks.x[b] = tracks.x[b] - jump
+    tracks.settled[b] = tracks.settled[b] - jump
+    tracks.still_center[b] = tracks.still_center[b] - jump
+    tracks.log_size[b] = tracks.undo_size[b]
+    tracks.usual_wait[b] = 0
+    tracks.undo_on[b] = False
+    w = r[~back]
+    tracks.undo_left[w] -= 1
+    tracks.undo_on[w] = tracks.undo_left[w] > 0
 
-    @property
-    def speed(self) -> float:
-        """Filtered speed (m/s)."""
-        return float(np.linalg.norm(self.v))
 
-    def predict(self, now: float) -> F64:
-        """Position predicted at clock ``now``."""
-        return self.x + self.v * (now - self.t)
+def _correct(tracks: TrackTable, rows: I64, m: Measured, pred: F64, cov: F64, noise: F64) -> None:
+    """The Kalman correction, and the sizes and usual boxes following ``m``."""
+    if not len(rows):
+        return
+    tracks.odd[rows] = 0
+    gain = cov[:, :, 0] / (cov[:, 0, 0] + noise)[:, None]
+    r = m.z - pred
+    tracks.x[rows] = pred + gain[:, 0:1] * r
+    tracks.v[rows] = tracks.v[rows] + gain[:, 1:2] * r
+    tracks.cov[rows] = cov - gain[:, :, None] * cov[:, None, 0, :]
+    for k in np.flatnonzero(tracks.track_id[rows] < 0).tolist():
+        tracks.measurements[int(rows[k])].append(m.z[k].copy())
+    old_size = tracks.log_size[rows]
+    fresh, old = np.isfinite(m.log_size), np.isfinite(old_size)
+    tracks.log_size[rows] = np.where(fresh & old, old_size + SIZE_GAIN * (m.log_size - old_size),
+                                     np.where(fresh, m.log_size, old_size))
+    waiting = tracks.usual_wait[rows] > 0
+    tracks.usual_wait[rows[waiting]] -= 1
+    tracks.usual_box[rows[~waiting]] = m.box[~waiting]
 
-    def consistent(self, m: Measurement, s: TrackerSettings) -> bool:
-        """Whether ``m``'s metric size agrees with the track's (else its region grew or shrank:
-        a different segmentation of the object, whose centroid jump is not motion)."""
-        gap = np.abs(m.log_size - self.log_size)
-        return not bool(np.isfinite(gap).all() and gap.sum() > s.resegment_gap)
 
-    def update(self, m: Measurement, now: float, s: TrackerSettings) -> bool:
-        """Correct with measurement ``m`` taken at clock ``now``; False if ``m`` was inconsistent.
+def _inconsistent(tracks: TrackTable, rows: I64, m: Measured, pred: F64, cov: F64, noise: F64,
+                  s: TrackerSettings) -> None:
+    """Measurements of another segmentation: hold (or coast), or adopt them without motion."""
+    if not len(rows):
+        return
+    tracks.odd[rows] += 1
+    tracks.cov[rows] = cov
+    dynamic = tracks.state[rows] == DYNAMIC
+    tracks.x[rows[dynamic]] = pred[dynamic]
+    grown = np.isfinite(m.log_size).all(axis=1) & ((m.log_size - tracks.log_size[rows]).sum(axis=1) > 0)
+    adopt = np.flatnonzero(grown | (tracks.odd[rows] >= s.resegment_frames))
+    if not len(adopt):
+        return
+    r, z, grown = rows[adopt], m.z[adopt], grown[adopt]
+    jump = z - tracks.x[r]
+    tracks.undo_on[r], tracks.undo_left[r] = True, s.resegment_frames
+    tracks.undo_size[r], tracks.undo_jump[r] = tracks.log_size[r], jump
+    tracks.x[r] = z
+    tracks.cov[r, 0, 0], tracks.cov[r, 0, 1], tracks.cov[r, 1, 0] = noise[adopt], 0.0, 0.0
+    tracks.settled[r] = tracks.settled[r] + jump
+    tracks.still_center[r] = tracks.still_center[r] + jump
+    tracks.log_size[r] = m.log_size[adopt]
+    # a region that grew may be a merge with a neighbour: the usual box waits to see it last
+    tracks.usual_wait[r[grown]] = s.resegment_frames
+    tracks.usual_box[r[~grown]] = m.box[adopt[~grown]]
+    tracks.odd[r] = 0
+    for k in np.flatnonzero(tracks.track_id[r] < 0).tolist():
+        tracks.measurements[int(r[k])] = [z[k].copy()]
 
-        A measurement of inconsistent size only keeps the track alive (a dynamic track coasts
-        on its velocity, a static one stays).  The track adopts the new segmentation at once if
-        the region grew (a split object whole again), else after ``resegment_frames`` of them in
-        a row: it jumps to the measurement and moves its settled point by the same jump, so a
-        segmentation change is never taken for motion.  Within ``resegment_frames`` after, a
-        measurement closer in size to the old segmentation undoes the adoption."""
-        dt = max(0.0, now - self.t)
-        f = np.array([[1.0, dt], [0.0, 1.0]])
-        q = s.accel_sigma_m_s2 ** 2 * np.array([[dt ** 4 / 4, dt ** 3 / 2], [dt ** 3 / 2, dt ** 2]])
-        cov = f @ self.cov @ f.T + q
-        noise = float(measurement_variance(m.depth, s))
-        self._maybe_undo(m)
-        consistent = self.consistent(m, s)
-        if consistent:
-            self._correct(m, self.predict(now), cov, noise)
-        else:
-            self._inconsistent(m, self.predict(now), cov, noise, s)
-        self.t = now
-        self.hits += 1
-        self.misses = 0
-        self.classes[m.class_name] += 1
-        self.last = m
-        return consistent
 
-    def _maybe_undo(self, m: Measurement) -> None:
-        """Back to the previous segmentation if ``m`` is closer in size to it than to the adopted
-        one (a flicker between two segmentations then never shifts the settled point)."""
-        if self.undo is None:
-            return
-        old_size, jump = self.undo
-        if np.nansum(np.abs(m.log_size - old_size)) < np.nansum(np.abs(m.log_size - self.log_size)):
-            self.x = self.x - jump
-            self.settled = self.settled - jump
-            self.still_center = self.still_center - jump
-            self.log_size = old_size
-            self.usual_wait = 0
-            self.undo = None
-            return
-        self.undo_left -= 1
-        if self.undo_left <= 0:
-            self.undo = None
+def thresholds(tracks: TrackTable, rows: I64, depth: F64, s: TrackerSettings) -> F64:
+    """The dynamic threshold of tracks ``rows`` at camera z-depths ``depth``: epsilon, or more
+    where the noise of the displacement (filtered position minus settled mean) would come near it."""
+    var = tracks.cov[rows, 0, 0] + scalar_variance(depth, s) / np.maximum(1, tracks.settle_n[rows])
+    return np.asarray(np.maximum(s.epsilon_m, s.noise_sigmas * np.sqrt(var)), np.float64)
 
-    def _correct(self, m: Measurement, pred: F64, cov: F64, noise: float) -> None:
-        """The Kalman correction, and the size and usual box following ``m``."""
-        self.odd = 0
-        gain = cov[:, 0] / (cov[0, 0] + noise)
-        r = m.z - pred
-        self.x = pred + gain[0] * r
-        self.v = self.v + gain[1] * r
-        self.cov = cov - np.outer(gain, cov[0])
-        if not self.confirmed:
-            self.measurements.append(m.z.copy())
-        fresh, old = np.isfinite(m.log_size), np.isfinite(self.log_size)
-        self.log_size = np.where(fresh & old, self.log_size + SIZE_GAIN * (m.log_size - self.log_size),
-                                 np.where(fresh, m.log_size, self.log_size))
-        if self.usual_wait:
-            self.usual_wait -= 1
-        else:
-            self.usual_box = m.box.copy()
 
-    def _inconsistent(self, m: Measurement, pred: F64, cov: F64, noise: float,
-                      s: TrackerSettings) -> None:
-        """A measurement of another segmentation: hold (or coast), or adopt it without motion."""
-        self.odd += 1
-        self.cov = cov
-        if self.state is MotionState.DYNAMIC:
-            self.x = pred
-        grown = bool(np.isfinite(m.log_size).all() and (m.log_size - self.log_size).sum() > 0)
-        if not grown and self.odd < s.resegment_frames:
-            return
-        jump = m.z - self.x
-        self.undo, self.undo_left = (self.log_size.copy(), jump), s.resegment_frames
-        self.x = m.z.copy()
-        self.cov[0, 0], self.cov[0, 1], self.cov[1, 0] = noise, 0.0, 0.0
-        self.settled = self.settled + jump
-        self.still_center = self.still_center + jump
-        self.log_size = m.log_size.copy()
-        if grown:  # maybe a merge with a neighbour: the usual box waits to see it last
-            self.usual_wait = s.resegment_frames
-        else:
-            self.usual_box = m.box.copy()
-        self.odd = 0
-        if not self.confirmed:
-            self.measurements = [m.z.copy()]
+def decide(tracks: TrackTable, rows: I64, m: Measured, now: float, s: TrackerSettings) -> None:
+    """Update the static/dynamic state of confirmed tracks ``rows`` after an update with the
+    consistent measurements ``m`` (an inconsistent one, of another segmentation, neither
+    settles nor counts towards dynamic: leave it out)."""
+    if not len(rows):
+        return
+    moved = row_norms(tracks.x[rows] - tracks.still_center[rows]) > s.still_radius_m
+    tracks.still_center[rows[moved]] = tracks.x[rows[moved]]
+    tracks.still_since[rows[moved]] = now
+    static = tracks.state[rows] == STATIC
+    if static.all():
+        _decide_static(tracks, rows, m, s)
+        return
+    _decide_static(tracks, rows[static], _take(m, np.flatnonzero(static)), s)
+    dyn = rows[~static]
+    still = dyn[now - tracks.still_since[dyn] >= s.still_time_s]
+    tracks.state[still] = STATIC
+    tracks.settled[still] = tracks.x[still]
+    tracks.settle_n[still] = 1
 
-    def confirm(self, track_id: int, now: float) -> None:
-        """Give the track its id and let it settle at the mean of its measurements."""
-        self.track_id = track_id
-        self.state = MotionState.STATIC
-        self.settled = np.mean(self.measurements, axis=0) if self.measurements else self.x.copy()
-        self.settle_n = max(1, len(self.measurements))
-        self.measurements = []
-        self.still_center = self.x.copy()
-        self.still_since = now
 
-    def threshold(self, depth: float, s: TrackerSettings) -> float:
-        """The dynamic threshold at camera z-depth ``depth``: epsilon, or more where the noise of
-        the displacement (filtered position minus settled mean) would come near it."""
-        var = float(self.cov[0, 0]) + float(measurement_variance(depth, s)) / max(1, self.settle_n)
-        return max(s.epsilon_m, s.noise_sigmas * math.sqrt(var))
-
-    def decide(self, m: Measurement, now: float, s: TrackerSettings, *, consistent: bool = True) -> None:
-        """Update the static/dynamic state after an update with ``m`` (confirmed tracks); an
-        inconsistent ``m`` (another segmentation) neither settles nor counts towards dynamic."""
-        if not consistent:
-            return
-        if np.linalg.norm(self.x - self.still_center) > s.still_radius_m:
-            self.still_center = self.x.copy()
-            self.still_since = now
-        if self.state is MotionState.STATIC:
-            limit = self.threshold(m.depth, s)
-            if self.settle_n < s.settle_frames:  # still settling: average, unless it is leaving
-                if self.displacement > SETTLE_SHARE * limit:
-                    self.settle_n = s.settle_frames
-                else:
-                    self.settle_n += 1
-                    self.settled = self.settled + (m.z - self.settled) / self.settle_n
-            self.over = self.over + 1 if self.displacement > limit else 0
-            if self.over >= s.dynamic_frames:
-                self.state = MotionState.DYNAMIC
-                self.over = 0
-        elif now - self.still_since >= s.still_time_s:
-            self.state = MotionState.STATIC
-            self.settled = self.x.copy()
-            self.settle_n = 1
+def _decide_static(tracks: TrackTable, rows: I64, m: Measured, s: TrackerSettings) -> None:
+    """Settle (while settling) and count updates beyond the threshold, static tracks ``rows``."""
+    if not len(rows):
+        return
+    limit = thresholds(tracks, rows, m.depth, s)
+    settling = tracks.settle_n[rows] < s.settle_frames
+    if settling.any():  # still settling: average, unless it is leaving
+        leaving = settling & (tracks.displacements(rows) > SETTLE_SHARE * limit)
+        tracks.settle_n[rows[leaving]] = s.settle_frames
+        k = np.flatnonzero(settling & ~leaving)
+        r = rows[k]
+        tracks.settle_n[r] += 1
+        tracks.settled[r] = tracks.settled[r] + (m.z[k] - tracks.settled[r]) / tracks.settle_n[r][:, None]
+    beyond = tracks.displacements(rows) > limit
+    tracks.over[rows] = np.where(beyond, tracks.over[rows] + 1, 0)
+    dynamic = rows[tracks.over[rows] >= s.dynamic_frames]
+    tracks.state[dynamic] = DYNAMIC
+    tracks.over[dynamic] = 0

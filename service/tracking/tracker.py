@@ -24,6 +24,9 @@ them with ``track_ids``, ``states``, ``speeds`` and ``displacements`` filled:
    they go unseen while their box lies inside an older track's detection at a similar depth
    (a duplicate born of a fragment).
 
+The tracks live in one table (:class:`~service.tracking.tracks.TrackTable`, a row per track),
+so each step runs on every track at once.
+
 Detections without a confirmed track (tentative, or without a finite centre) come back with
 ``track_id`` -1, state ``unknown`` and NaN speed and displacement.
 """
@@ -38,12 +41,21 @@ from scipy.optimize import linear_sum_assignment
 
 from segmentation.core.units import NS_PER_S
 from service.detections import Detections, MotionState
-from service.tracking.motion import UNKNOWN_CLASS, Measurement, Track, measurement_variance
+from service.tracking.motion import decide, predict, update
 from service.tracking.settings import Coordinates, TrackerSettings, check_pose
+from service.tracking.tracks import (
+    STATE_NAMES,
+    UNKNOWN_CODE,
+    Measured,
+    TrackTable,
+    measurement_variance,
+)
 
 __all__ = ["MotionTracker"]
 
 F64 = NDArray[np.float64]
+I64 = NDArray[np.int64]
+B = NDArray[np.bool_]
 NO_TRACK = -1
 INFEASIBLE = 1e9
 """Cost of a pair outside the gate (never chosen when a feasible pair exists)."""
@@ -62,7 +74,7 @@ class MotionTracker:
         self.source = source
         self.extrinsic = (check_pose(extrinsic, "extrinsic") if extrinsic is not None
                           else self.settings.fixed_extrinsic())
-        self.tracks: list[Track] = []
+        self.tracks = TrackTable()
         self._next_id = 1
         self._clock = 0.0
         self._last_stamp: int | None = None
@@ -70,7 +82,7 @@ class MotionTracker:
 
     def reset(self) -> None:
         """Forget every track (ids start again from 1)."""
-        self.tracks = []
+        self.tracks = TrackTable()
         self._next_id = 1
         self._clock = 0.0
         self._last_stamp = None
@@ -78,7 +90,7 @@ class MotionTracker:
     @property
     def n_confirmed(self) -> int:
         """Confirmed tracks alive (seen or lost)."""
-        return sum(t.confirmed for t in self.tracks)
+        return int(self.tracks.confirmed.sum())
 
     def _advance(self, stamp_ns: int) -> float:
         """Move the clock to ``stamp_ns`` and return it."""
@@ -110,93 +122,104 @@ class MotionTracker:
         centers = np.array(det.centers, np.float64)
         if world is not None:
             centers = centers @ world[:3, :3].T + world[:3, 3]
-        obs = _Observations(det, centers)
-        owner, free = self._match(obs, now)
-        self._step(obs, owner, free, now)
-        return self._output(det, owner, centers if world is not None else None, world)
+        obs = _Observations(det, centers, self.tracks.code(det.class_names))
+        dets, rows, free = self._match(obs, now)
+        dets, rows = self._step(obs, dets, rows, free, now)
+        return self._output(det, dets, rows, centers if world is not None else None, world)
 
-    def _match(self, obs: _Observations, now: float) -> tuple[dict[int, Track], NDArray[np.int64]]:
-        """Detection index -> matched track, and the detections left over."""
-        owner: dict[int, Track] = {}
+    def _match(self, obs: _Observations, now: float) -> tuple[I64, I64, I64]:
+        """Matched (detection, track row) pairs, in association order, and the detections left."""
+        dets: list[I64] = []
+        rows: list[I64] = []
         free = np.flatnonzero(np.isfinite(obs.centers).all(axis=1))
-        for tracks in self._stages():
-            pairs = self._associate(tracks, obs, free, now)
-            for ti, di in pairs:
-                owner[int(free[di])] = tracks[ti]
-            taken = {di for _, di in pairs}
-            free = np.array([d for k, d in enumerate(free.tolist()) if k not in taken], np.int64)
-        return owner, free
+        confirmed = self.tracks.confirmed
+        for stage in (np.flatnonzero(confirmed), np.flatnonzero(~confirmed)):
+            ti, di = self._associate(stage, obs, free, now)
+            dets.append(free[di])
+            rows.append(stage[ti])
+            if len(di):
+                free = np.delete(free, di)
+        return (np.concatenate(dets).astype(np.int64), np.concatenate(rows).astype(np.int64),
+                free.astype(np.int64))
 
-    def _step(self, obs: _Observations, owner: dict[int, Track], free: NDArray[np.int64],
-              now: float) -> None:
-        """Update matched tracks, retire dead ones, start new ones, confirm and decide;
-        ``owner`` gains the new tentative tracks."""
-        s = self.settings
-        before = [t.last for t in self.tracks if t.confirmed]
-        absorbed = self._absorbed(obs, owner)
-        meas = {i: obs.measurement(i) for i in [*owner, *free.tolist()]}
-        consistent = {i: track.update(meas[i], now, s) for i, track in owner.items()}
-        matched = {id(t) for t in owner.values()}
-        survivors: list[Track] = []
-        for track in self.tracks:
-            if id(track) in absorbed:
-                continue
-            if id(track) not in matched:
-                track.misses += 1
-                dead = (now - track.t > s.max_lost_s if track.confirmed
-                        else track.misses > s.tentative_max_misses)
-                if dead:
-                    continue
-            survivors.append(track)
-        for i in free.tolist():
-            owner[i] = Track.start(meas[i], now, s)
-            survivors.append(owner[i])
-        self.tracks = survivors
-        for i, track in owner.items():
-            if track.confirmed:
-                track.decide(meas[i], now, s, consistent=consistent.get(i, True))
+    def _step(self, obs: _Observations, dets: I64, rows: I64, free: I64, now: float
+              ) -> tuple[I64, I64]:
+        """Update matched tracks, retire dead ones, start new ones, confirm and decide; the
+        (detection, track row) pairs after, the new tentative tracks with theirs."""
+        s, t = self.settings, self.tracks
+        before = (t.last_box[t.confirmed], t.last_depth[t.confirmed])
+        absorbed = self._absorbed(obs, dets, rows)
+        m = obs.take(dets)
+        consistent = update(t, rows, m, now, s)
+        unmatched = np.ones(len(t), bool)
+        unmatched[rows] = False
+        unmatched &= ~absorbed
+        t.misses[unmatched] += 1
+        dead = unmatched & np.where(t.confirmed, now - t.t > s.max_lost_s, t.misses > s.tentative_max_misses)
+        keep = ~absorbed & ~dead
+        rows = (np.cumsum(keep) - 1)[rows]
+        t.keep(keep)
+        first = len(t)
+        t.start(obs.take(free), now, s)
+        seen = t.track_id[rows] >= 0
+        ok = np.flatnonzero(seen & consistent)
+        decide(t, rows[ok], obs.take(dets[ok]), now, s)
+        refs = (np.concatenate([before[0], obs.boxes[dets[seen]]]),
+                np.concatenate([before[1], obs.depths[dets[seen]]]))
+        dets = np.concatenate([dets, free])
+        rows = np.concatenate([rows, np.arange(first, len(t))])
+        self._confirm(obs, dets, rows, refs, now)
+        return dets, rows
+
+    def _confirm(self, obs: _Observations, dets: I64, rows: I64, refs: tuple[F64, F64],
+                 now: float) -> None:
+        """Count the clean hits of the frame's tentative tracks (``dets``/``rows`` pairs) and
+        confirm those with enough; a hit inside one of the boxes ``refs`` (confirmed tracks'
+        last and current detections, and those confirmed here) at a similar depth is not clean:
+        a likely fragment of a split object."""
+        s, t = self.settings, self.tracks
+        tentative = np.flatnonzero(t.track_id[rows] < 0)
+        if not len(tentative):
+            return
         # largest first, so a fragment confirmed in the same frame as its whole is suspected
-        tentative = sorted(((i, t) for i, t in owner.items() if not t.confirmed),
-                           key=lambda it: -float(obs.boxes[it[0], 2] * obs.boxes[it[0], 3]))
-        for i, track in tentative:
-            refs = [*before, *(t.last for t in owner.values() if t.confirmed)]
-            track.clean_hits = 0 if self._fragment(meas[i], refs) else track.clean_hits + 1
-            if track.clean_hits >= s.confirm_hits or track.hits >= s.fragment_confirm_hits:
-                track.confirm(self._next_id, now)
+        boxes = obs.boxes[dets[tentative]]
+        order = np.argsort(-(boxes[:, 2] * boxes[:, 3]), kind="stable")
+        d = dets[tentative[order]]
+        boxes, depths = obs.boxes[d], obs.depths[d]
+        inside: B = (np.asarray(self._contained(boxes, depths, *refs).any(axis=1)) if len(refs[1])
+                     else np.zeros(len(d), bool))
+        among = self._contained(boxes, depths, boxes, depths)
+        confirmed: list[int] = []
+        for k, row in enumerate(rows[tentative[order]].tolist()):
+            fragment = bool(inside[k]) or bool(among[k, confirmed].any())
+            t.clean_hits[row] = 0 if fragment else t.clean_hits[row] + 1
+            if t.clean_hits[row] >= s.confirm_hits or t.hits[row] >= s.fragment_confirm_hits:
+                t.confirm(row, self._next_id, now)
                 self._next_id += 1
+                confirmed.append(k)
 
-    def _stages(self) -> list[list[Track]]:
-        """Tracks in association order: confirmed ones, then tentative ones."""
-        return [[t for t in self.tracks if t.confirmed], [t for t in self.tracks if not t.confirmed]]
-
-    def _fragment(self, m: Measurement, refs: list[Measurement]) -> bool:
-        """Whether ``m`` lies inside one of the boxes ``refs`` (confirmed tracks' last and
-        current detections) at a similar depth: a likely fragment of a split object."""
-        if not refs:
-            return False
-        inside = self._contained(m.box[None, :], np.array([m.depth]), np.array([r.box for r in refs]),
-                                 np.array([r.depth for r in refs]))
-        return bool(inside.any())
-
-    def _absorbed(self, obs: _Observations, owner: dict[int, Track]) -> set[int]:
+    def _absorbed(self, obs: _Observations, dets: I64, rows: I64) -> B:
         """Confirmed tracks unmatched since this frame whose last box lies, at a similar depth,
         inside both this frame's box and the usual box of an older confirmed track (so a
         neighbour merged into one region for a while is spared): duplicates born of a fragment
-        (by ``id``).  Called after association, before the updates."""
-        matched = {id(t) for t in owner.values()}
-        lost = [t for t in self.tracks if t.confirmed and t.misses == 0 and id(t) not in matched]
-        seen = [(i, t) for i, t in owner.items() if t.confirmed]
-        if not lost or not seen:
-            return set()
-        boxes = np.array([t.last.box for t in lost])
-        depths = np.array([t.last.depth for t in lost])
-        rows = np.array([i for i, _ in seen], np.int64)
-        inside = self._contained(boxes, depths, obs.boxes[rows], obs.depths[rows])
-        inside &= self._contained(boxes, depths, np.array([t.usual_box for _, t in seen]),
-                                  np.array([t.last.depth for _, t in seen]))
-        older = np.array([t.hits for _, t in seen])[None, :] > np.array([t.hits for t in lost])[:, None]
-        hit = np.asarray((inside & older).any(axis=1), bool)
-        return {id(t) for t, h in zip(lost, hit.tolist(), strict=True) if h}
+        (a mask over the track rows).  Called after association, before the updates."""
+        t = self.tracks
+        out = np.zeros(len(t), bool)
+        matched = np.zeros(len(t), bool)
+        matched[rows] = True
+        lost = np.flatnonzero(t.confirmed & (t.misses == 0) & ~matched)
+        seen = t.track_id[rows] >= 0
+        seen_rows, seen_dets = rows[seen], dets[seen]
+        if not len(lost) or not len(seen_rows):
+            return out
+        boxes, depths = t.last_box[lost], t.last_depth[lost]
+        n = len(seen_rows)
+        both = self._contained(boxes, depths, np.concatenate([obs.boxes[seen_dets], t.usual_box[seen_rows]]),
+                               np.concatenate([obs.depths[seen_dets], t.last_depth[seen_rows]]))
+        inside = both[:, :n] & both[:, n:]
+        older = t.hits[seen_rows][None, :] > t.hits[lost][:, None]
+        out[lost[(inside & older).any(axis=1)]] = True
+        return out
 
     def _contained(self, boxes: F64, depths: F64, ref_boxes: F64, ref_depths: F64
                    ) -> NDArray[np.bool_]:
@@ -211,26 +234,26 @@ class MotionTracker:
         near = np.abs(depths[:, None] - ref_depths[None, :]) <= s.fragment_depth_m
         return np.asarray((share >= s.fragment_inside) & near)
 
-    def _associate(self, tracks: list[Track], obs: _Observations, rows: NDArray[np.int64], now: float
-                   ) -> list[tuple[int, int]]:
-        """Optimal (track index, index into ``rows``) pairs within the gate."""
-        if not tracks or not len(rows):
-            return []
-        s = self.settings
-        z = obs.centers[rows]
-        pred = np.array([t.predict(now) for t in tracks])
-        dist = np.linalg.norm(pred[:, None, :] - z[None, :, :], axis=2)
-        unseen = np.array([now - t.t for t in tracks])
-        speed = np.minimum([t.speed for t in tracks], s.max_speed_m_s)
+    def _associate(self, stage: I64, obs: _Observations, dets: I64, now: float) -> tuple[I64, I64]:
+        """Optimal pairs within the gate: (indices into ``stage``, indices into ``dets``)."""
+        if not len(stage) or not len(dets):
+            return np.zeros(0, np.int64), np.zeros(0, np.int64)
+        s, t = self.settings, self.tracks
+        z = obs.centers[dets]
+        pred = predict(t, stage, now)
+        gap = pred[:, None, :] - z[None, :, :]
+        dist = np.sqrt(np.add.reduce(gap * gap, axis=2))  # as np.linalg.norm(gap, axis=2)
+        unseen = now - t.t[stage]
+        speed = np.minimum(t.speeds(stage), s.max_speed_m_s)
         jump = np.minimum((speed + s.speed_margin_m_s) * unseen, s.max_jump_m)
-        slack = np.maximum(s.gate_m, s.noise_sigmas * np.sqrt(measurement_variance(obs.depths[rows], s)))
+        slack = np.maximum(s.gate_m, s.noise_sigmas * np.sqrt(measurement_variance(obs.depths[dets], s)))
         gate = jump[:, None] + slack[None, :]
-        labels = [t.label for t in tracks]
-        classes = [obs.classes[i] for i in rows.tolist()]
-        differ = np.array([[a != UNKNOWN_CLASS and b != UNKNOWN_CLASS and a != b for b in classes]
-                           for a in labels], bool)
-        size_gap = np.abs(np.array([t.log_size for t in tracks])[:, None, :] - obs.log_sizes[rows][None])
-        penalty = s.class_penalty_m * differ + s.size_penalty_m * np.nansum(size_gap, axis=2)
+        labels = t.label_code[stage][:, None]
+        classes = obs.codes[dets][None, :]
+        differ = (labels != UNKNOWN_CODE) & (classes != UNKNOWN_CODE) & (labels != classes)
+        size_gap = np.abs(t.log_size[stage][:, None, :] - obs.log_sizes[dets][None])
+        size_gap = np.where(np.isnan(size_gap), 0.0, size_gap).sum(axis=2)  # as np.nansum
+        penalty = s.class_penalty_m * differ + s.size_penalty_m * size_gap
         ok = dist <= gate
         # cost in gates; leaving a track and a detection both unmatched costs 1 + miss_cost, so
         # a pair is taken only if cheaper, and the total (not the number of pairs) is minimised
@@ -242,21 +265,26 @@ class MotionTracker:
         full[m + np.arange(n), np.arange(n)] = (1.0 + s.miss_cost) / 2
         full[m:, n:] = 0.0
         r, c = linear_sum_assignment(full)
-        return [(int(a), int(b)) for a, b in zip(r, c, strict=True) if a < m and b < n and ok[a, b]]
+        pair = (r < m) & (c < n)
+        r, c = r[pair], c[pair]
+        pair = ok[r, c]
+        return r[pair].astype(np.int64), c[pair].astype(np.int64)
 
-    def _output(self, det: Detections, owner: dict[int, Track], world_centers: F64 | None,
+    def _output(self, det: Detections, dets: I64, rows: I64, world_centers: F64 | None,
                 world: F64 | None) -> Detections:
         n = len(det)
+        t = self.tracks
         ids = np.full(n, NO_TRACK, np.int64)
         states = [MotionState.UNKNOWN.value] * n
         speeds = np.full(n, np.nan)
         disp = np.full(n, np.nan)
-        for i, track in owner.items():
-            if track.confirmed:
-                ids[i] = track.track_id
-                states[i] = track.state.value
-                speeds[i] = track.speed
-                disp[i] = track.displacement
+        seen = t.track_id[rows] >= 0
+        d, r = dets[seen], rows[seen]
+        ids[d] = t.track_id[r]
+        for i, code in zip(d.tolist(), t.state[r].tolist(), strict=True):
+            states[i] = STATE_NAMES[code]
+        speeds[d] = t.speeds(r)
+        disp[d] = t.displacements(r)
         cols: dict[str, object] = {"track_ids": ids, "states": tuple(states), "speeds": speeds,
                                    "displacements": disp}
         if world_centers is not None and world is not None:
@@ -269,19 +297,21 @@ class MotionTracker:
 class _Observations:
     """The columns of one frame the tracker uses, as float arrays."""
 
-    def __init__(self, det: Detections, centers: F64) -> None:
+    def __init__(self, det: Detections, centers: F64, codes: I64) -> None:
         self.centers = centers
         self.classes = det.class_names
+        self.codes = codes
+        """Class code of each detection."""
         self.boxes = np.asarray(det.boxes, np.float64)
         self.depths = np.asarray(det.depths, np.float64)
         wh = np.asarray(det.sizes, np.float64)[:, :2]
         with np.errstate(divide="ignore", invalid="ignore"):
             self.log_sizes = np.where(wh > 0, np.log(np.where(wh > 0, wh, 1.0)), np.nan)
 
-    def measurement(self, i: int) -> Measurement:
-        """Detection ``i`` as a :class:`Measurement`."""
-        return Measurement(self.centers[i].copy(), float(self.depths[i]), self.boxes[i].copy(),
-                           self.log_sizes[i].copy(), self.classes[i])
+    def take(self, idx: I64) -> Measured:
+        """Detections ``idx`` as :class:`Measured` rows (copies)."""
+        return Measured(self.centers[idx], self.depths[idx], self.boxes[idx], self.log_sizes[idx],
+                        tuple(self.classes[i] for i in idx.tolist()))
 
 
 def _untracked(det: Detections) -> Detections:
