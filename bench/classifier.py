@@ -259,6 +259,9 @@ class SetResult:
     epochs: int
     preset: str
     check: dict[str, float]
+    accuracy_with_rejection: float = float("nan")
+    """Counting an ``unknown`` answer (below the model's calibrated threshold) as a mistake."""
+    threshold: float = float("nan")
 
 
 def default_recipe(name: str, tmp: Path) -> SetResult | None:
@@ -281,7 +284,9 @@ def default_recipe(name: str, tmp: Path) -> SetResult | None:
     held = json.loads((report / "metrics.json").read_text())
     return SetResult(name, sum(1 for _ in train_dir.rglob("*.png")), held["n"], held["accuracy"],
                      wall, trained["train_seconds"], trained["epochs_run"],
-                     trained["augment_preset"], trained["augment_choice"].get("evidence", {}))
+                     trained["augment_preset"], trained["augment_choice"].get("evidence", {}),
+                     held.get("accuracy_with_rejection", float("nan")),
+                     held.get("predict_percent", float("nan")))
 
 
 def sets_bench(names: list[str], tmp: Path) -> list[SetResult]:
@@ -289,7 +294,8 @@ def sets_bench(names: list[str], tmp: Path) -> list[SetResult]:
     print("\nthe defaults (`train DATA --out RUN`, then `evaluate RUN/model.onnx TEST`), each set "
           f"split 75/25 stratified, seed {SPLIT_SEED}")
     print(f"{'set':9s} {'train':>6s} {'test':>5s} {'preset':>8s} {'check up/mir/ud':>16s} "
-          f"{'epochs':>6s} {'train s':>8s} {'wall s':>7s} {'held-out acc':>13s} {'goal':>8s}")
+          f"{'epochs':>6s} {'train s':>8s} {'wall s':>7s} {'held-out acc':>13s} {'goal':>8s} "
+          f"{'w/ unknown':>10s} {'threshold':>9s}")
     for r in rows:
         ev = r.check
         check = (f"{ev['val_upright']:.2f}/{ev['val_mirrored']:.2f}/{ev['val_upside_down']:.2f}"
@@ -297,9 +303,11 @@ def sets_bench(names: list[str], tmp: Path) -> list[SetResult]:
         ok = r.accuracy >= SET_GOALS[r.name] and r.wall_s <= SET_TIME_GOAL_S
         print(f"{r.name:9s} {r.n_train:6d} {r.n_test:5d} {r.preset:>8s} {check:>16s} "
               f"{r.epochs:6d} {r.train_s:8.1f} {r.wall_s:7.1f} {r.accuracy:13.4f} "
-              f"{'met' if ok else 'NOT met':>8s}")
+              f"{'met' if ok else 'NOT met':>8s} {r.accuracy_with_rejection:10.4f} "
+              f"{r.threshold:9.3f}")
     print(f"goals: held-out accuracy >= {', '.join(f'{k} {v}' for k, v in SET_GOALS.items())}; "
-          f"train + evaluate within {SET_TIME_GOAL_S:.0f} s")
+          f"train + evaluate within {SET_TIME_GOAL_S:.0f} s ('w/ unknown': the same accuracy "
+          "counting a crop the open-set model rejects as a mistake)")
     return rows
 
 
