@@ -184,8 +184,6 @@ def run_serve(args: argparse.Namespace) -> int:
 
 def _serve_until(done: threading.Event, svc: Any, sink: Any, ros2: Path | None) -> None:
     """Serve (and bridge ROS 2) until ``done``, copying the counters into the log meanwhile."""
-    from service.sinks import totals_from_stats
-
     bridge = _ros2_bridge(ros2, svc)
     card = svc.pipeline.model_card
     model = (f"model {card['path']} knows {', '.join(map(str, card['classes']))}" if card
@@ -195,11 +193,30 @@ def _serve_until(done: threading.Event, svc: Any, sink: Any, ros2: Path | None) 
     try:
         while not done.wait(_TOTALS_EVERY_S):
             if sink is not None:
-                sink.set_totals(totals_from_stats(svc.stats.totals()))
+                copy_totals(sink, svc.stats)
         print("stopping: finishing frames in flight", flush=True)
     finally:
         if bridge is not None:
             bridge.stop()
+
+
+def copy_totals(sink: Any, stats: Any) -> bool:
+    """Copy the service's frame counters into the log (``sink.set_totals``); a failing log (a
+    full disk, a deleted file) is counted in the status' ``sink_errors`` and logged, never
+    raised: logging must not stop detection.  Returns whether the copy succeeded."""
+    from service.sinks import totals_from_stats
+
+    try:
+        sink.set_totals(totals_from_stats(stats.totals()))
+    except Exception as err:  # any sink failure (OSError, a closed workbook...): count, go on
+        name = str(getattr(sink, "path", type(sink).__name__))
+        n = stats.sink_failed(name, f"{type(err).__name__}: {err}")
+        if n == 1 or n % _LOG_SINK_ERRORS_EVERY == 0:
+            logging.getLogger("rgbd_detect.service").error(
+                "log %s: the frame counters could not be written (%d time(s)): %s", name, n, err,
+                exc_info=n == 1)
+        return False
+    return True
 
 
 def _ros2_bridge(path: Path | None, svc: Any) -> Any:
@@ -214,6 +231,7 @@ def _ros2_bridge(path: Path | None, svc: Any) -> Any:
 
 
 _TOTALS_EVERY_S = 2.0  # how often serve copies the frame counters into the log's Run sheet
+_LOG_SINK_ERRORS_EVERY = 100  # a failing log is logged the first time and every 100th
 
 
 def _zenoh(args: argparse.Namespace) -> Any:
