@@ -16,7 +16,28 @@ from dataclasses import dataclass
 
 from segmentation.core.errors import ValidationError
 
-__all__ = ["Admission", "SourceRegistry", "refusal_message"]
+__all__ = ["MAX_SOURCE_CHARS", "Admission", "SourceRegistry", "check_source", "refusal_message"]
+
+#: the longest source name served; longer names are refused (they would only cost memory)
+MAX_SOURCE_CHARS = 200
+_FORBIDDEN_CHARS = frozenset("*$?#")  # Zenoh's wildcards and reserved characters
+
+
+def check_source(source: str) -> str:
+    """``source`` if the protocol allows it (docs/protocol.md §1: one or more ``/``-separated
+    key chunks, each non-empty, without ``* $ ? #``, spaces or control characters, and not
+    starting with ``@``; at most :data:`MAX_SOURCE_CHARS` characters), else ValidationError
+    naming what arrived and what is accepted."""
+    accepted = ("one or more '/'-separated chunks, each non-empty, without * $ ? #, spaces or "
+                f"control characters, not starting with @, at most {MAX_SOURCE_CHARS} characters")
+    shown = source if len(source) <= 60 else source[:57] + "..."
+    if not source or len(source) > MAX_SOURCE_CHARS:
+        raise ValidationError("source", f"{len(source)} characters ({shown!r})", accepted)
+    for chunk in source.split("/"):
+        if not chunk or chunk.startswith("@") or any(
+                c in _FORBIDDEN_CHARS or c.isspace() or not c.isprintable() for c in chunk):
+            raise ValidationError("source", f"{shown!r} (chunk {chunk!r})", accepted)
+    return source
 
 
 @dataclass(frozen=True, slots=True)

@@ -18,7 +18,7 @@ from typing import Any
 import zenoh
 
 from segmentation.annotate import annotate, encode_jpeg
-from segmentation.core.errors import RgbdDetectError
+from segmentation.core.errors import RgbdDetectError, ValidationError
 from segmentation.core.settings import to_mapping
 from segmentation.frame import Frame
 from segmentation.registration import DepthModel, to_z_depth
@@ -32,7 +32,7 @@ from service.pending import Pending
 from service.pipeline import Pipeline, Prepared
 from service.scheduler import QueryJob, Scheduler
 from service.sinks import Sink
-from service.sources import SourceRegistry, refusal_message
+from service.sources import SourceRegistry, check_source, refusal_message
 from service.stats import ServiceStats
 
 __all__ = ["DetectionService", "Sink"]
@@ -41,7 +41,7 @@ log = logging.getLogger("rgbd_detect.service")
 
 
 _FRAME_SUFFIX = "/frame"
-_NO_SOURCE = "(no source)"  # status bucket of frames published on <prefix>/frame itself
+_NO_SOURCE = "(no source)"  # status bucket of frames on <prefix>/frame or a forbidden source name
 _REFUSED = "(over max_sources)"  # status bucket of frames and queries of refused sources
 _FORGOTTEN = "(forgotten sources)"  # status bucket of the counts of displaced idle sources
 _LOG_EVERY = 100  # a failure repeating every frame (a log, a junk source) is logged every 100th
@@ -152,6 +152,12 @@ class DetectionService:
         if not source:  # <prefix>/frame: no source chunk to answer on
             self.stats.rejected(_NO_SOURCE, f"{sample.key_expr}: no <source> between prefix and /frame")
             return
+        try:
+            check_source(source)
+        except ValidationError as err:  # counted; answered on its errors key (a valid key: it came as one)
+            self.stats.rejected(_NO_SOURCE, str(err))
+            self.session.put(f"{self.prefix}/{source}/errors", error_of(err, source=source))
+            return
         if not self._admit(source):
             self.session.put(f"{self.prefix}/{source}/errors", self._refusal(source))
             return
@@ -169,7 +175,14 @@ class DetectionService:
             self._cond.notify()
 
     def _on_detect(self, query: zenoh.Query) -> None:
-        source = query.parameters.get("source") or "query"
+        source = query.parameters.get("source")
+        source = "query" if source is None else source
+        try:
+            check_source(source)
+        except ValidationError as err:  # refused before it takes a source slot
+            self.stats.rejected(_NO_SOURCE, str(err))
+            self._refuse_query(query, error_of(err, source=source))
+            return
         if not self._admit(source):
             self._refuse_query(query, self._refusal(source))
             return

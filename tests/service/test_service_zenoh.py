@@ -292,3 +292,20 @@ def test_the_zenoh_config_file_carries_authentication(tmp_path: Path) -> None:
     finally:
         proc.terminate()
         assert proc.wait(timeout=30) == 0
+
+
+@pytest.mark.parametrize("name", ["**", "@admin", "a//b", "two words", "cam*", "x" * 201])
+def test_forbidden_source_names_are_refused(served: Served, name: str) -> None:
+    """Issue 18: a `detect?source=` name the protocol forbids is refused, with the field named,
+    before it takes one of the service's source slots (an empty `source=` reads as none given:
+    the "query" source)."""
+    payload = encode_frame(_frame(21, "query_cam", 1))
+    replies = list(served.session.get(f"{served.prefix}/detect?source={name}", payload=payload,
+                                      timeout=20))
+    errs = [error_from_json(r.err.payload.to_bytes()) for r in replies if r.err is not None]
+    oks = [r for r in replies if r.ok is not None]
+    assert len(errs) == 1 and not oks
+    assert errs[0]["field"] == "source" and "accepted" in errs[0]["message"]
+    st = status(served.session, prefix=served.prefix, timeout=10)
+    mine = next(s for s in st if s["instance"] == served.instance)
+    assert name not in mine["sources"]

@@ -19,7 +19,7 @@ from service.net.config import ServiceSettings, ZenohSettings
 from service.net.node import DetectionService
 from service.net.wire import WireLimits
 from service.pipeline import Pipeline, PipelineSettings
-from service.sources import Admission, SourceRegistry
+from service.sources import MAX_SOURCE_CHARS, Admission, SourceRegistry, check_source
 
 PREFIX = "srcs"
 
@@ -169,3 +169,25 @@ def test_two_instances_under_one_prefix_split_the_sources(
         sub.undeclare()  # type: ignore[no-untyped-call]
     warned = [r.getMessage() for r in caplog.records if "other service instance" in r.getMessage()]
     assert len(warned) == 1 and "under srcs: a;" in warned[0] and "(robot2/**)" in warned[0]
+
+
+@pytest.mark.parametrize("name", ["cam", "robot1/head_cam", "a-b_c.d", "x" * MAX_SOURCE_CHARS])
+def test_allowed_source_names(name: str) -> None:
+    assert check_source(name) == name
+
+
+@pytest.mark.parametrize(("name", "match"), [
+    ("", r"source: got 0 characters"),
+    ("x" * (MAX_SOURCE_CHARS + 1), r"got 201 characters"),
+    ("**", r"chunk '\*\*'"),
+    ("@admin", r"chunk '@admin'"),
+    ("robot/@x", r"chunk '@x'"),
+    ("a//b", r"chunk ''"),
+    ("two words", r"chunk 'two words'"),
+    ("tab\there", r"chunk"),
+    ("cam?", r"chunk 'cam\?'"),
+    ("end/", r"chunk ''"),
+])
+def test_forbidden_source_names(name: str, match: str) -> None:
+    with pytest.raises(ValidationError, match=match + r".*accepted: one or more '/'-separated chunks"):
+        check_source(name)
