@@ -21,8 +21,9 @@ from models.classifier import Classifier
 from models.metadata import UNKNOWN
 from segmentation.core.settings import atomic_write_bytes, atomic_write_text
 from training.config import DatasetError
-from training.data import IMAGE_SUFFIXES, DataIndex, load_images, negatives_dir, scan
+from training.data import DataIndex, load_images, negatives_dir, scan
 from training.metrics import classification_metrics, confusion_matrix
+from training.negatives import photo_files
 from training.reports import confusion_png, contact_sheet_png
 from training.splits import load_split
 
@@ -53,8 +54,7 @@ def _select(data_dir: str | Path, classes: tuple[str, ...], split_file: str | Pa
 
 def scan_negatives(folder: Path) -> DataIndex:
     """The images of a negatives folder as a one-class index."""
-    files = sorted(f for f in folder.rglob("*") if f.is_file() and f.suffix.lower()
-                   in IMAGE_SUFFIXES and not f.name.startswith("."))
+    files = photo_files([folder])
     return DataIndex(folder, (UNKNOWN,), tuple(f.relative_to(folder).as_posix() for f in files),
                      np.zeros(len(files), np.int64))
 
