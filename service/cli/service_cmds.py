@@ -14,6 +14,7 @@ from typing import Any
 
 from service.cli.classifier_args import add_min_confidence_flag
 from service.cli.recording_args import add_recording_flags, open_from_args
+from service.net.client import PEER_TIMEOUT_S
 from service.net.publisher import SHM_POOL_MB
 
 __all__ = ["add_zenoh_flags", "register", "zenoh_overrides"]
@@ -30,6 +31,12 @@ def add_zenoh_flags(p: argparse.ArgumentParser) -> None:
                    help="endpoint to listen on, e.g. tcp/127.0.0.1:7447 (repeatable)")
     g.add_argument("--no-multicast", action="store_true", help="disable multicast scouting")
     p.add_argument("--prefix", default=None, help="key expression prefix (default rgbd)")
+
+
+def _add_timeout_flag(p: argparse.ArgumentParser, *, also: str = "") -> None:
+    p.add_argument("--timeout", type=float, default=PEER_TIMEOUT_S, metavar="S",
+                   help=f"seconds to wait for a Zenoh peer or router{also} before failing "
+                   f"(default {PEER_TIMEOUT_S:g})")
 
 
 def zenoh_overrides(args: argparse.Namespace) -> dict[str, Any]:
@@ -90,6 +97,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument("--shm-mb", type=int, default=SHM_POOL_MB, metavar="MB",
                    help=f"Zenoh shared memory for frames in flight (default {SHM_POOL_MB}; "
                    "0 = plain bytes); see docs/protocol.md section 10")
+    _add_timeout_flag(p)
     add_recording_flags(p)
     add_zenoh_flags(p)
     p.set_defaults(handler=run_replay)
@@ -97,16 +105,16 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser("watch", help="live terminal table of detections per source",
                        description="Per source: frames/s, service latency, errors; then its "
                        "objects (id, class, score, distance, state, speed).  Redraws in place on "
-                       "a terminal, prints snapshots to a pipe.")
+                       "a terminal; to a pipe or file, prints each message once as it arrives.")
     p.add_argument("--seconds", type=float, default=0.0, help="stop after this long (0 = never)")
+    _add_timeout_flag(p)
     add_zenoh_flags(p)
     p.set_defaults(handler=run_watch)
 
     p = sub.add_parser("status", help="query the status of every live service instance",
                        description="Every live instance under the prefix (from its liveliness "
                        "token) with its per-source counts and latency.")
-    p.add_argument("--timeout", type=float, default=3.0,
-                   help="seconds to wait for instances to answer (default 3)")
+    _add_timeout_flag(p, also=", then for instances to answer,")
     p.add_argument("--json", action="store_true", help="print the raw status JSON")
     add_zenoh_flags(p)
     p.set_defaults(handler=run_status)
@@ -244,14 +252,14 @@ def _zenoh(args: argparse.Namespace) -> Any:
 def run_replay(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
-    from service.net.client import open_session
+    from service.net.client import reached_session
     from service.net.publisher import FramePublisher
     rec = open_from_args(args, args.source_path)
     fps = args.fps or rec.fps
     prefix = args.prefix or "rgbd"
     sent = 0
-    with open_session(_zenoh(args)) as session:
-        time.sleep(0.2)  # let the session discover its peers before the first frame
+    with reached_session(_zenoh(args), timeout=args.timeout) as session:
+        time.sleep(0.2)  # let the peers' subscriptions arrive before the first frame
         publisher = FramePublisher(session, prefix=prefix, shm_mb=args.shm_mb)
         while True:
             t0 = time.monotonic()
@@ -272,21 +280,23 @@ def run_replay(args: argparse.Namespace) -> int:
 def run_watch(args: argparse.Namespace) -> int:
     import sys
 
-    from service.net.client import open_session, subscribe_detections, subscribe_errors
+    from service.net.client import reached_session, subscribe_detections, subscribe_errors
     from service.watch import WatchBoard
 
     board = WatchBoard()
     prefix = args.prefix or "rgbd"
     end = time.monotonic() + args.seconds if args.seconds else float("inf")
-    redraw = sys.stdout.isatty()  # a terminal: redraw in place; a pipe or file: plain snapshots
-    with open_session(_zenoh(args)) as session:
+    redraw = sys.stdout.isatty()  # a terminal: redraw in place; a pipe or file: each message once
+    with reached_session(_zenoh(args), timeout=args.timeout) as session:
         subs = [subscribe_detections(session, board.detections, prefix=prefix),
                 subscribe_errors(session, board.error, prefix=prefix)]
         try:
             while time.monotonic() < end:
                 time.sleep(_WATCH_REFRESH_S)
-                text = board.render()
-                print(("\x1b[2J\x1b[H" + text) if redraw else text + "\n", flush=True)
+                if redraw:
+                    print("\x1b[2J\x1b[H" + board.render(), flush=True)
+                elif text := board.new_messages():
+                    print(text, flush=True)
         except KeyboardInterrupt:
             pass
         finally:
@@ -299,17 +309,19 @@ _WATCH_REFRESH_S = 0.5  # watch redraws this often; faster flickers, slower lags
 
 
 def run_status(args: argparse.Namespace) -> int:
-    from service.net.client import list_services, open_session, status
+    from service.net.client import list_services, reached_session, status, where
 
     prefix = args.prefix or "rgbd"
-    with open_session(_zenoh(args)) as session:
+    zenoh_settings = _zenoh(args)
+    with reached_session(zenoh_settings, timeout=args.timeout) as session:
         time.sleep(0.2)
         alive = list_services(session, prefix=prefix, timeout=args.timeout)
         info = status(session, prefix=prefix, timeout=args.timeout)
     if args.json:
         print(json.dumps(info, indent=2))
         return 0 if info else 1
-    print(f"{len(alive)} live instance(s) under {prefix}: {', '.join(alive) or '-'}")
+    print(f"{len(alive)} live instance(s) under {prefix} at {where(zenoh_settings)}: "
+          f"{', '.join(alive) or '-'}")
     for s in info:
         print(f"\n{s['instance']}  up {s['uptime_s']:.0f} s  model {s['model'].get('architecture', '-')}")
         for src, st in s["sources"].items():

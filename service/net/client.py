@@ -11,7 +11,8 @@ from __future__ import annotations
 
 import json
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from typing import Any
 
 import zenoh
@@ -19,12 +20,19 @@ import zenoh
 from segmentation.core.errors import RgbdDetectError
 from segmentation.frame import Frame
 from service.detections import Detections
-from service.net.config import ZenohSettings, open_zenoh_session
+from service.net.config import SessionError, ZenohSettings, open_zenoh_session
 from service.net.messages import detections_from_json, error_from_json
 from service.net.wire import encode_frame
 
-__all__ = ["ServiceError", "detect", "list_services", "open_session", "publish_frame", "status",
-           "subscribe_detections", "subscribe_errors"]
+__all__ = ["PEER_TIMEOUT_S", "ServiceError", "detect", "list_services", "open_session",
+           "publish_frame", "reached_session", "status", "subscribe_detections",
+           "subscribe_errors", "wait_for_peer", "where"]
+
+PEER_TIMEOUT_S = 3.0
+"""Seconds ``replay``, ``watch`` and ``status`` wait for a first Zenoh peer or router before
+failing; longer tolerates a slow network or a service still starting, shorter fails faster."""
+PEER_POLL_S = 0.02
+"""How often :func:`wait_for_peer` looks for a peer; shorter notices one sooner, costs wake-ups."""
 
 
 class ServiceError(RgbdDetectError):
@@ -35,6 +43,40 @@ def open_session(settings: ZenohSettings | None = None) -> zenoh.Session:
     """A zenoh session (use it as a context manager so it is always closed); raises
     :class:`~service.net.config.SessionError` when zenoh cannot open it."""
     return open_zenoh_session(settings or ZenohSettings())
+
+
+@contextmanager
+def reached_session(settings: ZenohSettings, *,
+                    timeout: float = PEER_TIMEOUT_S) -> Iterator[zenoh.Session]:
+    """:func:`open_session`, then :func:`wait_for_peer`: a session known to reach someone."""
+    with open_session(settings) as session:
+        wait_for_peer(session, settings, timeout=timeout)
+        yield session
+
+
+def where(settings: ZenohSettings) -> str:
+    """The endpoints ``settings`` reach out on, for messages: ``connect tcp/...``, ``listen
+    tcp/...``, the config file, or multicast scouting."""
+    parts = [f"{kind} {' '.join(eps)}" for kind, eps in (("connect", settings.connect),
+                                                        ("listen", settings.listen)) if eps]
+    if settings.config_file:
+        parts.append(f"the endpoints of {settings.config_file}")
+    if not parts:
+        parts.append("multicast scouting" if settings.multicast else "no endpoint (multicast off)")
+    return ", ".join(parts)
+
+
+def wait_for_peer(session: zenoh.Session, settings: ZenohSettings, *,
+                  timeout: float = PEER_TIMEOUT_S) -> None:
+    """Return once ``session`` has a Zenoh peer or router; :class:`SessionError` naming the
+    endpoints of ``settings`` after ``timeout`` seconds without one (a peer session opens
+    even when nothing listens at its ``connect`` endpoints, and then reaches nobody)."""
+    info = session.info
+    if not wait_for(lambda: bool(info.peers_zid() or info.routers_zid()), timeout=timeout,
+                    interval=PEER_POLL_S):
+        raise SessionError(f"zenoh: nothing answered at {where(settings)} within {timeout:g} s "
+                           "(no peer or router reached); is `rgbd-detect serve` or a zenoh "
+                           "router running there? (--timeout waits longer)")
 
 
 def publish_frame(session: zenoh.Session, frame: Frame, *, prefix: str = "rgbd",

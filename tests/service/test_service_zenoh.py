@@ -229,12 +229,16 @@ def test_replay_watch_and_status_commands(served: Served) -> None:
         assert len(got.wait(3, timeout=30)) >= 3  # newest-wins may drop a stale frame or two
         out, _ = watch.communicate(timeout=60)
         assert watch.returncode == 0 and "synthetic" in out and "dist m" in out
+        heads = [line.split("  service")[0] for line in out.splitlines()
+                 if line.startswith("synthetic  seq")]
+        assert heads and len(heads) == len(set(heads))  # piped: each message once, no snapshots
     finally:
         sub.undeclare()  # type: ignore[no-untyped-call]
     st = subprocess.run([sys.executable, "-m", "service", "status", *common], cwd=ROOT,
                         capture_output=True, text=True, timeout=60)
     assert st.returncode == 0, st.stderr
     assert served.instance in st.stdout and "synthetic" in st.stdout
+    assert f"live instance(s) under {served.prefix} at connect {served.endpoint}:" in st.stdout
 
 
 def test_objects_queryable_returns_the_latest_detections(served: Served) -> None:
