@@ -18,10 +18,10 @@ from numpy.typing import NDArray
 from segmentation.core.errors import FormatError, ValidationError, describe
 from segmentation.frame import Intrinsics
 
-__all__ = ["COLOR_ENCODINGS", "DEPTH_ENCODINGS", "MAGIC", "PREAMBLE", "PREAMBLE_SIZE", "SCALED_DEPTH",
-           "SUPPORTED_VERSIONS", "VERSION", "ColorEncoding", "ImageSpec", "Payload", "WireDepthEncoding",
-           "WireError", "WireLimits", "bad", "bytes_view", "check_size", "get_int", "get_key",
-           "get_number", "peek_header", "read_header", "read_image_spec", "read_intrinsics",
+__all__ = ["COLOR_ENCODINGS", "DEPTH_ENCODINGS", "MAGIC", "PIXELS_1080P", "PREAMBLE", "PREAMBLE_SIZE",
+           "SCALED_DEPTH", "SUPPORTED_VERSIONS", "VERSION", "ColorEncoding", "ImageSpec", "Payload",
+           "WireDepthEncoding", "WireError", "WireLimits", "bad", "bytes_view", "check_size", "get_int",
+           "get_key", "get_number", "peek_header", "read_header", "read_image_spec", "read_intrinsics",
            "read_pose"]
 
 MAGIC = b"RGBD"
@@ -40,15 +40,19 @@ _RAW_BYTES_PER_PIXEL = {"bgr8": 3, "rgb8": 3, "16UC1": 2, "32FC1": 4}
 SCALED_DEPTH = ("16UC1", "png16")
 _UINT64_MAX = 2**64 - 1
 _POSE_VALUES = 16
-
-
+#: pixels of a 1080p frame (1920 x 1080): the unit the bounds on a frame's work are stated in
+PIXELS_1080P = 1920 * 1080
 
 @dataclass(frozen=True, slots=True, kw_only=True)
 class WireLimits:
     """What a decoder accepts at most, so that a hostile message cannot exhaust memory."""
 
-    max_pixels: int = 3840 * 2160
-    """Pixels per image (4K UHD): larger allows bigger cameras, but a frame costs ~20 B/pixel decoded."""
+    max_pixels: int = 4 * PIXELS_1080P
+    """Pixels per image, 4 x 1080p (= 4K UHD): larger allows bigger cameras, but a frame costs ~20 B/pixel
+    decoded and, with ``max_aspect``, up to ~6x a 1080p frame's time (docs/protocol.md §2.3)."""
+    max_aspect: float = 4.0
+    """Longer side / shorter side of an image: segmentation works at a fixed width, so a tall frame's
+    work grows with its height (1 x 8294400: 190x a 1080p frame's time); 4 admits 16:9 to 32:9, portrait."""
     max_bytes: int = 64 * 2**20
     """Bytes of a whole message: larger allows uncompressed 4K RGB-D, but bounds each buffered frame."""
     max_header_bytes: int = 64 * 1024
@@ -59,6 +63,9 @@ class WireLimits:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v <= 0:
                 raise ValidationError(f"WireLimits.{name}", describe(v), "an integer > 0")
+        a = self.max_aspect
+        if isinstance(a, bool) or not isinstance(a, (int, float)) or not 1.0 <= a < math.inf:
+            raise ValidationError("WireLimits.max_aspect", describe(a), "a finite number >= 1")
 
 
 class WireError(FormatError):
@@ -200,6 +207,11 @@ def read_image_spec(header: dict[str, Any], key: str, encodings: tuple[str, ...]
     if width * height > limits.max_pixels:
         raise bad(f"{key}.width", f"{width}x{height} = {width * height} pixels",
                   f"at most max_pixels = {limits.max_pixels} pixels (WireLimits)")
+    long_side, short_side = max(width, height), min(width, height)
+    if long_side > limits.max_aspect * short_side:
+        side = "height" if height > width else "width"
+        raise bad(f"{key}.{side}", f"{width}x{height} (aspect {long_side / short_side:.4g}:1)",
+                  f"a longer side at most max_aspect = {limits.max_aspect:g} times the shorter (WireLimits)")
     nbytes = get_int(obj, "bytes", f"{key}.bytes", minimum=1)
     if nbytes > limits.max_bytes:
         raise bad(f"{key}.bytes", nbytes, f"at most max_bytes = {limits.max_bytes} (WireLimits)")

@@ -433,6 +433,41 @@ def test_custom_limits() -> None:
         WireLimits(max_pixels=0)
 
 
+@pytest.mark.parametrize(("w", "h", "side", "aspect"), [
+    (1, 8_294_400, "height", "8.294e+06"), (8_294_400, 1, "width", "8.294e+06"),
+    (1000, 4001, "height", "4.001"), (401, 100, "width", "4.01")])
+def test_a_frame_beyond_max_aspect_is_refused_naming_the_longer_side(
+        w: int, h: int, side: str, aspect: str) -> None:
+    header = split(encode_frame(make_frame()))[0]
+    for key in ("color", "depth", "intrinsics"):  # within max_pixels, and every byte count right
+        header[key].update(width=w, height=h)
+    header["color"]["bytes"], header["depth"]["bytes"] = w * h * 3, w * h * 2
+    msg = build(header, b"\0" * (w * h * 3), b"\0" * (w * h * 2))
+    with pytest.raises(WireError, match=rf"^color\.{side}: got {w}x{h} \(aspect {re.escape(aspect)}:1\); "
+                                        r"accepted: a longer side at most max_aspect = 4 times the shorter"):
+        decode(msg)
+
+
+@pytest.mark.parametrize(("w", "h"), [(1440, 5760), (5760, 1440), (2160, 3840), (4, 1)])
+def test_frames_at_max_aspect_and_max_pixels_decode(w: int, h: int) -> None:
+    f = Frame(np.zeros((h, w, 3), np.uint8), np.ones((h, w), np.float32),
+              Intrinsics(w, w, w / 2, h / 2, w, h))
+    assert decode(encode_frame(f)).shape == (h, w)
+    assert decode(encode_frame(f), limits=WireLimits(max_aspect=4.0)).shape == (h, w)
+
+
+def test_max_aspect_is_a_setting() -> None:
+    msg = encode_frame(make_frame(w=64, h=48))  # 1.33:1
+    with pytest.raises(WireError, match=r"^color\.width: got 64x48 \(aspect 1\.333:1\); accepted: "
+                                        r"a longer side at most max_aspect = 1\.2 times"):
+        decode(msg, limits=WireLimits(max_aspect=1.2))
+    assert decode(msg, limits=WireLimits(max_aspect=1.5)).shape == (48, 64)
+    for bad_value in (0.5, float("inf"), float("nan"), True):
+        with pytest.raises(ValidationError,
+                           match=r"WireLimits\.max_aspect: got .*; accepted: a finite number >= 1"):
+            WireLimits(max_aspect=bad_value)
+
+
 def test_embedded_image_size_must_match_the_declaration() -> None:
     f, small = make_frame(), make_frame(w=W // 2, h=H // 2)
     header, _, depth = split(encode_frame(f))

@@ -28,7 +28,8 @@ _json = st.recursive(_json_scalar, lambda inner: st.lists(inner, max_size=4)
 @st.composite
 def frames(draw: st.DrawFn) -> Frame:
     """A small frame whose depth is millimetre-exact (0 = a hole), any order, pose or not."""
-    w, h = draw(st.integers(1, 12)), draw(st.integers(1, 12))
+    w = draw(st.integers(1, 12))
+    h = draw(st.integers(-(-w // 4), min(12, 4 * w)))  # within WireLimits.max_aspect (4)
     rng = np.random.default_rng(draw(st.integers(0, 2**32 - 1)))
     color = rng.integers(0, 256, (h, w, 3), dtype=np.uint8)
     raw = rng.integers(0, 20_000, (h, w)).astype(np.uint16)

@@ -1,0 +1,103 @@
+"""What a hostile peer cannot do to a service: real Zenoh sessions on 127.0.0.1, multicast
+off, the service in this process with a session of its own (as ``serve`` opens it) and a
+client connected to it over tcp."""
+
+from __future__ import annotations
+
+import uuid
+from collections.abc import Iterator
+from dataclasses import dataclass
+
+import numpy as np
+import pytest
+import zenoh
+
+from segmentation.frame import Frame, Intrinsics
+from segmentation.synthetic import SceneConfig, generate_scene
+from service.net.client import open_session, publish_frame, subscribe_detections
+from service.net.config import ServiceSettings, ZenohSettings
+from service.net.node import DetectionService
+from service.net.wire import encode_frame
+from service.pipeline import Pipeline, PipelineSettings
+from tests.service.conftest import free_port
+from tests.service.test_sources import Inbox
+
+TOKEN_TIMEOUT_S = 30.0  # the client sees the service's liveliness token (declared last) within this
+
+
+@dataclass
+class Linked:
+    """A service and a client session that reaches it."""
+
+    svc: DetectionService
+    client: zenoh.Session
+    inbox: Inbox
+
+    @property
+    def prefix(self) -> str:
+        return self.svc.prefix
+
+
+def _wait_token(session: zenoh.Session, key: str) -> None:
+    """Once the token is seen, the service's subscriber and queryables are known too."""
+    for _ in range(int(TOKEN_TIMEOUT_S / 0.5)):
+        if list(session.liveliness().get(key, timeout=0.5)):
+            return
+    raise AssertionError(f"no liveliness token {key}")
+
+
+@pytest.fixture
+def linked(request: pytest.FixtureRequest) -> Iterator[Linked]:
+    """Parametrize indirectly with (ServiceSettings keywords, WireLimits) to change either."""
+    kwargs, limits = getattr(request, "param", ({}, None))
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    settings = ServiceSettings(prefix=f"lim{uuid.uuid4().hex[:6]}", instance="svc",
+                               zenoh=ZenohSettings(listen=(endpoint,), multicast=False), **kwargs)
+    with DetectionService(settings, pipeline=Pipeline(PipelineSettings(classify=False)),
+                          limits=limits) as svc, \
+            open_session(ZenohSettings(mode="peer", connect=(endpoint,), multicast=False)) as client:
+        inbox = Inbox()
+        subs = [subscribe_detections(client, inbox.on_det, prefix=svc.prefix),
+                client.declare_subscriber(f"{svc.prefix}/**/errors", inbox.on_error)]
+        try:
+            _wait_token(client, f"{svc.prefix}/@service/svc")
+            yield Linked(svc, client, inbox)
+        finally:
+            for sub in subs:
+                sub.undeclare()  # type: ignore[no-untyped-call]
+
+
+def good_frame(source: str, sequence: int = 0) -> Frame:
+    f = generate_scene(SceneConfig(n_objects=(2, 2)), seed=5)[0]
+    return Frame(f.color, f.depth, f.intrinsics, f.channel_order, sequence, sequence, source)
+
+
+def answered(inbox: Inbox, source: str, *, timeout: float = 30.0) -> bool:
+    with inbox.cond:
+        return inbox.cond.wait_for(lambda: any(d.source == source for d in inbox.dets), timeout)
+
+
+def errors_of(inbox: Inbox, source: str, n: int = 1, *, timeout: float = 30.0) -> list[dict[str, object]]:
+    with inbox.cond:
+        inbox.cond.wait_for(lambda: sum(e["source"] == source for e in inbox.errors) >= n, timeout)
+        return [e for e in inbox.errors if e["source"] == source]
+
+
+# ---------------------------------------------------------------- problem 3: tall frames
+
+
+def test_a_tall_frame_is_refused_on_its_errors_key_and_a_good_camera_is_served(linked: Linked) -> None:
+    w, h = 1, 8_294_400  # within max_pixels and max_bytes: 41 MB raw
+    tall = Frame(np.zeros((h, w, 3), np.uint8), np.ones((h, w), np.float32),
+                 Intrinsics(500.0, 500.0, 0.5, h / 2, w, h), sequence=3, source="tall")
+    linked.client.put(f"{linked.prefix}/tall/frame", encode_frame(tall),
+                      congestion_control=zenoh.CongestionControl.BLOCK)  # 41 MB: no fragment dropped
+    (err,) = errors_of(linked.inbox, "tall")
+    assert (err["kind"], err["field"], err["sequence"]) == ("wire", "color.height", 3)
+    assert err["message"] == ("color.height: got 1x8294400 (aspect 8.294e+06:1); accepted: a longer side "
+                              "at most max_aspect = 4 times the shorter (WireLimits)")
+    publish_frame(linked.client, good_frame("cam"), prefix=linked.prefix)
+    assert answered(linked.inbox, "cam")
+    counts = linked.svc.status()["sources"]
+    assert counts["cam"]["frames_out"] == 1
+    assert (counts["tall"]["rejected"], counts["tall"]["frames_out"]) == (1, 0)
