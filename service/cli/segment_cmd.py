@@ -43,7 +43,8 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument("--preset", choices=[x.value for x in Preset], default=None,
                    help="rgbd (depth-aware, default) or seed (the original color-only pipeline)")
     p.add_argument("--config", type=Path, default=None,
-                   help="TOML file with [segment] and [measure] tables (see docs/configuration.md)")
+                   help="TOML file with [segment] and [measure] tables (every setting: "
+                   "docs/segmentation.example.toml)")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
     p.add_argument("--annotate", type=Path, default=None, metavar="OUT.png",
                    help="write the color image with boxes and distances; the effective config is "
