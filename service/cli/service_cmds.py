@@ -167,7 +167,9 @@ def run_serve(args: argparse.Namespace) -> int:
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
     effective = to_mapping(settings)
-    logging.getLogger("rgbd_detect.service").info("effective config: %s", json.dumps(effective))
+    # at debug: one line of every setting drowned the log (--print-config, --save-config and
+    # --log's RUN.config.toml give it as a commented file)
+    logging.getLogger("rgbd_detect.service").debug("effective config: %s", json.dumps(effective))
     if args.save_config:
         atomic_write_text(args.save_config, service_toml(settings))
     keep_freed_blocks(settings.keep_freed_mb)

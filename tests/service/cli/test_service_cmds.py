@@ -1,10 +1,13 @@
 """The networked commands: ``serve``'s periodic copy of the frame counters into its log (a
 failing log never stops detection; issue 18: a full disk made ``serve --log`` exit), and
-``replay``, ``watch`` and ``status`` against an endpoint where nothing listens (issue 19)."""
+``replay``, ``watch`` and ``status`` against an endpoint where nothing listens, and ``serve``
+not dumping its config into its log (issue 19)."""
 
 from __future__ import annotations
 
+import signal
 import time
+import uuid
 from collections.abc import Mapping
 from pathlib import Path
 
@@ -13,9 +16,11 @@ import pytest
 
 from service.cli import main
 from service.cli.service_cmds import copy_totals
+from service.net.client import open_session
+from service.net.config import ZenohSettings
 from service.sinks import open_sink
 from service.stats import ServiceStats
-from tests.service.conftest import free_port
+from tests.service.conftest import free_port, start_service, wait_alive
 
 
 class _FullDisk:
@@ -68,3 +73,21 @@ def test_a_dead_endpoint_fails_naming_it_within_the_timeout(
     assert err.splitlines()[-1].startswith(
         f"rgbd-detect {command[0]}: error: zenoh: nothing answered at connect {endpoint} "
         f"within {DEAD_TIMEOUT_S:g} s")
+
+
+@pytest.mark.timeout(180)
+def test_serve_does_not_log_its_whole_config() -> None:
+    """A real ``serve``: its output starts with the serving line, not a one-line dump of every
+    setting at INFO (issue 19)."""
+    prefix, instance = f"t{uuid.uuid4().hex[:8]}", "quiet-log"
+    proc, endpoint = start_service(prefix, instance=instance)
+    try:
+        with open_session(ZenohSettings(mode="peer", connect=(endpoint,),
+                                        multicast=False)) as session:
+            wait_alive(session, prefix, instance, proc)
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        out, _ = proc.communicate(timeout=60)
+    assert proc.returncode == 0, out
+    assert f"serving {prefix}/**/frame as {instance}" in out
+    assert "effective config" not in out and '"pipeline"' not in out, out
