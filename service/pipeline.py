@@ -22,6 +22,7 @@ from segmentation.frame import Frame
 from segmentation.measure import Measurements, MeasureSettings, measure
 from segmentation.regions import Regions
 from segmentation.segment import Segmenter, SegmentSettings
+from service.crop_memory import CropMemory, CropMemorySettings
 from service.detections import Detections, MotionState
 from service.tracking import Tracker, TrackerSettings, make_tracker_factory
 
@@ -40,6 +41,9 @@ class PipelineSettings:
     track: bool = True
     """Track objects per source (ids, static/dynamic, speed); off gives per-frame indices."""
     tracker: TrackerSettings = field(default_factory=TrackerSettings)
+    reuse: CropMemorySettings = field(default_factory=CropMemorySettings)
+    """Reuse the class of a crop unchanged since the source's last frame (a still object)
+    instead of running the network on it again (:mod:`service.crop_memory`)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -74,6 +78,7 @@ class Pipeline:
             tracker_factory = make_tracker_factory(self.settings.tracker)
         self._tracker_factory = tracker_factory
         self._trackers: dict[str, Tracker] = {}
+        self._memory = CropMemory(self.settings.reuse)
         self._lock = threading.Lock()
 
     @property
@@ -110,10 +115,8 @@ class Pipeline:
         timings = dict(prepared.timings_ms)
         t0 = time.perf_counter()
         if self.classifier is not None and n:
-            c = self.classifier.classify(prepared.crops)
-            class_ids = c.indices.astype(np.int32)
-            names = tuple(str(x) for x in c.labels)
-            scores = c.confidences.astype(np.float32)
+            class_ids, names, scores = self._classify(self.classifier, f.source, regions.boxes,
+                                                      prepared.crops)
         else:
             class_ids = np.full(n, -1, np.int32)
             names = (UNKNOWN,) * n
@@ -139,6 +142,24 @@ class Pipeline:
         timings["total"] = sum(v for k, v in timings.items() if k != "total")
         return det.replace(timings_ms=timings)
 
+    def _classify(self, classifier: Classifier, source: str, boxes: NDArray[np.int32],
+                  crops: NDArray[np.uint8]) -> tuple[NDArray[np.int32], tuple[str, ...], NDArray[np.float32]]:
+        """Class ids, names and scores of ``crops``: the network for the crops that changed
+        since the source's last frame, the remembered answer for the others."""
+        recalled = self._memory.recall(source, boxes, crops)
+        class_ids = recalled.class_ids.copy()
+        names = list(recalled.names)
+        scores = recalled.scores.copy()
+        todo = recalled.missing
+        if len(todo):
+            c = classifier.classify(crops if len(todo) == len(crops) else crops[todo])
+            class_ids[todo] = c.indices.astype(np.int32)
+            scores[todo] = c.confidences.astype(np.float32)
+            for i, label in zip(todo.tolist(), c.labels, strict=True):
+                names[i] = str(label)
+        self._memory.remember(source, boxes, recalled, class_ids, tuple(names), scores)
+        return class_ids, tuple(names), scores
+
     @property
     def tracked_sources(self) -> tuple[str, ...]:
         """Sources with a tracker (one per source seen, until forgotten)."""
@@ -149,6 +170,7 @@ class Pipeline:
         """Drop ``source``'s tracker (a later frame of it starts new tracks)."""
         with self._lock:
             self._trackers.pop(source, None)
+        self._memory.forget(source)
 
     def __call__(self, frame: Frame) -> Detections:
         return self.finish(self.prepare(frame))
