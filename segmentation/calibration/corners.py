@@ -42,6 +42,7 @@ __all__ = [
     "collect_images",
     "detect_board",
     "find_corners",
+    "larger_board",
     "load_gray",
 ]
 
@@ -54,6 +55,10 @@ IMAGE_SUFFIXES = frozenset({".png", ".jpg", ".jpeg", ".bmp", ".pgm", ".ppm", ".p
 STRETCH_PERCENTILES = (0.5, 99.5)  # 16-bit (IR) images are stretched to 8 bits between these
 UINT8_MAX = 255
 _BOARD_RE = re.compile(r"^\s*(\d+)\s*[xX]\s*(\d+)\s*$")
+BOARD_CHECK_VIEWS = 3
+"""Views in which ``larger_board`` looks for a board one inner corner wider or taller (a
+``--board`` one corner short finds part of the real board); more views catch a board seen
+whole in few images, each look that misses costs ~50 ms (classic detector, 640x480)."""
 IMAGE_ACCEPTED = "an 8- or 16-bit grayscale or color image file (PNG, JPEG, BMP, PGM/PPM, TIFF)"
 
 
@@ -293,3 +298,23 @@ def detect_board(paths: Sequence[str | Path], board: Board, *, detector: Detecto
     return BoardViews(board=board, image_size=next(iter(sizes)), names=tuple(names),
                       indices=np.asarray(indices, np.int64), corners=np.stack(corners),
                       windows=np.asarray(windows, np.int64), missing=tuple(missing))
+
+
+def larger_board(paths: Sequence[str | Path], board: Board, *,
+                 detector: Detector = Detector.CLASSIC) -> tuple[Board, str] | None:
+    """The largest board, grown one inner corner at a time from ``board``, found in one of
+    the first ``BOARD_CHECK_VIEWS`` images of ``paths`` (images where ``board`` was found),
+    with that image; None when none is larger: ``board`` is the whole board, not a part."""
+    for path in paths[:BOARD_CHECK_VIEWS]:
+        gray, found = load_gray(path), board
+        grown = True
+        while grown:
+            grown = False
+            for bigger in (Board(cols=found.cols + 1, rows=found.rows, square_m=board.square_m),
+                           Board(cols=found.cols, rows=found.rows + 1, square_m=board.square_m)):
+                if find_corners(gray, bigger, detector=detector) is not None:
+                    found, grown = bigger, True
+                    break
+        if found != board:
+            return found, str(path)
+    return None

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import json
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -27,8 +28,10 @@ from segmentation.calibration.corners import (
     Detector,
     collect_images,
     detect_board,
+    larger_board,
     load_gray,
 )
+from segmentation.calibration.errors import CalibrationError
 from segmentation.calibration.mono import (
     DEFAULT_MIN_VIEWS,
     DEFAULT_OUTLIER_FACTOR,
@@ -55,6 +58,10 @@ __all__ = ["register", "run"]
 DEFAULT_FRAMES = "left,right"
 CAMERA_COUNT = 2  # --frames names this many cameras
 FLAG_MODE_CONFLICTS = ("second", "same_focal_length", "fix_intrinsics", "second_out")
+MAX_SQUARE_M = 1.0
+"""Largest --square taken as metres; above it the value is refused as most likely millimetres
+(25 for 25 mm). Higher admits giant boards, lower would refuse real large ones."""
+MM_PER_M = 1000.0
 
 EXAMPLES = """examples:
   rgbd-detect calibrate 'calib/left*.jpg' --board 9x6 --square 0.025 --out left.yaml --report out/
@@ -131,8 +138,32 @@ def _options(args: argparse.Namespace) -> CalibrationOptions:
 
 
 def _detect(patterns: list[str], board: Board, args: argparse.Namespace, desc: str) -> BoardViews:
-    return detect_board(collect_images(patterns), board, detector=Detector(args.detector),
-                        subpix_window=args.subpix_window, progress=None, desc=desc)
+    views = detect_board(collect_images(patterns), board, detector=Detector(args.detector),
+                         subpix_window=args.subpix_window, progress=None, desc=desc)
+    _check_whole_board(views.names, board, args)
+    return views
+
+
+def _check_whole_board(images: Sequence[str | Path], board: Board,
+                       args: argparse.Namespace) -> None:
+    """A :class:`CalibrationError` when the images show a larger board than ``--board``: a
+    board one corner short is found as a part of the real one and calibrates silently."""
+    larger = larger_board(images, board, detector=Detector(args.detector))
+    if larger is not None:
+        real, image = larger
+        raise CalibrationError(f"--board {board.label}", f"a board of at least {real.label} inner "
+                               f"corners in {_short(image)}, of which {board.label} is a part",
+                               f"the board's own inner corners, e.g. --board {real.label} (count "
+                               "the corners where four squares meet, not the squares)")
+
+
+def _square_m(square: float) -> float:
+    """``--square`` in metres, refused when it is most likely millimetres."""
+    if square > MAX_SQUARE_M:
+        raise ValidationError("--square", f"{square:g} (metres: squares of {square:g} m)",
+                              f"the square side in metres, e.g. --square {square / MM_PER_M:g} "
+                              f"for {square:g} mm squares")
+    return square
 
 
 def _short(name: str) -> str:
@@ -260,6 +291,7 @@ def _run_pose(args: argparse.Namespace, board: Board) -> int:
     paths = collect_images(args.images)
     if len(paths) != 1:
         raise ValidationError("--pose images", f"{len(paths)} images", "exactly one image of the board")
+    _check_whole_board(paths, board, args)
     gray = load_gray(paths[0])
     intr = read_intrinsics(args.intrinsics, width=gray.shape[1], height=gray.shape[0])
     pose = pose_from_image(paths[0], intr, board, detector=Detector(args.detector),
@@ -289,7 +321,7 @@ def _run_pose(args: argparse.Namespace, board: Board) -> int:
 
 def run(args: argparse.Namespace) -> int:
     """The ``calibrate`` handler: one camera, two cameras (--second) or a pose (--pose)."""
-    board = Board.parse(args.board, square_m=args.square)
+    board = Board.parse(args.board, square_m=_square_m(args.square))
     if args.pose:
         used = [f"--{n.replace('_', '-')}" for n in FLAG_MODE_CONFLICTS if getattr(args, n)]
         if used or args.out is not None:
