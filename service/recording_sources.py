@@ -35,6 +35,7 @@ __all__ = ["BagRecording", "FolderRecording", "FrameFolder", "FrameSource", "Syn
 #: TUM freiburg1 defaults (the benchmark's published calibration); override with --intrinsics
 TUM_DEFAULT = (517.3, 516.5, 318.6, 255.3)
 TUM_MAX_DT_S = 0.02  # color and depth stamps further apart than this are not paired
+TUM_DEPTH_UNIT = "tum"  # how a TUM folder's depth images are read: value / 5000 m
 SYNTHETIC_FRAMES = 150  # frames of a generated sequence when not given (10 s at 15 fps)
 SYNTHETIC_FPS = 15.0
 
@@ -125,6 +126,11 @@ class FolderRecording(_ReaderBacked):
     def __post_init__(self) -> None:
         _set(self, _reader=RecordingReader(self.path))
 
+    @property
+    def depth_unit(self) -> str:
+        """How the stored depth images encode distance (meta.json's ``depth_unit``)."""
+        return self._reader.depth_unit.value
+
     def frames(self, *, source: str | None = None) -> Iterator[Frame]:
         reader = self._reader
         frames = (reader.frame(i) for i in range(len(reader)))
@@ -214,6 +220,11 @@ class TumFolder:
         return self.path.name
 
     @property
+    def depth_unit(self) -> str:
+        """TUM depth is always value / 5000 m."""
+        return TUM_DEPTH_UNIT
+
+    @property
     def fps(self) -> float:
         span = self._pairs[-1][0] - self._pairs[0][0]
         return (len(self._pairs) - 1) / span if span > 0 else 30.0
@@ -227,7 +238,7 @@ class TumFolder:
     def _frames(self) -> Iterator[Frame]:
         root, k = self.path, self.intrinsics or Intrinsics(*TUM_DEFAULT, 640, 480)
         for i, (t, c, d) in enumerate(self._pairs):
-            yield load_frame(root / c, root / d, unit="tum", intrinsics=k,
+            yield load_frame(root / c, root / d, unit=TUM_DEPTH_UNIT, intrinsics=k,
                              timestamp_ns=round(t * 1e9), sequence=i, source="tum")
 
 

@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     from service.recording_sources import FrameSource
 
-__all__ = ["add_recording_flags", "open_from_args"]
+__all__ = ["add_recording_flags", "check_recording_unit", "open_from_args"]
 
 _INTRINSICS_FILES = {".json", ".yaml", ".yml"}  # camera_info / OpenCV YAML or our JSON
 _TUM_SIZE = (640, 480)  # image size for FX,FY,CX,CY given on the command line (TUM, Kinect)
@@ -53,5 +54,34 @@ def open_from_args(args: argparse.Namespace, spec: str) -> FrameSource:
             intr = read_intrinsics(args.intrinsics)
         else:
             intr = Intrinsics.parse(args.intrinsics, width=_TUM_SIZE[0], height=_TUM_SIZE[1])
-    return open_recording(spec, intrinsics=intr, depth_model=args.depth_model,
-                          bag=BagOptions(**bag_kw) if bag_kw else None)
+    rec = open_recording(spec, intrinsics=intr, depth_model=args.depth_model,
+                         bag=BagOptions(**bag_kw) if bag_kw else None)
+    check_recording_unit(rec, command=getattr(args, "command", None) or "")
+    return rec
+
+
+def check_recording_unit(rec: FrameSource, *, command: str) -> None:
+    """Warn once (one stderr line, with the fix) when the first frame of a recording that
+    declares its depth unit (our folder's meta.json, a TUM folder) is implausible for it."""
+    from segmentation.folder_recording import META_NAME
+    from service.recording_sources import FolderRecording, TumFolder
+    from service.units_check import depth_unit_warning
+
+    if isinstance(rec, FolderRecording):
+        meta = rec.path / META_NAME
+
+        def fix(unit: str) -> str:
+            return f'set "depth_unit": "{unit}" in {meta}' if unit else f"check {meta}"
+    elif isinstance(rec, TumFolder):
+        def fix(unit: str) -> str:
+            return ("a TUM folder is read as value/5000; convert its depth images"
+                    + (f" from {unit}" if unit else ""))
+    else:  # bags say their own depth unit; generated scenes are right by construction
+        return
+    first = next(iter(rec.frames()), None)
+    if first is None:
+        return
+    warning = depth_unit_warning(first.depth, unit=rec.depth_unit, command=command,
+                                 where=f"recording {rec.path}", fix=fix)
+    if warning:
+        print(warning, file=sys.stderr)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -20,6 +21,7 @@ from segmentation.measure import Measurements, MeasureSettings, measure
 from segmentation.regions import Regions
 from segmentation.segment import Preset, SegmentSettings, segment
 from segmentation.settings_doc import commented_toml
+from service.units_check import depth_unit_warning
 
 __all__ = ["example_config", "regions_json", "register"]
 
@@ -139,6 +141,11 @@ def run(args: argparse.Namespace) -> int:
     seg_s, mea_s = load_settings(args.config, args.preset)
     frame: Frame = load_frame(args.color, args.depth, unit=args.depth_unit,
                               intrinsics=_intrinsics(args.intrinsics, args.color))
+    warning = depth_unit_warning(frame.depth, unit=args.depth_unit, command="segment",
+                                 where=f"depth {args.depth}",
+                                 fix=lambda u: f"try --depth-unit {u}" if u else "check --depth-unit")
+    if warning:
+        print(warning, file=sys.stderr)
     stages: dict[str, Any] | None = {} if args.debug is not None else None
     regions = segment(frame, settings=seg_s, debug=stages)
     m = measure(frame, regions, settings=mea_s)

@@ -113,3 +113,15 @@ def test_debug_folder_that_cannot_be_made(tmp_path: Path, capsys: pytest.Capture
     blocker.write_text("x")
     assert main([*ARGS, "--debug", str(blocker / "sub")]) == 1
     assert "--debug" in capsys.readouterr().err
+
+
+def test_tum_depth_read_as_millimetres_warns_once_with_the_fix(
+        capsys: pytest.CaptureFixture[str]) -> None:
+    """The default --depth-unit mm on TUM depth puts the desk at 7.5 m (issue 19)."""
+    assert main([*ARGS[:-1], "mm"]) == 0
+    (line,) = capsys.readouterr().err.splitlines()
+    assert line.startswith("rgbd-detect segment: warning: depth ")
+    assert "read as mm its median depth is 7.51 m" in line
+    assert line.endswith("it would be 1.5 m: try --depth-unit tum")
+    assert main(ARGS) == 0
+    assert capsys.readouterr().err == ""
