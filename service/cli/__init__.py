@@ -25,6 +25,7 @@ _COMMAND_MODULES = (
     "service.cli.service_cmds",
     "service.cli.training_cmds",
     "service.cli.detect_cmd",
+    "service.cli.predict_cmd",
     "service.cli.log_cmds",
     "service.cli.calibrate_cmd",
 )

@@ -25,7 +25,7 @@ import numpy as np
 from numpy.typing import NDArray
 from tqdm import tqdm
 
-from segmentation.annotate import annotate, colorize_depth, encode_png
+from segmentation.annotate import colorize_depth, encode_png
 from segmentation.core.errors import ConfigError
 from segmentation.core.settings import (
     atomic_write_bytes,
@@ -38,6 +38,7 @@ from segmentation.evaluate import SegmentationScore, score_frame
 from segmentation.frame import Frame
 from segmentation.synthetic import GroundTruth, SceneConfig, generate_sequence
 from service.detections import Detections
+from service.pictures import detection_picture
 
 __all__ = ["register"]
 
@@ -185,8 +186,7 @@ def _report(out: Path, demo: DemoSettings, frames: dict[int, tuple[Frame, Ground
         pred = _labels_from_boxes(frame, det)
         fs = score_frame(pred, len(det), truth.labels, len(truth.ids), iou_threshold=0.5)
         score.add(fs)
-        texts = [f"{c} {_fmt(d)}" for c, d in zip(det.class_names, det.distances, strict=True)]
-        img = annotate(frame.bgr(), det.boxes, texts=texts, color_ids=det.track_ids.tolist())
+        img = detection_picture(frame.bgr(), det)
         if (png := encode_png(img)) is not None:
             atomic_write_bytes(out / "frames" / f"{seq:06d}.png", png)
         truth_of = dict(zip(fs.matched_pred.tolist(), fs.matched_truth.tolist(), strict=True))

@@ -9,7 +9,7 @@ from typing import Any
 
 from service.cli.recording_args import add_recording_flags, open_from_args
 
-__all__ = ["register"]
+__all__ = ["pipeline_overrides", "register"]
 
 
 def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -35,6 +35,19 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.set_defaults(handler=run)
 
 
+def pipeline_overrides(args: argparse.Namespace) -> dict[str, Any] | None:
+    """The ``[pipeline]`` settings given on the command line (--model, --preset, --tracker),
+    as overrides on top of the TOML file; None when there are none."""
+    pipe: dict[str, Any] = {}
+    if getattr(args, "model", None):
+        pipe["classifier"] = {"model": args.model}
+    if getattr(args, "preset", None):
+        pipe["segment"] = {"preset": args.preset}
+    if getattr(args, "tracker", None):
+        pipe["tracker"] = {"mode": args.tracker}
+    return {"pipeline": pipe} if pipe else None
+
+
 def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
@@ -44,14 +57,7 @@ def run(args: argparse.Namespace) -> int:
     from service.pipeline import Pipeline
     from service.sinks import open_sink
 
-    pipe: dict[str, Any] = {}
-    if args.model:
-        pipe["classifier"] = {"model": args.model}
-    if args.preset:
-        pipe["segment"] = {"preset": args.preset}
-    if args.tracker:
-        pipe["tracker"] = {"mode": args.tracker}
-    settings = load_service_settings(args.config, {"pipeline": pipe} if pipe else None)
+    settings = load_service_settings(args.config, pipeline_overrides(args))
     rec = open_from_args(args, args.recording)
     pipeline = Pipeline(settings.pipeline)
     effective = {"recording": args.recording, "pipeline": to_mapping(settings.pipeline),
