@@ -22,11 +22,12 @@ from segmentation.core.errors import ConfigError, RgbdDetectError
 from segmentation.core.settings import from_mapping, load_toml
 from segmentation.settings_doc import commented_toml
 from service.allocator import MAX_KEEP_MB
+from service.net.wireheader import MAX_MESSAGE_BYTES
 from service.pipeline import PipelineSettings
 from service.sinks import SinkSettings
 
-__all__ = ["ServiceSettings", "SessionError", "ZenohSettings", "load_service_settings",
-           "open_zenoh_session", "service_toml", "zenoh_config"]
+__all__ = ["ZENOH_OVERHEAD_BYTES", "ServiceSettings", "SessionError", "ZenohSettings",
+           "load_service_settings", "open_zenoh_session", "service_toml", "zenoh_config"]
 
 log = logging.getLogger("rgbd_detect.service")
 
@@ -37,6 +38,12 @@ class SessionError(RgbdDetectError):
 
 # zenoh's messages end with the Rust source location (" at /root/.cargo/.../lib.rs:62.")
 _RUST_LOCATION = re.compile(r"\s+at\s+/\S+?\.rs:\d+\.?")
+
+
+#: what Zenoh adds around a payload (key expression, encoding, timestamp, attachment) within the rx
+#: limit: more lets a max_bytes frame through under any key, less refuses one with a long key
+ZENOH_OVERHEAD_BYTES = 64 * 1024
+_RX_MAX_MESSAGE = "transport/link/rx/max_message_size"
 
 
 def _zenoh_message(err: Exception) -> str:
@@ -192,8 +199,14 @@ def _merge(base: dict[str, Any], top: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
-def zenoh_config(z: ZenohSettings) -> zenoh.Config:
-    """A zenoh.Config from the file (if any) with the flags applied on top."""
+def zenoh_config(z: ZenohSettings, *, max_message_bytes: int = MAX_MESSAGE_BYTES) -> zenoh.Config:
+    """A zenoh.Config from the file (if any) with the flags applied on top.
+
+    Zenoh's own receive limit (``transport/link/rx/max_message_size``, the largest message it
+    reassembles; 1 GiB by default) becomes ``max_message_bytes`` + :data:`ZENOH_OVERHEAD_BYTES`
+    (the file's value when that is lower), so the transport drops a larger message while it
+    arrives instead of handing it over whole for the service to refuse.
+    """
     if z.config_file:
         p = Path(z.config_file)
         if not p.is_file():
@@ -213,17 +226,20 @@ def zenoh_config(z: ZenohSettings) -> zenoh.Config:
             conf.insert_json5("listen/endpoints", json.dumps(list(z.listen)))
         if not z.multicast:
             conf.insert_json5("scouting/multicast/enabled", "false")
+        rx_max = max_message_bytes + ZENOH_OVERHEAD_BYTES
+        conf.insert_json5(_RX_MAX_MESSAGE, str(min(rx_max, json.loads(conf.get_json(_RX_MAX_MESSAGE)))))
     except zenoh.ZError as err:
         raise ConfigError(f"zenoh: {_zenoh_message(err)}") from err
     return conf
 
 
-def open_zenoh_session(z: ZenohSettings) -> zenoh.Session:
+def open_zenoh_session(z: ZenohSettings, *, max_message_bytes: int = MAX_MESSAGE_BYTES) -> zenoh.Session:
     """Open a session for ``z``; :class:`SessionError` (naming the endpoints) if zenoh refuses.
+    Messages over ``max_message_bytes`` (the frame message limit) are dropped by Zenoh on arrival.
 
     Use the session as a context manager, or close it in ``finally``.
     """
-    conf = zenoh_config(z)
+    conf = zenoh_config(z, max_message_bytes=max_message_bytes)
     try:
         return zenoh.open(conf)
     except zenoh.ZError as err:

@@ -88,7 +88,7 @@ class DetectionService:
 
     def start(self) -> DetectionService:
         if self._session is None:
-            self._session = open_zenoh_session(self.settings.zenoh)
+            self._session = open_zenoh_session(self.settings.zenoh, max_message_bytes=self.limits.max_bytes)
         s, p, inst, src = self._session, self.prefix, self.settings.instance, self.settings.sources
         self._warn_if_shared(s)
         self._declared = [

@@ -18,11 +18,11 @@ from numpy.typing import NDArray
 from segmentation.core.errors import FormatError, ValidationError, describe
 from segmentation.frame import Intrinsics
 
-__all__ = ["COLOR_ENCODINGS", "DEPTH_ENCODINGS", "MAGIC", "PIXELS_1080P", "PREAMBLE", "PREAMBLE_SIZE",
-           "SCALED_DEPTH", "SUPPORTED_VERSIONS", "VERSION", "ColorEncoding", "ImageSpec", "Payload",
-           "WireDepthEncoding", "WireError", "WireLimits", "bad", "bytes_view", "check_size", "get_int",
-           "get_key", "get_number", "peek_header", "read_header", "read_image_spec", "read_intrinsics",
-           "read_pose"]
+__all__ = ["COLOR_ENCODINGS", "DEPTH_ENCODINGS", "MAGIC", "MAX_MESSAGE_BYTES", "PIXELS_1080P", "PREAMBLE",
+           "PREAMBLE_SIZE", "SCALED_DEPTH", "SUPPORTED_VERSIONS", "VERSION", "ColorEncoding", "ImageSpec",
+           "Payload", "WireDepthEncoding", "WireError", "WireLimits", "bad", "bytes_view", "check_size",
+           "get_int", "get_key", "get_number", "peek_header", "read_header", "read_image_spec",
+           "read_intrinsics", "read_pose"]
 
 MAGIC = b"RGBD"
 VERSION = 1
@@ -40,6 +40,8 @@ _RAW_BYTES_PER_PIXEL = {"bgr8": 3, "rgb8": 3, "16UC1": 2, "32FC1": 4}
 SCALED_DEPTH = ("16UC1", "png16")
 _UINT64_MAX = 2**64 - 1
 _POSE_VALUES = 16
+#: bytes of a whole frame message at most by default (WireLimits.max_bytes; Zenoh's rx limit follows it)
+MAX_MESSAGE_BYTES = 64 * 2**20
 #: pixels of a 1080p frame (1920 x 1080): the unit the bounds on a frame's work are stated in
 PIXELS_1080P = 1920 * 1080
 
@@ -53,7 +55,7 @@ class WireLimits:
     max_aspect: float = 4.0
     """Longer side / shorter side of an image: segmentation works at a fixed width, so a tall frame's
     work grows with its height (1 x 8294400: 190x a 1080p frame's time); 4 admits 16:9 to 32:9, portrait."""
-    max_bytes: int = 64 * 2**20
+    max_bytes: int = MAX_MESSAGE_BYTES
     """Bytes of a whole message: larger allows uncompressed 4K RGB-D, but bounds each buffered frame."""
     max_header_bytes: int = 64 * 1024
     """Bytes of the JSON header: real headers are < 1 KiB; larger only lets a peer waste parse time."""

@@ -8,11 +8,13 @@ import time
 from pathlib import Path
 
 import pytest
+import zenoh
 
 from segmentation.core.errors import ConfigError
 from segmentation.core.settings import to_mapping
 from service.cli import main
 from service.net.config import (
+    ZENOH_OVERHEAD_BYTES,
     ServiceSettings,
     SessionError,
     ZenohSettings,
@@ -21,6 +23,7 @@ from service.net.config import (
     service_toml,
     zenoh_config,
 )
+from service.net.wireheader import MAX_MESSAGE_BYTES
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -99,6 +102,20 @@ def test_zenoh_file_is_passed_through_with_flags_on_top(tmp_path: Path) -> None:
     assert json.loads(conf.get_json("mode")) == "peer"  # the flag on top of the file
     assert json.loads(conf.get_json("listen/endpoints")) == ["tcp/127.0.0.1:7000"]  # the file's
     assert json.loads(conf.get_json("scouting/multicast/enabled")) is False
+
+
+def _rx_max(conf: zenoh.Config) -> int:
+    return int(json.loads(conf.get_json("transport/link/rx/max_message_size")))
+
+
+def test_zenoh_reassembles_no_message_beyond_the_frame_limit(tmp_path: Path) -> None:
+    assert _rx_max(zenoh_config(ZenohSettings())) == MAX_MESSAGE_BYTES + ZENOH_OVERHEAD_BYTES  # not 1 GiB
+    assert _rx_max(zenoh_config(ZenohSettings(), max_message_bytes=1000)) == 1000 + ZENOH_OVERHEAD_BYTES
+    f = tmp_path / "z.json5"
+    for file_value, expected in ((5000, 5000), (2**30, 1000 + ZENOH_OVERHEAD_BYTES)):  # the lower wins
+        f.write_text(f"{{ transport: {{ link: {{ rx: {{ max_message_size: {file_value} }} }} }} }}")
+        conf = zenoh_config(ZenohSettings(config_file=str(f)), max_message_bytes=1000)
+        assert _rx_max(conf) == expected
 
 
 def test_bad_zenoh_files_are_config_errors(tmp_path: Path) -> None:

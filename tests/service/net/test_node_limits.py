@@ -7,6 +7,7 @@ from __future__ import annotations
 import uuid
 from collections.abc import Iterator
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -15,9 +16,9 @@ import zenoh
 from segmentation.frame import Frame, Intrinsics
 from segmentation.synthetic import SceneConfig, generate_scene
 from service.net.client import open_session, publish_frame, subscribe_detections
-from service.net.config import ServiceSettings, ZenohSettings
+from service.net.config import ZENOH_OVERHEAD_BYTES, ServiceSettings, ZenohSettings
 from service.net.node import DetectionService
-from service.net.wire import encode_frame
+from service.net.wire import WireLimits, encode_frame
 from service.pipeline import Pipeline, PipelineSettings
 from tests.service.conftest import free_port
 from tests.service.test_sources import Inbox
@@ -46,16 +47,24 @@ def _wait_token(session: zenoh.Session, key: str) -> None:
     raise AssertionError(f"no liveliness token {key}")
 
 
+NO_SHM = "{ transport: { shared_memory: { enabled: false } } }"
+"""A client on another machine: its large messages go over tcp (on one machine Zenoh hands
+messages up to its shared-memory pool's size over as a reference, without reassembly)."""
+
+
 @pytest.fixture
-def linked(request: pytest.FixtureRequest) -> Iterator[Linked]:
+def linked(request: pytest.FixtureRequest, tmp_path: Path) -> Iterator[Linked]:
     """Parametrize indirectly with (ServiceSettings keywords, WireLimits) to change either."""
     kwargs, limits = getattr(request, "param", ({}, None))
     endpoint = f"tcp/127.0.0.1:{free_port()}"
+    remote = tmp_path / "remote.json5"
+    remote.write_text(NO_SHM)
     settings = ServiceSettings(prefix=f"lim{uuid.uuid4().hex[:6]}", instance="svc",
                                zenoh=ZenohSettings(listen=(endpoint,), multicast=False), **kwargs)
     with DetectionService(settings, pipeline=Pipeline(PipelineSettings(classify=False)),
                           limits=limits) as svc, \
-            open_session(ZenohSettings(mode="peer", connect=(endpoint,), multicast=False)) as client:
+            open_session(ZenohSettings(config_file=str(remote), mode="peer", connect=(endpoint,),
+                                       multicast=False)) as client:
         inbox = Inbox()
         subs = [subscribe_detections(client, inbox.on_det, prefix=svc.prefix),
                 client.declare_subscriber(f"{svc.prefix}/**/errors", inbox.on_error)]
@@ -101,3 +110,28 @@ def test_a_tall_frame_is_refused_on_its_errors_key_and_a_good_camera_is_served(l
     counts = linked.svc.status()["sources"]
     assert counts["cam"]["frames_out"] == 1
     assert (counts["tall"]["rejected"], counts["tall"]["frames_out"]) == (1, 0)
+
+
+# ---------------------------------------------------------------- problem 5: oversize messages
+
+MAX_BYTES = 1_000_000
+
+
+@pytest.mark.parametrize("linked", [({}, WireLimits(max_bytes=MAX_BYTES))], indirect=True)
+def test_zenoh_drops_a_message_beyond_max_bytes_and_the_service_keeps_serving(linked: Linked) -> None:
+    put = linked.client.put
+    block = zenoh.CongestionControl.BLOCK  # nothing dropped on the way out
+    put(f"{linked.prefix}/huge/frame", bytes(MAX_BYTES + ZENOH_OVERHEAD_BYTES + 1), congestion_control=block)
+    put(f"{linked.prefix}/huger/frame", bytes(20 * MAX_BYTES), congestion_control=block)
+    put(f"{linked.prefix}/over/frame", bytes(MAX_BYTES + 1), congestion_control=block)  # within the slack
+    good = good_frame("cam")
+    assert len(encode_frame(good)) > MAX_BYTES  # raw: 1.5 MB, dropped by the transport too
+    publish_frame(linked.client, good, prefix=linked.prefix)
+    publish_frame(linked.client, good, prefix=linked.prefix, color_encoding="jpeg", depth_encoding="png16")
+    assert answered(linked.inbox, "cam")  # on one link, in order: the messages before it came or never will
+    (err,) = errors_of(linked.inbox, "over")  # what passes Zenoh's limit is refused by the service's
+    assert err["message"] == (f"payload: got {MAX_BYTES + 1} bytes; accepted: at most max_bytes = "
+                              f"{MAX_BYTES} (WireLimits)")
+    counts = linked.svc.status()["sources"]
+    assert sorted(counts) == ["cam", "over"]  # huge, huger and the raw frame never reached the service
+    assert (counts["cam"]["frames_in"], counts["cam"]["frames_out"]) == (1, 1)
