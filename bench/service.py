@@ -7,7 +7,11 @@ received (p50, p99), the service's RSS (start, end), the same pipeline called in
 without Zenoh, then 1280x720 and 1920x1080, and 4 sources at once (at a quarter of the rate
 each: staggered over the frame period as free-running cameras are, then in step, all four
 frames at the same instant, the worst case for two cores), and 4 sources offering more than
-the service can take ("saturated": its frames/s is the capacity of one instance)::
+the service can take ("saturated": its frames/s is the capacity of one instance).  Issue 17's
+single-source cases follow: generated 640x480 frames with 8 objects offered as fast as the
+service answers (``--in-flight`` frames unanswered at a time: the sustained frames/s of one
+camera), the same at the frame rate (p99), and the two real TUM desk frames replayed at the
+frame rate (every frame answered?)::
 
     python bench/service.py [--seconds 16] [--fps 30] [--frames-rss 10000] [--sizes 640x480]
 
@@ -38,6 +42,7 @@ the service reported for that frame, so the pipeline's own variation drops out).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import signal
 import socket
@@ -52,6 +57,8 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).resolve().parent]
+if str(ROOT) not in sys.path:  # tests.segmentation.real_scenes: the real desk frames
+    sys.path.insert(0, str(ROOT))
 
 from segmentation.frame import DepthUnit, Frame
 from segmentation.synthetic import SceneConfig, generate_scene
@@ -91,8 +98,9 @@ def free_port() -> int:
         return int(s.getsockname()[1])
 
 
-def scenes(w: int, h: int, sources: list[str]) -> dict[str, list[Frame]]:
-    cfg = SceneConfig(width=w, height=h, n_objects=(4, 8))
+def scenes(w: int, h: int, sources: list[str], objects: tuple[int, int] = (4, 8),
+           ) -> dict[str, list[Frame]]:
+    cfg = SceneConfig(width=w, height=h, n_objects=objects)
     base = [generate_scene(cfg, seed=200 + i)[0] for i in range(N_SCENES)]
     return {s: [Frame(f.color, f.depth, f.intrinsics, f.channel_order, 0, 0, s) for f in base]
             for s in sources}
@@ -162,6 +170,57 @@ def run_load(publisher: FramePublisher, frames: dict[str, list[Frame]], fps: flo
     time.sleep(1.0)
     sub.undeclare()  # type: ignore[no-untyped-call]
     return Load(n * len(frames), time.perf_counter() - t0 - 1.0, lat, svc)
+
+
+def run_closed_loop(publisher: FramePublisher, source: str, frames: list[Frame], seconds: float,
+                    *, in_flight: int) -> Load:
+    """One source offered as fast as the service answers: a new frame whenever fewer than
+    ``in_flight`` are unanswered (a reply, or ``PAIR_TIMEOUT_S`` without one, frees a slot),
+    for ``seconds``: the sustained frames/s of one camera that never waits for a clock."""
+    sent: dict[int, int] = {}
+    lat: list[float] = []
+    svc: list[float] = []
+    cond = threading.Condition()
+
+    def on_sample(sample: object) -> None:
+        now = time.perf_counter_ns()
+        det, _ = detections_from_json(sample.payload.to_bytes())  # type: ignore[attr-defined]
+        with cond:
+            t = sent.pop(det.sequence, None)
+            if t is not None:
+                lat.append((now - t) / 1e6)
+                svc.append(det.timings_ms.get("total", float("nan")))
+            cond.notify()
+
+    sub = publisher.session.declare_subscriber(f"{PREFIX}/{source}/detections", on_sample)
+    t0 = time.perf_counter()
+    k = 0
+    while time.perf_counter() - t0 < seconds:
+        f = frames[k % len(frames)]
+        message = publisher.encode(Frame(f.color, f.depth, f.intrinsics, f.channel_order, k, k, source))
+        with cond:
+            while len(sent) >= in_flight:
+                if not cond.wait(PAIR_TIMEOUT_S):  # a frame the service dropped or lost
+                    sent.pop(min(sent))
+            sent[k] = time.perf_counter_ns()
+        publisher.send(message)
+        k += 1
+    elapsed = time.perf_counter() - t0
+    time.sleep(PAIR_TIMEOUT_S)
+    sub.undeclare()  # type: ignore[no-untyped-call]
+    return Load(k, elapsed, lat, svc)
+
+
+def real_desk_frames(source: str) -> list[Frame]:
+    """The two real TUM desk frames (tests/data/slambook_rgbd/ch7) as ``source``'s frames."""
+    from tests.segmentation.real_scenes import load_scene  # the repository's test data
+
+    return [dataclasses.replace(load_scene(n), source=source) for n in ("desk_1", "desk_2")]
+
+
+def print_load(label: str, r: dict[str, float]) -> None:
+    print(f"{label:<26} {r['sent']:>6} {r['answered']:>8} {r['fps']:>8.1f} {r['p50']:>7.1f} "
+          f"{r['p99']:>7.1f} {r['svc']:>7.1f}", flush=True)
 
 
 Camera = list[tuple[Frame, np.ndarray]]  # each scene with the uint16 mm depth a driver hands over
@@ -301,6 +360,8 @@ def main() -> None:
                     help="frames for the RSS growth check (the goal is 10000)")
     ap.add_argument("--workers", type=int, default=ServiceSettings().workers,
                     help="the service's worker threads (serve --workers)")
+    ap.add_argument("--in-flight", type=int, default=2,
+                    help="frames unanswered at once in the as-fast-as-answered case")
     ap.add_argument("--sizes", default="640x480,1280x720,1920x1080",
                     help="frame sizes WxH of the one-source cases, comma-separated")
     args = ap.parse_args()
@@ -345,6 +406,18 @@ def main() -> None:
                 if missing := int(np.isnan(pr.zenoh_ms).sum()):
                     print(f"  paired: {missing} of {len(pr.zenoh_ms)} frames got no reply within "
                           f"{PAIR_TIMEOUT_S} s (left out of the overhead)", flush=True)
+            # issue 17's single-source cases: 8 generated objects offered as fast as answered
+            # and at the frame rate, then the real TUM desk frames at the frame rate
+            eight = scenes(640, 480, ["eight"], objects=(8, 8))["eight"]
+            run_load(pub, {"eight": eight}, args.fps, WARMUP_S)
+            print_load("640x480 8 obj as answered", run_closed_loop(
+                pub, "eight", eight, args.seconds, in_flight=args.in_flight).summary())
+            print_load(f"640x480 8 obj @{args.fps:.0f}",
+                       run_load(pub, {"eight": eight}, args.fps, args.seconds).summary())
+            desk = real_desk_frames("desk")
+            run_load(pub, {"desk": desk}, args.fps, WARMUP_S)
+            print_load(f"real TUM desk @{args.fps:.0f}",
+                       run_load(pub, {"desk": desk}, args.fps, args.seconds).summary())
             # a quarter of the rate each, staggered and in step; then more than two cores can
             # take (SATURATE_FPS each, staggered): frames/s is the capacity, the rest dropped
             for rate, staggered, how in ((args.fps / 4, True, "staggered"),
