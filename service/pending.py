@@ -21,6 +21,8 @@ class Pending:
 
     payload: bytes
     received_ns: int
+    joining: bool = False
+    """Of a source not admitted yet: its first valid frame admits it (service.sources)."""
 
 
 class PendingFrames:

@@ -1,9 +1,11 @@
 """Which sources the service keeps state for (a tracker, counters, the latest objects).
 
 At most ``limit`` sources at a time, so a buggy or hostile client publishing under ever new
-source names cannot grow the service's memory.  A new source beyond the limit takes the slot
-of the longest-idle source once that one has been silent for ``idle_s``; otherwise it is
-refused (and told so on its ``errors`` key).
+source names cannot grow the service's memory.  A source is admitted by its first *valid*
+frame (or query): junk under a new name never takes a slot.  Its slot stays fresh only while
+it sends valid frames.  A new source beyond the limit takes the slot of the least recently
+valid source once that one has sent no valid frame for ``idle_s``; otherwise it is refused
+(and told so on its ``errors`` key).
 """
 
 from __future__ import annotations
@@ -49,7 +51,7 @@ class Admission:
 
 
 class SourceRegistry:
-    """Thread-safe; ``admit`` is O(1) for a known source (it is called for every frame)."""
+    """Thread-safe; ``admit`` (called for every valid frame) and ``may_join`` are O(1)."""
 
     def __init__(self, *, limit: int, idle_s: float,
                  clock: Callable[[], float] = time.monotonic) -> None:
@@ -58,10 +60,12 @@ class SourceRegistry:
         if not idle_s > 0:
             raise ValidationError("idle_s", idle_s, "seconds > 0")
         self.limit, self.idle_s, self._clock = limit, idle_s, clock
-        self._last_seen: OrderedDict[str, float] = OrderedDict()  # oldest first
+        self._last_seen: OrderedDict[str, float] = OrderedDict()  # of a valid frame, oldest first
         self._lock = threading.Lock()
 
     def admit(self, source: str) -> Admission:
+        """``source`` sent a valid frame: keep its slot fresh, give it a free one, or the
+        slot of the least recently valid source if that one has been silent ``idle_s``."""
         now = self._clock()
         with self._lock:
             seen = self._last_seen
@@ -78,6 +82,15 @@ class SourceRegistry:
             del seen[oldest]
             seen[source] = now
             return Admission(True, oldest)
+
+    def may_join(self, source: str) -> bool:
+        """Whether a valid frame of ``source`` would be admitted now (nothing changes): a cheap
+        refusal of a new source's frames before they are decoded when no slot could take it."""
+        with self._lock:
+            if source in self._last_seen or len(self._last_seen) < self.limit:
+                return True
+            t = next(iter(self._last_seen.values()))
+        return self._clock() - t >= self.idle_s
 
     def idle_slot_in(self) -> float:
         """Seconds until the longest-idle source may be displaced (0 when one already may)."""
@@ -99,6 +112,6 @@ class SourceRegistry:
 def refusal_message(source: str, registry: SourceRegistry) -> str:
     """What a refused source is told: the limit, and when the next slot frees."""
     return (f"source: got {source!r}, beyond the {registry.limit} sources this service keeps "
-            f"state for; accepted: a source it serves, or a new one once a source has been "
-            f"silent {registry.idle_s:.0f} s (service.max_sources, service.source_idle_s; next "
-            f"slot in {registry.idle_slot_in():.0f} s)")
+            f"state for; accepted: a source it serves, or a new one once a source has sent no "
+            f"valid frame for {registry.idle_s:.0f} s (service.max_sources, service.source_idle_s; "
+            f"next slot in {registry.idle_slot_in():.0f} s)")

@@ -66,6 +66,15 @@ class ServiceStats:
             st.last_error = message
             return st.rejected
 
+    def joined(self, source: str, *, came_from: str) -> None:
+        """A frame counted in the bucket ``came_from`` admitted ``source``: it counts there now."""
+        with self._lock:
+            b = self._get(came_from)
+            b.frames_in -= 1
+            if not (b.frames_in or b.frames_out or b.dropped or b.rejected):
+                del self._sources[came_from]  # an empty bucket is not shown
+            self._get(source).frames_in += 1
+
     def forget(self, source: str, *, into: str) -> None:
         """Fold ``source``'s counts into the bucket ``into`` (totals stay right) and drop it."""
         with self._lock:

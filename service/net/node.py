@@ -44,6 +44,7 @@ _FRAME_SUFFIX = "/frame"
 _NO_SOURCE = "(no source)"  # status bucket of frames on <prefix>/frame or a forbidden source name
 _REFUSED = "(over max_sources)"  # status bucket of frames and queries of refused sources
 _FORGOTTEN = "(forgotten sources)"  # status bucket of the counts of displaced idle sources
+_JOINING = "(new sources)"  # status bucket of frames and queries of sources not admitted yet
 _LOG_EVERY = 100  # a failure repeating every frame (a log, a junk source) is logged every 100th
 _LOG_FIRST_REJECTS = 3  # ... after the first few rejected frames of a source
 _PEERS_TIMEOUT_S = 0.3  # start waits this long for other instances' tokens; longer delays start
@@ -158,20 +159,21 @@ class DetectionService:
             self.stats.rejected(_NO_SOURCE, str(err))
             self.session.put(f"{self.prefix}/{source}/errors", error_of(err, source=source))
             return
-        if not self._admit(source):
+        joining = source not in self.sources  # admitted by its first valid frame, in a worker
+        if joining and not self.sources.may_join(source):
             self.session.put(f"{self.prefix}/{source}/errors", self._refusal(source))
             return
-        self.stats.received(source)
+        self.stats.received(_JOINING if joining else source)
         try:
             check_size(len(sample.payload), self.limits)  # before the copy
         except WireError as err:
-            self._reject(source, err)
+            self._reject(source, err, counted_as=_JOINING if joining else source)
             return
         payload = sample.payload.to_bytes()
         now = time.time_ns()
         with self._cond:  # a newer frame replaces one not yet started; the budget keeps the newest
-            for gone in self._scheduler.put_frame(source, Pending(payload, now)):
-                self.stats.dropped(gone)
+            for gone in self._scheduler.put_frame(source, Pending(payload, now, joining)):
+                self.stats.dropped(gone if gone in self.sources else _JOINING)
             self._cond.notify()
 
     def _on_detect(self, query: zenoh.Query) -> None:
@@ -183,7 +185,7 @@ class DetectionService:
             self.stats.rejected(_NO_SOURCE, str(err))
             self._refuse_query(query, error_of(err, source=source))
             return
-        if not self._admit(source):
+        if not self.sources.may_join(source):  # admitted by its first valid frame, in a worker
             self._refuse_query(query, self._refusal(source))
             return
         try:
@@ -211,7 +213,8 @@ class DetectionService:
             query.drop()  # type: ignore[no-untyped-call]  # zenoh's stub is untyped
 
     def _admit(self, source: str) -> bool:
-        """Whether ``source`` is served; a displaced idle source's state is forgotten."""
+        """After a valid frame or query: whether ``source`` is served (if not, tell it
+        :meth:`_refusal`); a displaced idle source's state is forgotten."""
         adm = self.sources.admit(source)
         if adm.evicted is not None:
             with self._cond:
@@ -306,19 +309,22 @@ class DetectionService:
         frame_id = header.get("frame_id")
         return frame, frame_id if isinstance(frame_id, str) else ""
 
-    def _run(self, payload: bytes, source: str) -> tuple[Frame, Detections]:
-        frame, frame_id = self._decode(payload, source)
-        return frame, with_frame_id(self.pipeline(frame), frame_id)
-
     def _prepare(self, source: str, pending: Pending) -> _Ready | None:
+        counted_as = _JOINING if pending.joining else source  # until the frame admits its source
         try:
             frame, frame_id = self._decode(pending.payload, source)
+            if not self._admit(source):
+                self.session.put(f"{self.prefix}/{source}/errors", self._refusal(source))
+                return None
+            if pending.joining:
+                self.stats.joined(source, came_from=_JOINING)
+            counted_as = source
             return self.pipeline.prepare(frame), frame_id, pending
         except RgbdDetectError as err:
-            self._reject(source, err)
+            self._reject(source, err, counted_as=counted_as)
         except Exception as err:
             log.exception("internal error on a frame of %s", source)
-            self._reject(source, err, kind="internal")
+            self._reject(source, err, kind="internal", counted_as=counted_as)
         return None
 
     def _finish(self, source: str, prepared: Prepared, frame_id: str, pending: Pending) -> None:
@@ -351,17 +357,23 @@ class DetectionService:
                     log.error("log %s failed %d time(s), frames are not logged: %s", name, n, err,
                               exc_info=n == 1)
 
-    def _reject(self, source: str, err: Exception, *, kind: str = "") -> None:
-        n = self.stats.rejected(source, str(err))
+    def _reject(self, source: str, err: Exception, *, kind: str = "", counted_as: str = "") -> None:
+        n = self.stats.rejected(counted_as or source, str(err))
         self.session.put(f"{self.prefix}/{source}/errors", error_of(err, source=source, kind=kind))
         if _worth_logging(n, first=_LOG_FIRST_REJECTS):  # a flood does not flood the log
             log.warning("rejected frame %d of %s: %s", n, source, err)
 
     def _answer_query(self, query: zenoh.Query, payload: bytes, source: str, received: int) -> None:
+        counted_as = source if source in self.sources else _JOINING  # until it admits its source
         try:
-            _, det = self._run(payload, source)
+            frame, frame_id = self._decode(payload, source)
+            if not self._admit(source):
+                self._refuse_query(query, self._refusal(source))
+                return
+            counted_as = source
+            det = with_frame_id(self.pipeline(frame), frame_id)
         except Exception as err:  # noqa: BLE001 - answered as an error reply, never raised
-            self.stats.rejected(source, str(err))
+            self.stats.rejected(counted_as, str(err))
             self._refuse_query(query, error_of(err, source=source))
             return
         try:

@@ -121,12 +121,12 @@ def test_bad_input_is_reported_counted_and_does_not_stop_the_service(served: Ser
     s1 = served.session.declare_subscriber(f"{served.prefix}/bad_cam/errors", errors)
     s2 = served.session.declare_subscriber(f"{served.prefix}/bad_cam/detections", dets)
     try:
+        publish_frame(served.session, good_frame, prefix=served.prefix)  # admits bad_cam: a valid frame
+        assert len(dets.wait(1)) == 1
         for i, payload in enumerate(bad.values()):
             served.session.put(f"{served.prefix}/bad_cam/frame", payload)
             errors.wait(i + 1)
-        publish_frame(served.session, good_frame, prefix=served.prefix)  # still serving
-        assert len(dets.wait(1)) == 1
-        served.session.put(f"{served.prefix}/bad_cam/frame", zero)
+        served.session.put(f"{served.prefix}/bad_cam/frame", zero)  # still serving
         assert len(dets.wait(2)) == 2
     finally:
         s1.undeclare()  # type: ignore[no-untyped-call]

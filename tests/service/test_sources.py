@@ -50,6 +50,16 @@ def test_registry_admits_up_to_the_limit_then_reuses_the_longest_idle_slot() -> 
         SourceRegistry(limit=1, idle_s=float("nan"))
 
 
+def test_may_join_says_whether_a_valid_frame_would_be_admitted_without_changing_anything() -> None:
+    clock = Clock()
+    reg = SourceRegistry(limit=1, idle_s=10.0, clock=clock)
+    assert reg.may_join("a") and len(reg) == 0  # a free slot; nothing taken by asking
+    reg.admit("a")
+    assert reg.may_join("a") and not reg.may_join("b")
+    clock.t += 10
+    assert reg.may_join("b") and "a" in reg  # a may be displaced, and still is not
+
+
 class Inbox:
     """Messages by key, with a wait on a predicate (an event, not a sleep)."""
 
@@ -135,8 +145,9 @@ def test_an_oversized_frame_is_rejected_before_it_is_copied(session: zenoh.Sessi
             inbox.wait("errors", 1)
             assert inbox.errors[0]["field"] == "payload" and inbox.errors[0]["message"] == (
                 f"payload: got {sent} bytes; accepted: at most max_bytes = 100000 (WireLimits)")
-            counts = svc.status()["sources"]["big"]
+            counts = svc.status()["sources"]["(new sources)"]  # big was not admitted
             assert (counts["frames_in"], counts["rejected"], counts["frames_out"]) == (1, 1, 0)
+            assert "big" not in svc.status()["sources"] and "big" not in svc.sources
             with pytest.raises(ServiceError, match=r"detect: payload: got \d+ bytes; accepted: "
                                                    r"at most max_bytes = 100000"):
                 detect(session, Frame(scene.color, scene.depth, scene.intrinsics, source="big"),
@@ -191,3 +202,35 @@ def test_allowed_source_names(name: str) -> None:
 def test_forbidden_source_names(name: str, match: str) -> None:
     with pytest.raises(ValidationError, match=match + r".*accepted: one or more '/'-separated chunks"):
         check_source(name)
+
+
+def test_junk_does_not_keep_a_slot_the_least_recently_valid_source_goes_first(
+        session: zenoh.Session) -> None:
+    scene = generate_scene(SceneConfig(n_objects=(2, 2)), seed=5)[0]
+
+    def frame(source: str, k: int) -> Frame:
+        return Frame(scene.color, scene.depth, scene.intrinsics, scene.channel_order, k, k, source)
+
+    inbox = Inbox()
+    subs = [subscribe_detections(session, inbox.on_det, prefix=PREFIX),
+            session.declare_subscriber(f"{PREFIX}/**/errors", inbox.on_error)]
+    clock = Clock()
+    try:
+        with DetectionService(ServiceSettings(prefix=PREFIX, max_sources=2, source_idle_s=10.0),
+                              pipeline=Pipeline(PipelineSettings(classify=False)), session=session) as svc:
+            svc.sources = SourceRegistry(limit=2, idle_s=10.0, clock=clock)
+            for i, src in enumerate(["a", "b"]):
+                publish_frame(session, frame(src, 0), prefix=PREFIX)
+                inbox.wait("dets", i + 1)
+            clock.t += 6
+            session.put(f"{PREFIX}/a/frame", b"junk from a")  # answered, but keeps no slot fresh
+            inbox.wait("errors", 1)
+            publish_frame(session, frame("b", 1), prefix=PREFIX)
+            inbox.wait("dets", 3)
+            clock.t += 5  # a: 11 s without a valid frame; b: 5 s
+            publish_frame(session, frame("c", 0), prefix=PREFIX)
+            inbox.wait("dets", 4)
+            assert inbox.dets[-1].source == "c" and "a" not in svc.sources and "b" in svc.sources
+    finally:
+        for sub in subs:
+            sub.undeclare()  # type: ignore[no-untyped-call]

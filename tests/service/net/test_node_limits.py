@@ -4,6 +4,7 @@ client connected to it over tcp."""
 
 from __future__ import annotations
 
+import time
 import uuid
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -109,7 +110,8 @@ def test_a_tall_frame_is_refused_on_its_errors_key_and_a_good_camera_is_served(l
     assert answered(linked.inbox, "cam")
     counts = linked.svc.status()["sources"]
     assert counts["cam"]["frames_out"] == 1
-    assert (counts["tall"]["rejected"], counts["tall"]["frames_out"]) == (1, 0)
+    assert (counts["(new sources)"]["rejected"], counts["(new sources)"]["frames_out"]) == (1, 0)
+    assert "tall" not in counts  # never admitted: no slot, no counters of its own
 
 
 # ---------------------------------------------------------------- problem 5: oversize messages
@@ -133,5 +135,32 @@ def test_zenoh_drops_a_message_beyond_max_bytes_and_the_service_keeps_serving(li
     assert err["message"] == (f"payload: got {MAX_BYTES + 1} bytes; accepted: at most max_bytes = "
                               f"{MAX_BYTES} (WireLimits)")
     counts = linked.svc.status()["sources"]
-    assert sorted(counts) == ["cam", "over"]  # huge, huger and the raw frame never reached the service
+    assert sorted(counts) == ["(new sources)", "cam"]
     assert (counts["cam"]["frames_in"], counts["cam"]["frames_out"]) == (1, 1)
+    # only over reached the service (huge, huger and the raw frame did not), refused by max_bytes
+    assert (counts["(new sources)"]["frames_in"], counts["(new sources)"]["rejected"]) == (1, 1)
+
+
+# ---------------------------------------------------------------- problem 4: slot exhaustion
+
+JUNK_KEYS = 100
+SERVED_AT_ONCE_S = 10.0  # a shared 2-core machine; measured well under 1 s
+
+
+@pytest.mark.parametrize("linked", [({"max_sources": 4}, None)], indirect=True)
+def test_junk_on_many_keys_takes_no_slot_and_a_new_camera_is_served_at_once(linked: Linked) -> None:
+    header_only = encode_frame(good_frame("x"))[:400]  # a valid start, truncated
+    for i in range(JUNK_KEYS):
+        linked.client.put(f"{linked.prefix}/junk{i}/frame", b"\x00garbage" if i % 2 else header_only)
+    t0 = time.monotonic()
+    publish_frame(linked.client, good_frame("cam"), prefix=linked.prefix)
+    assert answered(linked.inbox, "cam", timeout=SERVED_AT_ONCE_S), time.monotonic() - t0
+    with linked.inbox.cond:
+        assert linked.inbox.cond.wait_for(lambda: len(linked.inbox.errors) >= JUNK_KEYS, timeout=30)
+        errors = list(linked.inbox.errors)
+    assert {e["kind"] for e in errors} == {"wire"}  # each junk key answered, none refused as "limit"
+    assert sorted({e["source"] for e in errors}) == sorted(f"junk{i}" for i in range(JUNK_KEYS))
+    assert "cam" in linked.svc.sources and len(linked.svc.sources) == 1
+    counts = linked.svc.status()["sources"]
+    assert sorted(counts) == ["(new sources)", "cam"]
+    assert (counts["(new sources)"]["frames_in"], counts["(new sources)"]["rejected"]) == (JUNK_KEYS,) * 2
