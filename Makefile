@@ -16,9 +16,10 @@ $(VENV)/.runtime: pyproject.toml | $(BIN)/python
 	$(BIN)/python -m pip install --quiet -e .
 	touch $@
 
-# development install: tests, linters and the train extra (torch==2.13.0, CPU)
+# development install: tests, linters, the train extra (torch==2.13.0, CPU) and the realsense
+# extra (pyrealsense2; its camera tests need libusb-1.0-0, which .ci/run installs)
 $(VENV)/.dev: pyproject.toml | $(BIN)/python
-	$(BIN)/python -m pip install --quiet -e ".[dev,train]"
+	$(BIN)/python -m pip install --quiet -e ".[dev,train,realsense]"
 	touch $(VENV)/.runtime $@
 
 demo: $(VENV)/.runtime
