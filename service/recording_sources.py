@@ -4,7 +4,9 @@ Kinds: our recording folder (``meta.json``), a TUM RGB-D folder (``rgb.txt`` and
 ``depth.txt`` associated by nearest timestamp), a single-frame folder (color.png +
 depth.png + intrinsics.json), a ROS bag (ROS 1 ``.bag``, a ROS 2 bag folder with
 ``metadata.yaml``, or a ROS 2 ``.mcap``/``.db3`` file; depth registered to color, see
-:mod:`service.ros`), and ``synthetic[:SEED[:FRAMES]]`` (a generated sequence).
+:mod:`service.ros`), ``synthetic[:SEED[:FRAMES]]`` (a generated sequence), and
+``realsense[:SERIAL|:FILE.bag]`` (an Intel RealSense camera, or a file its SDK recorded, read
+through the SDK: :mod:`service.camera.realsense`).
 
 Each kind is one small class behind the :class:`FrameSource` protocol (name, fps, length,
 frames); :func:`open_recording` recognises the spec and picks the class.  A new kind is one more
@@ -318,7 +320,8 @@ class SyntheticRecording:
 
 
 ACCEPTED = ("a recording folder (meta.json), a TUM RGB-D folder (rgb.txt, depth.txt), a frame "
-            "folder, a ROS bag (.bag, a ROS 2 bag folder, .mcap, .db3), or synthetic[:SEED[:FRAMES]]")
+            "folder, a ROS bag (.bag, a ROS 2 bag folder, .mcap, .db3), synthetic[:SEED[:FRAMES]], "
+            "or a RealSense camera: realsense, realsense:SERIAL, realsense:FILE.bag")
 
 
 def _depth_model(value: DepthModel | str | None, bag: BagOptions | None) -> DepthModel:
@@ -332,18 +335,25 @@ def _depth_model(value: DepthModel | str | None, bag: BagOptions | None) -> Dept
 
 
 def open_recording(spec: str | Path, *, intrinsics: Intrinsics | None = None,
-                   depth_model: DepthModel | str | None = None, bag: BagOptions | None = None
-                   ) -> FrameSource:
-    """Open ``spec``: a path of a supported kind, or ``synthetic[:SEED[:FRAMES]]``.
+                   depth_model: DepthModel | str | None = None, bag: BagOptions | None = None,
+                   camera_frames: int | None = None) -> FrameSource:
+    """Open ``spec``: a path of a supported kind, ``synthetic[:SEED[:FRAMES]]``, or a RealSense
+    camera (``realsense``, ``realsense:SERIAL``, ``realsense:FILE.bag``).
 
     ``intrinsics`` overrides a TUM folder's default calibration or a bag's color CameraInfo;
     ``depth_model`` (``z`` or ``radial``; default: ``bag``'s, else ``z``) says what the depth
-    values measure; ``bag`` holds the ROS bag options (topics, sync slop, alignment).
+    values measure; ``bag`` holds the ROS bag options (topics, sync slop, alignment);
+    ``camera_frames`` bounds a camera's frames (default: ``CAMERA_FRAMES`` of
+    :mod:`service.camera.realsense` from a live camera, the whole of a playback).
     """
+    from service.camera.realsense import RealsenseCamera, parse_spec
+
     model = _depth_model(depth_model, bag)
     spec = str(spec)
     if SyntheticRecording.accepts(spec):
         return SyntheticRecording.parse(spec, depth_model=model)
+    if camera := parse_spec(spec, frames=camera_frames):  # its depth is z from the SDK
+        return RealsenseCamera(options=camera)
     p = Path(spec)
     if not p.exists():
         raise FormatError(f"recording {spec}: not found; accepted: {ACCEPTED}")

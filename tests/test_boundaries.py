@@ -1,6 +1,7 @@
 """The rooms' boundaries, read from the source (no import needed, so it runs everywhere):
 
 - Zenoh is imported only in the network room, ``service/net/``;
+- Intel's RealSense SDK only in ``service/camera/realsense.py``;
 - torch (and onnx, the export's checker) only in ``training/`` and in ``models/``' network
   definitions and export (``models/nets.py``, ``models/export.py``);
 - the packages import one way: ``segmentation`` <- ``models`` <- ``training`` <- ``service``
@@ -23,6 +24,7 @@ MAY_IMPORT = {"segmentation": set(), "models": {"segmentation"},
               "service": {"segmentation", "models", "training"}}
 ZENOH_ROOM = "service/net/"
 TORCH_FILES = ("models/nets.py", "models/export.py")
+REALSENSE_FILE = "service/camera/realsense.py"
 
 
 def imported(path: Path) -> set[str]:
@@ -56,6 +58,11 @@ def test_zenoh_only_in_the_network_room() -> None:
     assert not crossing, f"zenoh imported outside {ZENOH_ROOM}: {crossing}"
     assert any(f.startswith(ZENOH_ROOM) and any(_top(n) == "zenoh" for n in names)
                for f, names in SOURCES)  # the room does speak Zenoh
+
+
+def test_the_realsense_sdk_only_in_its_module() -> None:
+    users = [f for f, names in SOURCES if any(_top(n) == "pyrealsense2" for n in names)]
+    assert users == [REALSENSE_FILE], f"pyrealsense2 imported outside {REALSENSE_FILE}: {users}"
 
 
 @pytest.mark.parametrize("lib", ["torch", "onnx"])

@@ -1,4 +1,5 @@
-"""Recording options shared by ``replay`` and ``detect`` (bags, TUM folders, depth model)."""
+"""Recording options shared by ``replay``, ``detect``, ``predict`` and ``dataset capture`` (bags,
+TUM folders, depth model, cameras)."""
 
 from __future__ import annotations
 
@@ -6,6 +7,8 @@ import argparse
 import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
+
+from service.camera.realsense import CAMERA_FRAMES
 
 if TYPE_CHECKING:
     from service.recording_sources import FrameSource
@@ -30,6 +33,9 @@ def add_recording_flags(p: argparse.ArgumentParser) -> None:
                    help="bags: largest color/depth stamp difference for a pair (default 0.15 s)")
     g.add_argument("--align", choices=["color", "depth", "none"], default=None,
                    help="bags: register depth to color (default), color to depth, or neither")
+    g.add_argument("--camera-frames", type=int, default=None, metavar="N",
+                   help="cameras (realsense[:SERIAL]): frames to take (default "
+                   f"{CAMERA_FRAMES}); realsense:FILE.bag: at most N (default: the whole file)")
 
 
 def open_from_args(args: argparse.Namespace, spec: str) -> FrameSource:
@@ -55,7 +61,8 @@ def open_from_args(args: argparse.Namespace, spec: str) -> FrameSource:
         else:
             intr = Intrinsics.parse(args.intrinsics, width=_TUM_SIZE[0], height=_TUM_SIZE[1])
     rec = open_recording(spec, intrinsics=intr, depth_model=args.depth_model,
-                         bag=BagOptions(**bag_kw) if bag_kw else None)
+                         bag=BagOptions(**bag_kw) if bag_kw else None,
+                         camera_frames=getattr(args, "camera_frames", None))
     check_recording_unit(rec, command=getattr(args, "command", None) or "")
     return rec
 
