@@ -28,6 +28,7 @@ _COMMAND_MODULES = (
     "service.cli.predict_cmd",
     "service.cli.log_cmds",
     "service.cli.calibrate_cmd",
+    "service.cli.camera_cmd",
 )
 
 
