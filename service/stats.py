@@ -43,6 +43,7 @@ class ServiceStats:
         self.queries = 0
         self.query_errors = 0
         self._sink_errors: dict[str, tuple[int, str]] = {}
+        self._sink_states: dict[str, dict[str, Any]] = {}
 
     def _get(self, source: str) -> SourceStats:
         st = self._sources.get(source)
@@ -99,18 +100,23 @@ class ServiceStats:
             if not ok:
                 self.query_errors += 1
 
-    def sink_failed(self, sink: str, message: str) -> int:
-        """Count a failed write to ``sink``; returns its failures so far."""
+    def sink_failed(self, sink: str, message: str, *, count: int = 1) -> int:
+        """Count ``count`` failed writes to ``sink``; returns its failures so far."""
         with self._lock:
-            n = self._sink_errors.get(sink, (0, ""))[0] + 1
+            n = self._sink_errors.get(sink, (0, ""))[0] + count
             self._sink_errors[sink] = (n, message)
             return n
+
+    def sink_state(self, sink: str, state: dict[str, Any]) -> None:
+        """What a failed ``sink`` is doing now (``failing``, its backlog...), shown beside its count."""
+        with self._lock:
+            self._sink_states[sink] = dict(state)
 
     def snapshot(self) -> dict[str, Any]:
         with self._lock:
             return {"uptime_s": time.time() - self.started, "queries": self.queries,
                     "query_errors": self.query_errors,
-                    "sink_errors": {k: {"errors": n, "last_error": m}
+                    "sink_errors": {k: {"errors": n, "last_error": m, **self._sink_states.get(k, {})}
                                     for k, (n, m) in sorted(self._sink_errors.items())},
                     "sources": {k: v.summary() for k, v in sorted(self._sources.items())}}
 

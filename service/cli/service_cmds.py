@@ -188,12 +188,22 @@ def run_serve(args: argparse.Namespace) -> int:
         finally:
             if sink is not None:  # after the workers stopped: every detection is in the log
                 sink.close(totals_from_stats(svc.stats.totals()))
+                for note in sink.health().notes:  # e.g. where lines the disk refused were saved
+                    print(f"log: {note}", flush=True)
     print(json.dumps(svc.stats.totals()), flush=True)
     return 0
 
 
 def _serve_until(done: threading.Event, svc: Any, sink: Any, ros2: Path | None) -> None:
-    """Serve (and bridge ROS 2) until ``done``, copying the counters into the log meanwhile."""
+    """Serve (and bridge ROS 2) until ``done``, copying the counters into the log and its
+    health into the status meanwhile (a failing log is told once on the errors keys)."""
+    from service.cli.sink_watch import LOG_ERROR_KIND, SinkWatch
+    from service.net.messages import refusal_json
+
+    def publish(source: str, message: str) -> None:
+        svc.session.put(f"{svc.prefix}/{source}/errors", refusal_json(source, LOG_ERROR_KIND, message))
+
+    watch = SinkWatch(sink, sink_name(sink)) if sink is not None else None
     bridge = _ros2_bridge(ros2, svc)
     card = svc.pipeline.model_card
     model = (f"model {card['path']} knows {', '.join(map(str, card['classes']))}" if card
@@ -202,8 +212,9 @@ def _serve_until(done: threading.Event, svc: Any, sink: Any, ros2: Path | None) 
           + (" (+ ROS 2)" if bridge else "") + f"; {model}", flush=True)
     try:
         while not done.wait(_TOTALS_EVERY_S):
-            if sink is not None:
+            if watch is not None:
                 copy_totals(sink, svc.stats)
+                watch.check(svc.stats, publish)
         print("stopping: finishing frames in flight", flush=True)
     finally:
         if bridge is not None:
@@ -219,7 +230,7 @@ def copy_totals(sink: Any, stats: Any) -> bool:
     try:
         sink.set_totals(totals_from_stats(stats.totals()))
     except Exception as err:  # any sink failure (OSError, a closed workbook...): count, go on
-        name = str(getattr(sink, "path", type(sink).__name__))
+        name = sink_name(sink)
         n = stats.sink_failed(name, f"{type(err).__name__}: {err}")
         if n == 1 or n % _LOG_SINK_ERRORS_EVERY == 0:
             logging.getLogger("rgbd_detect.service").error(
@@ -227,6 +238,11 @@ def copy_totals(sink: Any, stats: Any) -> bool:
                 exc_info=n == 1)
         return False
     return True
+
+
+def sink_name(sink: Any) -> str:
+    """A log's name in the status: its path (as the service names it on a failed write)."""
+    return str(getattr(sink, "path", type(sink).__name__))
 
 
 def _ros2_bridge(path: Path | None, svc: Any) -> Any:
@@ -336,5 +352,9 @@ def run_status(args: argparse.Namespace) -> int:
             print(f"  detect queries: {s['queries']} ({s.get('query_errors', 0)} errors, "
                   f"{s.get('queries_waiting', 0)} waiting)")
         for path, e in s.get("sink_errors", {}).items():
-            print(f"  LOG FAILING {path}: {e['errors']} writes failed, last: {e['last_error']}")
+            state = "LOG FAILING" if e.get("failing", True) else "LOG RECOVERED"
+            print(f"  {state} {path}: {e['errors']} writes failed, last: {e['last_error']}"
+                  + (f"; {e['backlog_bytes']} bytes waiting" if e.get("failing") else ""))
+            for note in e.get("notes", []):
+                print(f"    {note}")
     return 0 if info else 1

@@ -9,6 +9,7 @@ leaving the ``with`` block closes them, also when it is left by an exception.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import threading
@@ -18,11 +19,14 @@ from dataclasses import dataclass
 from datetime import UTC, datetime
 from importlib import metadata
 from types import TracebackType
-from typing import Any, Protocol, Self, runtime_checkable
+from typing import TYPE_CHECKING, Any, Protocol, Self, runtime_checkable
 
 from segmentation.core.errors import RgbdDetectError, ValidationError, describe
 from segmentation.core.units import NS_PER_S
 from service.detections import Detections
+
+if TYPE_CHECKING:  # the file every sink writes through (it imports this module)
+    from service.sinks.durable import DurableAppender
 
 __all__ = [
     "EXCEL_MAX_ROWS",
@@ -31,6 +35,7 @@ __all__ = [
     "BaseSink",
     "Sink",
     "SinkError",
+    "SinkHealth",
     "SinkSettings",
     "check_totals",
     "iso_utc",
@@ -45,6 +50,7 @@ TOTAL_KEYS = ("frames_in", "frames_processed", "frames_dropped", "frames_rejecte
 RUN_INFO_KEYS = ("config", "model", "software_version", "started_ns")
 #: rows of an Excel sheet
 EXCEL_MAX_ROWS = 1_048_576
+_MIB = 1 << 20
 #: ServiceStats.totals() key -> our key
 _STATS_KEYS = {"frames_in": "frames_in", "frames_out": "frames_processed",
                "dropped": "frames_dropped", "rejected": "frames_rejected"}
@@ -78,12 +84,24 @@ class SinkSettings:
     tables: bool = True
     """Excel tables (banded rows, filter buttons, structured references) on the data sheets;
     off gives a plain autofilter instead (for programs that do not understand tables)."""
+    backlog_mb: float = 64.0
+    """MiB of log lines held in memory while the file cannot be written (a full disk), retried
+    every sync interval; later lines are dropped and counted.  More rides out a longer outage
+    (~170,000 detections at 64) at that much RAM."""
+
+    @property
+    def backlog_bytes(self) -> int:
+        return int(self.backlog_mb * _MIB)
 
     def __post_init__(self) -> None:
         positive = {"sync_interval_s": self.sync_interval_s, "rebuild_interval_s": self.rebuild_interval_s}
         for name, value in positive.items():
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise ValidationError(name, describe(value), "a finite number of seconds > 0")
+        backlog = self.backlog_mb
+        if isinstance(backlog, bool) or not (isinstance(backlog, (int, float))
+                                             and math.isfinite(backlog) and backlog >= 0):
+            raise ValidationError("backlog_mb", describe(backlog), "a finite number of MiB >= 0")
         if not (isinstance(self.rebuild_budget, (int, float)) and 0 < self.rebuild_budget <= 1):
             raise ValidationError("rebuild_budget", describe(self.rebuild_budget), "a share in (0, 1]")
         min_rows = 2  # the header and one detection
@@ -95,6 +113,26 @@ class SinkSettings:
         if self.row_limit > EXCEL_MAX_ROWS:
             raise ValidationError("row_limit", describe(self.row_limit),
                                   f"at most {EXCEL_MAX_ROWS} (Excel's limit)")
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class SinkHealth:
+    """How a log's file is doing (``Sink.health()``): what ``serve`` counts in its status."""
+
+    path: str
+    failing: bool = False
+    """The last attempt to write failed; lines wait in memory and are retried."""
+    last_error: str = ""
+    failures: int = 0
+    """Failed attempts so far (every retry of a failing file counts)."""
+    episodes: int = 0
+    """Times the file started failing (each is reported once)."""
+    backlog_bytes: int = 0
+    """Bytes written to the sink but not yet to the file."""
+    rows_dropped: int = 0
+    """Lines given up because the backlog was full (``SinkSettings.backlog_mb``)."""
+    notes: tuple[str, ...] = ()
+    """What was done about failures, for people (e.g. where the unwritten lines were saved)."""
 
 
 @runtime_checkable
@@ -113,6 +151,9 @@ class Sink(Protocol):
     def close(self, totals: Mapping[str, int] | None = None) -> None:
         """Record ``totals`` (if given) and the end time, and finish the log (idempotent)."""
 
+    def health(self) -> SinkHealth:
+        """How the log's file is doing now (failing, backlog, what was saved where)."""
+
     def __enter__(self) -> Self: ...
 
     def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
@@ -120,11 +161,20 @@ class Sink(Protocol):
 
 
 class BaseSink:
-    """Context-manager plumbing and the closed flag shared by the sinks."""
+    """Context-manager plumbing, the closed flag and the health shared by the sinks."""
+
+    _file: DurableAppender
 
     def __init__(self) -> None:
         self._state_lock = threading.Lock()
         self._closed = False
+        #: what the sink itself did about failures (added to its file's notes)
+        self._notes: list[str] = []
+
+    def health(self) -> SinkHealth:
+        """How the log's file is doing now (failing, backlog, what was saved where)."""
+        file = self._file.health()
+        return dataclasses.replace(file, notes=file.notes + tuple(self._notes))
 
     @property
     def closed(self) -> bool:

@@ -54,7 +54,9 @@ class RowFileSink(BaseSink):
         if first and not self._is_ours(first):  # checked before anything touches the file
             raise SinkError(f"{self.path} exists and is not a log with these columns; appending "
                             "would mix formats; choose another path")
-        self._file = DurableAppender(self.path, sync_interval_s=self.settings.sync_interval_s)
+        self._file = DurableAppender(self.path, sync_interval_s=self.settings.sync_interval_s,
+                                     backlog_bytes=self.settings.backlog_bytes,
+                                     preamble=self._header())
         sessions = self._read_sidecar()
         known = [int(s["session"]) for s in sessions if isinstance(s.get("session"), int)]
         self.session = max([self._last_session_in_file(), *known], default=0) + 1
@@ -105,13 +107,20 @@ class RowFileSink(BaseSink):
             self._save_sidecar()
 
     def _finish(self) -> None:
+        """Close the rows file (what it would not take is saved elsewhere, see ``health``),
+        then the end time to the sidecar; a sidecar that cannot be written is logged (the rows
+        are safe), not raised."""
         try:
             self._file.close()
         finally:
             with self._sidecar_lock:
                 ended = time.time_ns()
                 self._sessions[-1].update(ended_ns=ended, ended=iso_utc(ended))
-                self._save_sidecar()
+                try:
+                    self._save_sidecar()
+                except SinkError as err:
+                    self._notes.append(f"the end of the run is not in {self.sidecar}: {err}")
+                    log.error("%s", self._notes[-1])
 
     # ------------------------------------------------------------------ helpers
     def _last_session_in_file(self) -> int:

@@ -20,6 +20,7 @@ from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
+from zipfile import ZipFile
 
 from openpyxl import Workbook
 
@@ -217,12 +218,27 @@ def save_atomic(wb: Workbook, target: Path) -> None:
             os.close(fd)
         os.replace(tmp, target)
     except OSError as err:
+        _close_abandoned_archives(err)
         raise SinkError(f"{target}: cannot write the workbook ({err.strerror or err}); the journal "
                         "still has every detection (rgbd-detect log recover)") from err
     finally:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
     _fsync_dir(target.parent)
+
+
+def _close_abandoned_archives(err: BaseException) -> None:
+    """Close the zip archive a failed ``wb.save`` left open (openpyxl keeps it in a frame of
+    ``err``'s traceback), and so its file, now: else its finaliser retries the failing write
+    when it is collected and prints an unraisable traceback into the log (a full disk)."""
+    tb = err.__traceback__
+    while tb is not None:
+        for value in list(tb.tb_frame.f_locals.values()):
+            if isinstance(value, ZipFile) and value.fp is not None:
+                fp, value.fp = value.fp, None
+                with contextlib.suppress(OSError, ValueError):
+                    fp.close()
+        tb = tb.tb_next
 
 
 def _fsync_dir(folder: Path) -> None:

@@ -53,7 +53,9 @@ class WorkbookSink(BaseSink):
             raise SinkError(f"{self.path} exists but has no journal {self.journal.name} beside it, so it "
                             "is not a log of ours and would be replaced; choose another path")
         self.session = last_session(self.journal) + 1
-        self._file = DurableAppender(self.journal, sync_interval_s=self.settings.sync_interval_s)
+        header = encode(header_record(session=self.session, info=info))
+        self._file = DurableAppender(self.journal, sync_interval_s=self.settings.sync_interval_s,
+                                     backlog_bytes=self.settings.backlog_bytes, preamble=header)
         #: True when an earlier run's journal was found (and is rebuilt right away)
         self.continued = self._file.initial_size > 0
         try:
@@ -62,10 +64,10 @@ class WorkbookSink(BaseSink):
                             "workbook from it)", self.journal, self.session)
             self._remove_stale_temps()
             self._rows = RowBuilder(session=self.session)
-            self._file.write(encode(header_record(session=self.session, info=info)))
-            self._file.sync()
+            self._file.write(header)
+            self._file.sync()  # a log that cannot even start is refused here, not later
         except BaseException:
-            self._file.close()
+            self._file.close(save_backlog=False)
             raise
         #: the report of the last successful rebuild (None before the first)
         self.last_report: BuildReport | None = None
@@ -91,14 +93,24 @@ class WorkbookSink(BaseSink):
         self._file.write(encode(totals_record(session=self.session, totals=check_totals(totals))))
 
     def _finish(self) -> None:
-        """End time to the journal, sync, stop the rebuilds, rebuild a last time."""
+        """End time to the journal, sync, stop the rebuilds, rebuild a last time.
+
+        A journal that would not take its last lines has them saved elsewhere (logged, in
+        ``health().notes``); a workbook that cannot be written is logged with the command that
+        rebuilds it, not raised: the journal holds every row."""
         try:
             self._file.write(encode(end_record(session=self.session, ended_ns=time.time_ns())))
         finally:
             self._stop.set()
             self._thread.join()
             self._file.close()
-        self.rebuild()
+        try:
+            self.rebuild()
+        except SinkError as err:
+            note = (f"{self.path} was not rebuilt at close ({err}); rebuild it with: "
+                    f"rgbd-detect log recover {self.journal}")
+            self._notes.append(note)
+            log.error("%s", note)
 
     # ------------------------------------------------------------------ rebuilds
     def rebuild(self, *, end_offset: int | None = None,
@@ -116,6 +128,7 @@ class WorkbookSink(BaseSink):
 
     def _rebuild_loop(self) -> None:
         wait, built = 0.0, -1  # the first rebuild right away: creates, or recovers, the workbook
+        failing = False  # a failure is logged when it starts, not on every retry
         while not self._stop.wait(wait):
             wait = self.settings.rebuild_interval_s
             offset = self._file.flushed_offset
@@ -125,13 +138,20 @@ class WorkbookSink(BaseSink):
             try:
                 self.rebuild(end_offset=offset, cancel=self._stop)
                 built = offset
+                if failing:
+                    log.warning("%s: rebuilt again", self.path)
+                failing = False
             except BuildCancelledError:
                 return
-            except RgbdDetectError as err:  # e.g. the workbook is open in another program
-                log.warning("%s: periodic rebuild failed (the journal is intact; will retry): %s",
-                            self.path, err)
+            except RgbdDetectError as err:  # e.g. a full disk, or the workbook open elsewhere
+                if not failing:
+                    log.warning("%s: periodic rebuild failed (the journal is intact; retried every "
+                                "%g s, logged again when it works): %s", self.path, wait, err)
+                failing = True
             except Exception:  # a logging thread must never take the service down
-                log.exception("%s: periodic rebuild failed (will retry)", self.path)
+                if not failing:
+                    log.exception("%s: periodic rebuild failed (will retry)", self.path)
+                failing = True
             took = time.monotonic() - t0
             wait = max(wait, took / self.settings.rebuild_budget)
 
