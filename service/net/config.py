@@ -26,7 +26,7 @@ from service.net.wireheader import MAX_MESSAGE_BYTES
 from service.pipeline import PipelineSettings
 from service.sinks import SinkSettings
 
-__all__ = ["ZENOH_OVERHEAD_BYTES", "ServiceSettings", "SessionError", "ZenohSettings",
+__all__ = ["LOOPBACK_LISTEN", "ZENOH_OVERHEAD_BYTES", "ServiceSettings", "SessionError", "ZenohSettings",
            "load_service_settings", "open_zenoh_session", "service_toml", "zenoh_config"]
 
 log = logging.getLogger("rgbd_detect.service")
@@ -45,6 +45,13 @@ _RUST_LOCATION = re.compile(r"\s+at\s+/\S+?\.rs:\d+\.?")
 ZENOH_OVERHEAD_BYTES = 64 * 1024
 _RX_MAX_MESSAGE = "transport/link/rx/max_message_size"
 
+#: where a session listens (by mode) when neither ``listen`` nor the config file say: loopback
+#: only, where Zenoh's own default (tcp/[::]) is every interface; other hosts then reach this one
+#: only through an explicit ``--listen`` (or when it connects to them)
+LOOPBACK_LISTEN: dict[str, tuple[str, ...]] = {"router": ("tcp/127.0.0.1:7447",),
+                                               "peer": ("tcp/127.0.0.1:0",)}
+_ZENOH_DEFAULT_LISTEN = zenoh.Config().get_json("listen/endpoints")
+
 
 def _zenoh_message(err: Exception) -> str:
     return _RUST_LOCATION.sub("", str(err)).strip()
@@ -62,7 +69,8 @@ class ZenohSettings:
     connect: tuple[str, ...] = ()
     """Endpoints to connect to, e.g. tcp/127.0.0.1:7447."""
     listen: tuple[str, ...] = ()
-    """Endpoints to listen on, e.g. tcp/127.0.0.1:7447."""
+    """Endpoints to listen on, e.g. tcp/127.0.0.1:7447 (tcp/0.0.0.0:7447: every interface);
+    empty keeps the file's, else loopback only (a peer on a free port, a router on 7447)."""
     multicast: bool = True
     """Multicast scouting; off for loopback tests and networks that forbid it."""
 
@@ -202,6 +210,9 @@ def _merge(base: dict[str, Any], top: dict[str, Any]) -> dict[str, Any]:
 def zenoh_config(z: ZenohSettings, *, max_message_bytes: int = MAX_MESSAGE_BYTES) -> zenoh.Config:
     """A zenoh.Config from the file (if any) with the flags applied on top.
 
+    Without ``listen`` endpoints from the flags or the file, the session listens on loopback
+    only (:data:`LOOPBACK_LISTEN`), not on Zenoh's default of every interface.
+
     Zenoh's own receive limit (``transport/link/rx/max_message_size``, the largest message it
     reassembles; 1 GiB by default) becomes ``max_message_bytes`` + :data:`ZENOH_OVERHEAD_BYTES`
     (the file's value when that is lower), so the transport drops a larger message while it
@@ -224,6 +235,8 @@ def zenoh_config(z: ZenohSettings, *, max_message_bytes: int = MAX_MESSAGE_BYTES
             conf.insert_json5("connect/endpoints", json.dumps(list(z.connect)))
         if z.listen:
             conf.insert_json5("listen/endpoints", json.dumps(list(z.listen)))
+        elif conf.get_json("listen/endpoints") == _ZENOH_DEFAULT_LISTEN:  # nobody chose: loopback
+            conf.insert_json5("listen/endpoints", json.dumps(LOOPBACK_LISTEN))
         if not z.multicast:
             conf.insert_json5("scouting/multicast/enabled", "false")
         rx_max = max_message_bytes + ZENOH_OVERHEAD_BYTES
