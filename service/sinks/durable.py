@@ -15,6 +15,13 @@ with a backlog it still cannot write saves it, ``preamble`` first so the piece r
 own, to a new file beside the log, else in the temp folder, and reports the path; it raises
 only when no copy could be saved.  :meth:`DurableAppender.health` tells how the file is doing.
 
+**A deleted file** (or one moved or replaced: the path no longer names the file we hold) is
+noticed at the next sync: its content, still readable through our descriptor, is copied to a
+new file at the path (beside it, ``<name>.reopened-<time>...``, when the path is taken by
+another file), counted as a failure, noted, and appending goes on there, so nothing is lost.
+The copy runs under the writers' lock (about 1 s per GB).  If it cannot be made, the failure
+is retried every sync, and ``close`` saves the whole content as above.
+
 Opening takes an exclusive ``flock`` (POSIX) so two processes never interleave one log,
 and terminates a torn last line left by a crash with a newline, so new lines never glue
 onto the fragment (readers then skip the fragment as one unreadable line).
@@ -25,20 +32,22 @@ from __future__ import annotations
 import contextlib
 import logging
 import os
-import sys
 import tempfile
 import threading
-import time
 from pathlib import Path
 
 from segmentation.core.errors import ValidationError, describe
 from service.sinks.base import SinkError, SinkHealth
+from service.sinks.salvage import (
+    REOPENED_TAG,
+    lock_file,
+    names_file,
+    rescue_path,
+    restore_copy,
+    write_new,
+)
 
-if sys.platform != "win32":
-    import fcntl
-
-__all__ = ["BACKLOG_BYTES", "BUFFER_BYTES", "DurableAppender", "head_line", "rescue_path",
-           "tail_lines"]
+__all__ = ["BACKLOG_BYTES", "BUFFER_BYTES", "DurableAppender", "head_line", "tail_lines"]
 
 log = logging.getLogger("rgbd_detect.sinks")
 
@@ -49,9 +58,6 @@ BACKLOG_BYTES = 64 << 20
 #: bytes read from the end of a file to find its last complete lines
 TAIL_BYTES = 1 << 16
 _NEWLINE = b"\n"
-RESCUE_TAG = "unsaved"
-#: attempts at a free name for a rescue file before giving up on a folder
-RESCUE_NAMES = 100
 
 
 def _write(fd: int, data: bytearray) -> int:
@@ -79,7 +85,7 @@ class DurableAppender:
         except OSError as err:
             raise SinkError(f"{self.path}: cannot open for appending ({err.strerror})") from err
         try:
-            _lock(fd, self.path)
+            lock_file(fd, self.path)
             size = os.fstat(fd).st_size
             #: True when the file ended in a torn line (a crash mid-write), now terminated
             self.repaired_tail = size > 0 and os.pread(fd, 1, size - 1) != _NEWLINE
@@ -94,6 +100,7 @@ class DurableAppender:
             raise
         self._fd = fd
         self._lock = threading.Lock()
+        self._sync_lock = threading.Lock()  # one sync at a time: a restore swaps the descriptor
         self._backlog = bytearray()
         self._line_head = b""  # the start of a line the kernel took only part of
         self._flushed = self.initial_size
@@ -128,24 +135,26 @@ class DurableAppender:
     def sync(self) -> int:
         """Write what waits and fsync now; the flushed offset.  Raises SinkError while the
         file fails (what waits stays in memory and is retried)."""
-        with self._lock:
-            self._check_open()
-            ok = self._drain()
-            offset, fd = self._flushed, self._fd
-        if ok and offset > self._fsynced:  # outside the lock: writers go on while the disk works
-            try:
-                os.fsync(fd)
-                self._fsynced = max(self._fsynced, offset)
-            except OSError as err:
-                ok = False
-                with self._lock:
-                    self._fail(err)
-        with self._lock:
-            if ok and self._failure is not None:
-                self._recover()
-            if self._failure is not None:
-                raise SinkError(self._failing_text())
-            return self.flushed_offset
+        with self._sync_lock:
+            with self._lock:
+                self._check_open()
+                ok = self._follow_path()
+                ok = self._drain() and ok
+                offset, fd = self._flushed, self._fd
+            if ok and offset > self._fsynced:  # outside the lock: writers go on while the disk works
+                try:
+                    os.fsync(fd)
+                    self._fsynced = max(self._fsynced, offset)
+                except OSError as err:
+                    ok = False
+                    with self._lock:
+                        self._fail(err)
+            with self._lock:
+                if ok and self._failure is not None:
+                    self._recover()
+                if self._failure is not None:
+                    raise SinkError(self._failing_text())
+                return self.flushed_offset
 
     def close(self, *, save_backlog: bool = True) -> None:
         """Stop the sync thread, make everything durable and close the file (idempotent).
@@ -179,6 +188,31 @@ class DurableAppender:
     def _check_open(self) -> None:
         if self._closed:
             raise SinkError(f"{self.path}: the log is closed")
+
+    def _follow_path(self) -> bool:
+        """Whether the path names our file, after restoring it there if it was deleted, moved
+        or replaced (False: it could not be, counted as a failure and retried)."""
+        if names_file(self.path, self._fd):
+            return True
+        how = "deleted" if os.fstat(self._fd).st_nlink == 0 else "moved or replaced"
+        taken = os.path.lexists(self.path)
+        target = rescue_path(self.path, self.path.parent, tag=REOPENED_TAG) if taken else self.path
+        try:
+            fd = restore_copy(self._fd, self._flushed, target)
+        except OSError as err:
+            self._fail(OSError(err.errno, f"the file was {how} and could not be restored at "
+                                          f"{target}: {err.strerror or err}"))
+            return False
+        old, self.path = self.path, target
+        os.close(self._fd)
+        self._fd = fd
+        self._failures += 1
+        self._last_error = f"the file was {how} while logging; restored at {target}"
+        note = (f"{old} was {how} while logging: its {self._flushed} bytes were restored to "
+                f"{target}, and logging goes on there")
+        self._notes.append(note)
+        log.error("%s", note)
+        return True
 
     def _drain(self) -> bool:
         """Hand the backlog to the kernel; False when the file failed (the rest waits)."""
@@ -227,14 +261,18 @@ class DurableAppender:
                 "retried; what was written before is in the file")
 
     def _save_backlog(self) -> None:
-        """The backlog (from the start of its first line) to a new file: beside, else in temp."""
-        whole_file = self._flushed == len(self._line_head)  # nothing of it reached the file
-        data = (b"" if whole_file else self.preamble) + self._line_head + self._backlog
+        """The backlog (from the start of its first line; all of the file if the path no
+        longer names it) to a new file: beside the log, else in the temp folder."""
+        if names_file(self.path, self._fd):
+            whole_file = self._flushed == len(self._line_head)  # nothing of it reached the file
+            data = (b"" if whole_file else self.preamble) + self._line_head + self._backlog
+        else:  # deleted and not restored: what only our descriptor still reads goes too
+            data = os.pread(self._fd, self._flushed, 0) + self._backlog
         lines = data.count(_NEWLINE)
         tried = []
         for folder in (self.path.parent, Path(tempfile.gettempdir())):
             try:
-                saved = _write_new(rescue_path(self.path, folder), data)
+                saved = write_new(rescue_path(self.path, folder), data)
             except OSError as err:
                 tried.append(f"{folder} ({err.strerror or err})")
                 continue
@@ -252,47 +290,6 @@ class DurableAppender:
         while not self._stop.wait(self._interval):
             with contextlib.suppress(SinkError):  # logged once when it started; retried
                 self.sync()
-
-
-def rescue_path(path: Path, folder: Path) -> Path:
-    """A new name in ``folder`` for a piece of ``path``: ``run.unsaved-<UTC time>.xlsx.journal.jsonl``."""
-    stem, dot, rest = path.name.partition(".")
-    stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
-    return folder / f"{stem}.{RESCUE_TAG}-{stamp}{dot}{rest}"
-
-
-def _write_new(target: Path, data: bytes) -> Path:
-    """``data`` to a new file (``-2``, ``-3``... added to a taken name), fsynced; its path."""
-    stem, dot, rest = target.name.partition(".")
-    for k in range(1, RESCUE_NAMES + 1):
-        candidate = target if k == 1 else target.with_name(f"{stem}-{k}{dot}{rest}")
-        try:
-            fd = os.open(candidate, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
-        except FileExistsError:
-            continue
-        try:
-            view = memoryview(data)
-            while view:
-                view = view[os.write(fd, view):]
-            os.fsync(fd)
-        except OSError:
-            os.close(fd)
-            with contextlib.suppress(OSError):
-                os.unlink(candidate)
-            raise
-        os.close(fd)
-        return candidate
-    raise FileExistsError(f"{RESCUE_NAMES} names taken")
-
-
-def _lock(fd: int, path: Path) -> None:
-    if sys.platform == "win32":
-        return
-    try:
-        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except OSError as err:
-        raise SinkError(f"{path}: in use by another process (a second run logging to the same "
-                        "file?); choose another path") from err
 
 
 def tail_lines(path: str | os.PathLike[str], *, max_bytes: int = TAIL_BYTES) -> list[bytes]:

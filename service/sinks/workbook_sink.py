@@ -46,15 +46,15 @@ class WorkbookSink(BaseSink):
                  settings: SinkSettings | None = None) -> None:
         super().__init__()
         self.path = Path(path)
-        self.journal = journal_path(self.path)
+        journal = journal_path(self.path)
         self.settings = settings or SinkSettings()
         info = normalize_run_info(run_info)
-        if self.path.exists() and not self.journal.exists():
-            raise SinkError(f"{self.path} exists but has no journal {self.journal.name} beside it, so it "
+        if self.path.exists() and not journal.exists():
+            raise SinkError(f"{self.path} exists but has no journal {journal.name} beside it, so it "
                             "is not a log of ours and would be replaced; choose another path")
-        self.session = last_session(self.journal) + 1
+        self.session = last_session(journal) + 1
         header = encode(header_record(session=self.session, info=info))
-        self._file = DurableAppender(self.journal, sync_interval_s=self.settings.sync_interval_s,
+        self._file = DurableAppender(journal, sync_interval_s=self.settings.sync_interval_s,
                                      backlog_bytes=self.settings.backlog_bytes, preamble=header)
         #: True when an earlier run's journal was found (and is rebuilt right away)
         self.continued = self._file.initial_size > 0
@@ -76,6 +76,12 @@ class WorkbookSink(BaseSink):
         self._thread = threading.Thread(target=self._rebuild_loop, name=f"rebuild-{self.path.name}",
                                         daemon=True)
         self._thread.start()
+
+    @property
+    def journal(self) -> Path:
+        """The journal: ``<workbook>.journal.jsonl``, or where it was restored after it was
+        deleted or replaced while logging (see ``health().notes``)."""
+        return self._file.path
 
     # ------------------------------------------------------------------ Sink
     def write(self, det: Detections) -> None:
@@ -106,9 +112,11 @@ class WorkbookSink(BaseSink):
             self._file.close()
         try:
             self.rebuild()
-        except SinkError as err:
+        except RgbdDetectError as err:  # a full disk, or a journal only saved elsewhere
+            saved = self._file.saved_to
+            source = saved if saved is not None and not self.journal.exists() else self.journal
             note = (f"{self.path} was not rebuilt at close ({err}); rebuild it with: "
-                    f"rgbd-detect log recover {self.journal}")
+                    f"rgbd-detect log recover {source}")
             self._notes.append(note)
             log.error("%s", note)
 

@@ -99,7 +99,69 @@ def test_close_raises_only_when_no_copy_could_be_saved(
     def nowhere(target: Path, data: bytes) -> Path:
         raise OSError(28, "No space left on device")
 
-    monkeypatch.setattr("service.sinks.durable._write_new", nowhere)
+    monkeypatch.setattr("service.sinks.durable.write_new", nowhere)
     with pytest.raises(SinkError, match=r"\(3 lines\) could not be written .* they are lost"):
         f.close()
     assert f.saved_to is None
+
+
+# A log deleted, or replaced, while running (issue 18, problem 2): noticed at the next sync,
+# counted, its content restored from the descriptor we still hold, and appending goes on.
+
+def test_a_deleted_file_is_restored_at_its_path_and_appending_goes_on(
+        tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
+    path = tmp_path / "log.jsonl"
+    f = DurableAppender(path, sync_interval_s=SYNC_S)
+    f.write(lines(0, 10))
+    f.sync()
+    path.unlink()
+    f.write(lines(10, 20))  # into the deleted file's backlog, as a running service does
+    f.sync()
+    assert path.read_bytes() == lines(0, 20)
+    h = f.health()
+    assert h.failures == 1 and not h.failing and f.path == path
+    assert h.last_error == f"the file was deleted while logging; restored at {path}"
+    assert h.notes == (f"{path} was deleted while logging: its {len(lines(0, 10))} bytes were "
+                       f"restored to {path}, and logging goes on there",)
+    f.write(lines(20, 22))
+    f.close()
+    assert path.read_bytes() == lines(0, 22)
+    assert sum("was deleted while logging" in r.getMessage() for r in caplog.records) == 1
+
+
+def test_a_replaced_file_is_left_alone_and_ours_continues_beside_it(tmp_path: Path) -> None:
+    path = tmp_path / "log.jsonl"
+    f = DurableAppender(path, sync_interval_s=SYNC_S)
+    f.write(lines(0, 5))
+    f.sync()
+    path.unlink()
+    path.write_bytes(b"someone else's file\n")
+    f.write(lines(5, 8))
+    f.close()
+    assert path.read_bytes() == b"someone else's file\n"
+    assert f.path != path and f.path.name.startswith("log.reopened-") and f.path.parent == tmp_path
+    assert f.path.read_bytes() == lines(0, 8)
+    assert f"was deleted while logging: its {len(lines(0, 5))} bytes were restored to {f.path}" \
+        in f.health().notes[0]  # ours was deleted; the path is another's now
+
+
+def test_a_deleted_file_that_cannot_be_restored_is_retried_then_saved_whole_at_close(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    path = tmp_path / "logs" / "log.jsonl"
+    f = DurableAppender(path, sync_interval_s=SYNC_S)
+    f.write(lines(0, 6))
+    f.sync()
+    path.unlink()
+
+    def refused(src: int, size: int, target: Path) -> int:
+        raise OSError(13, "Permission denied")
+
+    monkeypatch.setattr("service.sinks.durable.restore_copy", refused)
+    f.write(lines(6, 9))
+    for _ in range(2):
+        with pytest.raises(SinkError, match="deleted and could not be restored.*Permission denied"):
+            f.sync()
+    assert f.health().failing and f.health().failures == 2 and f.health().episodes == 1
+    f.close()  # the whole content, only our descriptor could still read it, saved beside
+    assert f.saved_to is not None and f.saved_to.parent == path.parent
+    assert f.saved_to.read_bytes() == lines(0, 9) and not path.exists()
