@@ -23,12 +23,13 @@ __all__ = ["add_zenoh_flags", "register", "zenoh_overrides"]
 def add_zenoh_flags(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("zenoh session")
     g.add_argument("--zenoh-config", metavar="FILE.json5", default=None,
-                   help="zenoh JSON5 config, passed through (TLS, auth, ACL, ...)")
+                   help="zenoh JSON5 config, passed through (TLS, auth, ACL, ...: docs/security.md)")
     g.add_argument("--mode", choices=["peer", "client", "router"], default=None)
     g.add_argument("--connect", action="append", default=None, metavar="ENDPOINT",
                    help="endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable)")
     g.add_argument("--listen", action="append", default=None, metavar="ENDPOINT",
-                   help="endpoint to listen on, e.g. tcp/127.0.0.1:7447 (repeatable)")
+                   help="endpoint to listen on, e.g. tcp/0.0.0.0:7447 for every interface "
+                   "(repeatable; default: the config file's, else loopback only, docs/security.md)")
     g.add_argument("--no-multicast", action="store_true", help="disable multicast scouting")
     p.add_argument("--prefix", default=None, help="key expression prefix (default rgbd)")
 
