@@ -13,7 +13,7 @@ from collections import Counter
 from dataclasses import dataclass, field
 from typing import Any
 
-from service.sinks.rows import OBJECT_COLUMNS, Row
+from service.sinks.rows import OBJECT_COLUMNS, UNTRACKED_ID, Row
 
 __all__ = ["ObjectKey", "ObjectTable"]
 
@@ -83,7 +83,7 @@ class ObjectTable:
 
     def add(self, row: Row) -> None:
         key = (int(row["session"]), str(row["source"]), int(row["object"]))
-        if key[2] < 0:  # a detection not (yet) in a confirmed track: in Detections only
+        if key[2] <= UNTRACKED_ID:  # a detection not (yet) in a confirmed track: in Detections only
             return
         track = self._tracks.get(key)
         if track is None:

@@ -11,14 +11,15 @@ from __future__ import annotations
 import math
 import threading
 from dataclasses import dataclass
+from datetime import datetime
 from typing import Any
 
 from segmentation.core.units import NS_PER_S
 from service.detections import Detections
 from service.sinks.base import iso_utc
 
-__all__ = ["DETECTION_COLUMNS", "DETECTION_HEADERS", "DETECTION_KEYS", "OBJECT_COLUMNS", "Column",
-           "Row", "RowBuilder"]
+__all__ = ["DATETIME", "DETECTION_COLUMNS", "DETECTION_HEADERS", "DETECTION_KEYS", "OBJECT_COLUMNS",
+           "UNTRACKED_ID", "Column", "Row", "RowBuilder", "excel_datetime"]
 
 Row = dict[str, Any]
 
@@ -29,7 +30,12 @@ SCORE = "0.000"
 FRACTION = "0.00"
 INTEGER = "0"
 THOUSANDS = "#,##0"
+#: an Excel date-time shown to the millisecond (the journal, CSV and JSON lines keep the
+#: ISO 8601 text to the nanosecond)
+DATETIME = "yyyy-mm-dd hh:mm:ss.000"
 TEXT = ""
+#: what a detection's Object No. is when no confirmed track holds it
+UNTRACKED_ID = -1
 
 
 @dataclass(frozen=True, slots=True)
@@ -44,15 +50,20 @@ class Column:
 
 
 DETECTION_COLUMNS: tuple[Column, ...] = (
-    Column("time", "Time (UTC)", TEXT, 31, "frame stamp, ISO 8601 UTC to the nanosecond"),
+    Column("time", "Time (UTC)", DATETIME, 24, "frame stamp, UTC: a date-time in the workbook "
+           "(to the ms), ISO 8601 text to the nanosecond in the journal, CSV and JSON lines"),
     Column("elapsed_s", "Elapsed (s)", SECONDS, 12, "seconds since this source's first frame of the session"),
     Column("source", "Source", TEXT, 20, "camera / source id"),
     Column("frame", "Frame No.", INTEGER, 10, "frame sequence number"),
-    Column("object", "Object No.", INTEGER, 11, "track id (unique within source and session)"),
+    Column("object", "Object No.", INTEGER, 11, "track id (unique within source and session); "
+           "-1 = in no confirmed track (yet): the tracker gives an id once an object is matched "
+           "in a few frames, so a new or briefly seen object, or a run without tracking, has -1; "
+           "such rows are in Detections only, not in Objects or Chart"),
     Column("class_name", "Class", TEXT, 16, "class name ('unknown' below the confidence threshold)"),
     Column("class_id", "Class ID", INTEGER, 9, "class index, -1 = unknown"),
     Column("confidence", "Confidence", SCORE, 12, "classifier confidence of the class, 0-1"),
-    Column("state", "State", TEXT, 10, "static, dynamic or unknown (not decided yet)"),
+    Column("state", "State", TEXT, 10, "static, dynamic or unknown (not decided yet; always "
+           "unknown for Object No. -1)"),
     Column("distance_m", "Distance (m)", METRES, 13, "distance from the camera to the object centre"),
     Column("x_m", "X (m)", METRES, 10, "centre x (right in the camera frame)"),
     Column("y_m", "Y (m)", METRES, 10, "centre y (down in the camera frame)"),
@@ -78,8 +89,8 @@ OBJECT_COLUMNS: tuple[Column, ...] = (
     Column("motion", "Static/Dynamic", TEXT, 15, "Dynamic if ever dynamic, else Static; Unknown if "
            "the tracker never decided"),
     Column("distance_m", "Distance (from Camera)", METRES + ' "m"', 22, "last measured distance, metres"),
-    Column("first_seen", "First Seen (UTC)", TEXT, 31, "ISO 8601"),
-    Column("last_seen", "Last Seen (UTC)", TEXT, 31, "ISO 8601"),
+    Column("first_seen", "First Seen (UTC)", DATETIME, 24, "date-time of its first frame"),
+    Column("last_seen", "Last Seen (UTC)", DATETIME, 24, "date-time of its last frame"),
     Column("frames", "Frames Seen", INTEGER, 12, "frames with this object"),
     Column("mean_distance_m", "Mean Distance (m)", METRES, 18, "over frames with depth"),
     Column("min_distance_m", "Min Distance (m)", METRES, 17, "over frames with depth"),
@@ -88,6 +99,18 @@ OBJECT_COLUMNS: tuple[Column, ...] = (
     Column("source", "Source", TEXT, 20, "camera / source id"),
     Column("session", "Session", INTEGER, 9, "as in Detections"),
 )
+
+
+def excel_datetime(iso: str) -> datetime | str:
+    """``2023-11-14T22:13:20.000000123Z`` as a naive UTC datetime to the microsecond (Excel
+    shows, and openpyxl reads back, milliseconds); other text is returned as it is."""
+    head, _, fraction = iso.rstrip("Z").partition(".")
+    try:
+        whole = datetime.strptime(head, "%Y-%m-%dT%H:%M:%S")
+        micro = int((fraction + "000000")[:6]) if fraction else 0
+    except ValueError:
+        return iso
+    return whole.replace(microsecond=micro)
 
 
 def _finite(v: float) -> float | None:

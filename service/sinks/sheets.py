@@ -10,19 +10,21 @@ from __future__ import annotations
 
 import warnings
 from collections.abc import Sequence
+from datetime import datetime
 from itertools import zip_longest
 from typing import Any
 
 from openpyxl.cell import WriteOnlyCell
 from openpyxl.cell.cell import ILLEGAL_CHARACTERS_RE
 from openpyxl.chart import Reference, ScatterChart, Series
+from openpyxl.comments import Comment
 from openpyxl.styles import Alignment, Font, PatternFill
 from openpyxl.utils import get_column_letter
 from openpyxl.workbook import Workbook
 from openpyxl.worksheet.filters import AutoFilter
 from openpyxl.worksheet.table import Table, TableColumn, TableStyleInfo
 
-from service.sinks.rows import DETECTION_COLUMNS, DETECTION_KEYS, Column, Row
+from service.sinks.rows import DATETIME, DETECTION_COLUMNS, DETECTION_KEYS, Column, Row, excel_datetime
 
 __all__ = ["DetectionSheets", "SheetWriter", "detections_title", "write_chart_sheet"]
 
@@ -40,6 +42,11 @@ CHART_WIDTH_CM, CHART_HEIGHT_CM = 26.0, 12.5
 CHART_STYLE = 13
 CHART_MARKER_SIZE = 3
 CHART_TIME_HEADER = "Elapsed (s)"
+#: the Chart sheet's note when nothing is drawn: a column wide enough to read it
+NOTE_WIDTH = 120
+#: header comments (each column's meaning): the box size in points; larger covers more cells
+COMMENT_WIDTH_PT, COMMENT_HEIGHT_PT = 320, 110
+COMMENT_AUTHOR = "rgbd-detect"
 
 
 def detections_title(index: int) -> str:
@@ -66,6 +73,9 @@ class SheetWriter:
         for c in self.columns:
             cell = WriteOnlyCell(self.ws, value=c.header)
             cell.font, cell.fill, cell.alignment = HEADER_FONT, HEADER_FILL, HEADER_ALIGNMENT
+            if c.doc:  # what the column means, on hovering its header (e.g. Object No. -1)
+                cell.comment = Comment(f"{c.header}: {c.doc}", COMMENT_AUTHOR,
+                                       width=COMMENT_WIDTH_PT, height=COMMENT_HEIGHT_PT)
             header.append(cell)
         self.ws.append(header)
 
@@ -74,10 +84,14 @@ class SheetWriter:
         self.rows += 1
 
     def _cell(self, value: Any, number_format: str | None) -> Any:
+        if number_format == DATETIME and isinstance(value, str):
+            value = excel_datetime(value)  # the journal's ISO text: a real Excel date-time
         if value is None or isinstance(value, bool):
             return value
         if isinstance(value, str):
             return text_cell(self.ws, value)
+        if isinstance(value, datetime):
+            number_format = DATETIME
         if number_format is None:
             return value
         cell = WriteOnlyCell(self.ws, value=value)
@@ -143,11 +157,13 @@ class DetectionSheets:
 
 
 def write_chart_sheet(wb: Workbook, series: Sequence[tuple[str, Sequence[tuple[float, float | None]]]],
-                      *, title: str) -> None:
-    """A ``Chart`` sheet: distance over time, one scatter series per (label, points)."""
+                      *, title: str, empty_note: str) -> None:
+    """A ``Chart`` sheet: distance over time, one scatter series per (label, points);
+    ``empty_note`` (what was logged, and why nothing is drawn) when there is no series."""
     ws = wb.create_sheet("Chart")
     if not series:
-        ws.append(["No tracked objects yet: the chart appears once detections are logged."])
+        ws.column_dimensions["A"].width = NOTE_WIDTH
+        ws.append([text_cell(ws, empty_note)])
         return
     for i in range(2 * len(series)):
         ws.column_dimensions[get_column_letter(i + 1)].width = len(CHART_TIME_HEADER) + 2

@@ -28,7 +28,7 @@ from segmentation.core.errors import RgbdDetectError
 from service.sinks.base import TOTAL_KEYS, SinkError, SinkSettings, iso_utc
 from service.sinks.journal import ReadReport, read_journal, workbook_path
 from service.sinks.objects import ObjectKey, ObjectTable
-from service.sinks.rows import OBJECT_COLUMNS, TEXT, Column
+from service.sinks.rows import OBJECT_COLUMNS, TEXT, UNTRACKED_ID, Column, excel_datetime
 from service.sinks.sheets import DetectionSheets, SheetWriter, write_chart_sheet
 
 __all__ = ["BuildCancelledError", "BuildReport", "build_workbook", "save_atomic"]
@@ -74,6 +74,7 @@ class _Session:
     totals: dict[str, int] = field(default_factory=dict)
     ended_ns: int | None = None
     detections: int = 0
+    untracked: int = 0
     frames: int = 0
     last_frame: tuple[str, int] | None = None
 
@@ -106,6 +107,7 @@ def build_workbook(journal: str | os.PathLike[str], out: str | os.PathLike[str] 
                 detections.append(rec)
                 objects.add(rec)
                 s.detections += 1
+                s.untracked += int(rec["object"]) <= UNTRACKED_ID
                 frame = (rec["source"], rec["frame"])
                 s.frames += frame != s.last_frame
                 s.last_frame = frame
@@ -119,7 +121,8 @@ def build_workbook(journal: str | os.PathLike[str], out: str | os.PathLike[str] 
             objects_sheet.append(row)
         objects_sheet.finish()
         detections.finish()
-        _chart(wb, journal, objects, settings, report.offset, cancel, multi=len(sessions) > 1)
+        _chart(wb, journal, objects, settings, report.offset, cancel, multi=len(sessions) > 1,
+               empty_note=chart_note(sessions, len(objects), settings))
         _run_sheet(wb, journal, sessions, report, settings, len(objects), len(detections.sheets))
         sheets = tuple(ws.title for ws in wb.worksheets)
         save_atomic(wb, target)
@@ -139,7 +142,7 @@ def _watch(records: Iterator[dict[str, Any]], cancel: threading.Event | None) ->
 
 
 def _chart(wb: Workbook, journal: Path, objects: ObjectTable, settings: SinkSettings, offset: int,
-           cancel: threading.Event | None, *, multi: bool) -> None:
+           cancel: threading.Event | None, *, multi: bool, empty_note: str) -> None:
     """Second pass: the points of the longest tracks (decimated to chart_points each)."""
     keys = objects.longest(settings.chart_tracks)
     stride = {k: math.ceil(objects.frames(k) / settings.chart_points) for k in keys}
@@ -156,7 +159,26 @@ def _chart(wb: Workbook, journal: Path, objects: ObjectTable, settings: SinkSett
                 seen[key] += 1
     series = [(objects.label(k, with_session=multi), points[k]) for k in keys]
     title = f"Distance over time: the {len(keys)} longest track(s)"
-    write_chart_sheet(wb, series, title=title)
+    write_chart_sheet(wb, series, title=title, empty_note=empty_note)
+
+
+def chart_note(sessions: dict[int, _Session], n_objects: int, settings: SinkSettings) -> str:
+    """What the Chart sheet says when it draws nothing: what was logged, and why."""
+    detections = sum(s.detections for s in sessions.values())
+    if detections == 0:
+        return ("No detections logged yet: the chart of distance over time appears once tracked "
+                "objects are logged.")
+    if n_objects:
+        return (f"{detections} detections of {n_objects} tracked object(s) logged; none drawn "
+                "because chart_tracks is 0 (the [log] settings).")
+    pipeline = (sessions[max(sessions)].header.get("config") or {}).get("pipeline") or {}
+    hits = (pipeline.get("tracker") or {}).get("confirm_hits")
+    setting = f"pipeline.tracker.confirm_hits = {hits}" if hits else "pipeline.tracker.confirm_hits"
+    why = (f"The tracker gives an object an id once it is matched in {hits or 'a few'} frames "
+           f"({setting}); objects seen in fewer frames, or in frames too far apart to match, "
+           "keep -1.")
+    return (f"{detections} detection(s) logged, none of them in a confirmed track yet (Object No. "
+            f"-1 and state unknown on the Detections sheet), so there is no object to draw. {why}")
 
 
 def _flatten(prefix: str, value: Any) -> Iterator[tuple[str, Any]]:
@@ -174,7 +196,7 @@ def _run_sheet(wb: Workbook, journal: Path, sessions: dict[int, _Session], repor
     sheet = SheetWriter(wb, "Run", RUN_COLUMNS, table_name="RunTable", tables=settings.tables)
     log = "Log"
     rows: list[tuple[str, str, Any]] = [
-        (log, "Journal", str(journal)), (log, "Rebuilt (UTC)", iso_utc(time.time_ns())),
+        (log, "Journal", str(journal)), (log, "Rebuilt (UTC)", excel_datetime(iso_utc(time.time_ns()))),
         (log, "Sessions", len(sessions)),
         (log, "Detections", sum(s.detections for s in sessions.values())),
         (log, "Objects", n_objects), (log, "Detections sheets", n_sheets),
@@ -186,12 +208,15 @@ def _run_sheet(wb: Workbook, journal: Path, sessions: dict[int, _Session], repor
         s, name = sessions[number], f"Session {number}"
         h = s.header
         started = h.get("started_ns")
-        ended = iso_utc(s.ended_ns) if isinstance(s.ended_ns, int) else (
+        ended = excel_datetime(iso_utc(s.ended_ns)) if isinstance(s.ended_ns, int) else (
             "not closed (recovered from the journal after a crash?)")
-        rows += [(name, "Started (UTC)", iso_utc(started) if isinstance(started, int) else None),
+        rows += [(name, "Started (UTC)",
+                  excel_datetime(iso_utc(started)) if isinstance(started, int) else None),
                  (name, "Ended (UTC)", ended),
                  (name, "Software version", h.get("software_version")),
-                 (name, "Detections", s.detections), (name, "Frames with detections", s.frames)]
+                 (name, "Detections", s.detections),
+                 (name, "Detections without a track (Object No. -1)", s.untracked),
+                 (name, "Frames with detections", s.frames)]
         rows += [(name, label, s.totals.get(key)) for key, label in _TOTAL_LABELS.items()]
         for part in ("config", "model"):
             rows += [(name, key, v) for key, v in _flatten(part, h.get(part) or {})]

@@ -18,6 +18,7 @@ import subprocess
 import sys
 import textwrap
 import time
+from datetime import datetime
 from pathlib import Path
 
 import openpyxl
@@ -132,4 +133,4 @@ def test_sigkill_at_random_moments_loses_at_most_the_last_second(tmp_path: Path)
     wb.close()
     assert run["Log", "Sessions"] == TRIALS + 1
     assert all(str(run[f"Session {k}", "Ended (UTC)"]).startswith("not closed") for k in range(1, TRIALS + 1))
-    assert str(run[f"Session {TRIALS + 1}", "Ended (UTC)"]).endswith("Z")
+    assert isinstance(run[f"Session {TRIALS + 1}", "Ended (UTC)"], datetime)  # closed cleanly

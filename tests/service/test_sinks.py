@@ -10,6 +10,7 @@ import threading
 import time
 import zipfile
 from collections.abc import Sequence
+from datetime import datetime
 from pathlib import Path
 from typing import Any
 
@@ -36,6 +37,8 @@ from service.sinks import (
     open_sink,
     totals_from_stats,
 )
+from service.sinks.journal import ReadReport, read_journal
+from service.sinks.rows import excel_datetime
 
 NAN = math.nan
 T0 = 1_700_000_000_000_000_000  # 2023-11-14T22:13:20Z
@@ -121,7 +124,10 @@ def test_detections_sheet_equals_the_published_json(tmp_path: Path) -> None:
     assert headers == list(DETECTION_HEADERS)
     assert {"Distance (m)", "X (m)", "Speed (m/s)", "Box W (px)", "Area (px²)"} <= set(headers)
     check_rows_match_message(rows, message)
-    assert rows[0]["Time (UTC)"] == "2023-11-14T22:13:20.000000123Z"
+    assert rows[0]["Time (UTC)"] == datetime(2023, 11, 14, 22, 13, 20)  # an Excel date-time (ms)
+    stamps = [r["time"] for r in read_journal(journal_path(tmp_path / "run.xlsx"), ReadReport())
+              if r["kind"] == "det"]
+    assert stamps[0] == "2023-11-14T22:13:20.000000123Z"  # the journal keeps the nanoseconds
     assert rows[1]["Distance (m)"] is None and rows[1]["X (m)"] is None  # NaN -> empty cell
     assert rows[0]["Confidence"] == float(np.float32(0.93))
 
@@ -192,8 +198,8 @@ def test_objects_aggregation(tmp_path: Path) -> None:
     assert one["Distance (from Camera)"] == 1.4  # the last measured distance
     assert one["Mean Distance (m)"] == pytest.approx(1.2) and one["Min Distance (m)"] == 1.0
     assert one["Mean Confidence"] == pytest.approx((0.9 + 0.7 + 0.8) / 3, rel=1e-6)
-    assert one["First Seen (UTC)"] == "2023-11-14T22:13:20.000000000Z"
-    assert one["Last Seen (UTC)"] == "2023-11-14T22:13:20.200000000Z"
+    assert one["First Seen (UTC)"] == datetime(2023, 11, 14, 22, 13, 20)
+    assert one["Last Seen (UTC)"] == datetime(2023, 11, 14, 22, 13, 20, 200000)
     assert (two["Static/Dynamic"], two["Max Displacement (m)"]) == ("Dynamic", 0.06)
     assert two["Mean Distance (m)"] == pytest.approx(2.2)  # the NaN frame is left out
     assert two["Distance (from Camera)"] == 2.4
@@ -213,8 +219,8 @@ def test_run_sheet(tmp_path: Path) -> None:
     _, rows = sheet(path, "Run")
     values = {(r["Section"], r["Key"]): r["Value"] for r in rows}
     s1 = "Session 1"
-    assert values[s1, "Started (UTC)"] == "2023-11-14T22:13:20.000000000Z"
-    assert values[s1, "Ended (UTC)"].endswith("Z") and values[s1, "Ended (UTC)"] > "2024"
+    assert values[s1, "Started (UTC)"] == datetime(2023, 11, 14, 22, 13, 20)
+    assert values[s1, "Ended (UTC)"] > datetime(2024, 1, 1)
     assert values[s1, "Software version"] == "9.9.9"
     assert [values[s1, f"Frames {k}"] for k in ("in", "processed", "dropped", "rejected")] == [12, 9, 2, 1]
     assert values[s1, "config.pipeline.segment.preset"] == "rgbd"
@@ -294,7 +300,7 @@ def test_csv_and_jsonl_have_the_detections_columns(tmp_path: Path) -> None:
     for xlsx_row, csv_row, obj in zip(xlsx_rows, csv_rows, lines, strict=True):
         for header, key, text in zip(DETECTION_HEADERS, DETECTION_KEYS, csv_row, strict=True):
             value = obj[key]
-            assert same(xlsx_row[header], value), header
+            assert same(xlsx_row[header], excel_datetime(value) if key == "time" else value), header
             assert text == ("" if value is None else str(value)), header
     run = json.loads((tmp_path / "run.csv.run.json").read_text())
     assert run["sessions"][0]["totals"] == {"frames_in": 1} and run["sessions"][0]["ended"]
