@@ -68,6 +68,14 @@ def _finite(name: str, value: float) -> float:
     return v
 
 
+MAX_FOCAL_PER_SIDE = 1000.0
+"""A focal length longer than this many times the image's longer side is no camera (a field of
+view under 0.06 degrees); it would put every point at one spot, and huge values overflow."""
+PRINCIPAL_MARGIN = 1.0
+"""The principal point may lie this many image sizes outside the image (crops, shifted
+sensors); farther is a wrong calibration, and huge values overflow the 3D points."""
+
+
 @dataclass(frozen=True, slots=True)
 class Intrinsics:
     """Pinhole camera intrinsics in pixels, for an image of ``width`` x ``height``.
@@ -94,6 +102,18 @@ class Intrinsics:
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or int(v) <= 0:
                 raise ValidationError(f"intrinsics.{name}", describe(v), "an integer > 0")
             object.__setattr__(self, name, int(v))
+        side = max(self.width, self.height)
+        for name, size in (("fx", side), ("fy", side)):
+            if getattr(self, name) > MAX_FOCAL_PER_SIDE * size:
+                raise ValidationError(f"intrinsics.{name}", getattr(self, name),
+                                      f"at most {MAX_FOCAL_PER_SIDE:g} x the image's longer side "
+                                      f"({MAX_FOCAL_PER_SIDE * size:g} px)")
+        for name, size in (("cx", self.width), ("cy", self.height)):
+            v = getattr(self, name)
+            if not -PRINCIPAL_MARGIN * size <= v <= (1 + PRINCIPAL_MARGIN) * size:
+                raise ValidationError(f"intrinsics.{name}", v,
+                                      f"{-PRINCIPAL_MARGIN * size:g} to {(1 + PRINCIPAL_MARGIN) * size:g} "
+                                      f"px (the principal point at most one image size outside it)")
         dist = tuple(_finite(f"intrinsics.distortion[{i}]", d) for i, d in enumerate(self.distortion))
         if len(dist) not in (0, 4, 5, 8, 12, 14):
             raise ValidationError(

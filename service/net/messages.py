@@ -21,6 +21,7 @@ from service.net.wire import WireError
 
 __all__ = [
     "MESSAGE_VERSION",
+    "WIRE_KIND",
     "detections_from_json",
     "detections_to_json",
     "error_from_json",
@@ -30,6 +31,9 @@ __all__ = [
     "refusal_json",
     "with_frame_id",
 ]
+
+WIRE_KIND = "wire"
+"""The error kind of a message the protocol does not accept (a bad frame, a bad source name)."""
 
 MESSAGE_VERSION = 1
 _TOTAL = "total"
@@ -276,7 +280,7 @@ def error_from_json(data: bytes | bytearray | memoryview | str) -> dict[str, Any
 
 def error_kind(err: Exception) -> str:
     """The error kind of the protocol: "wire" for undecodable frames, else the error's class."""
-    return "wire" if isinstance(err, WireError) else type(err).__name__
+    return WIRE_KIND if isinstance(err, WireError) else type(err).__name__
 
 
 def with_frame_id(det: Detections, frame_id: str) -> Detections:

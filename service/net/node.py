@@ -25,7 +25,7 @@ from segmentation.registration import DepthModel, to_z_depth
 from service.detections import Detections
 from service.net.client import list_services
 from service.net.config import ServiceSettings, open_zenoh_session
-from service.net.messages import detections_to_json, error_of, refusal_json, with_frame_id
+from service.net.messages import WIRE_KIND, detections_to_json, error_of, refusal_json, with_frame_id
 from service.net.wire import WireLimits, decode_message
 from service.net.wireheader import WireError, check_size
 from service.pending import Pending
@@ -157,7 +157,8 @@ class DetectionService:
             check_source(source)
         except ValidationError as err:  # counted; answered on its errors key (a valid key: it came as one)
             self.stats.rejected(_NO_SOURCE, str(err))
-            self.session.put(f"{self.prefix}/{source}/errors", error_of(err, source=source))
+            self.session.put(f"{self.prefix}/{source}/errors",
+                             error_of(err, source=source, kind=WIRE_KIND))
             return
         joining = source not in self.sources  # admitted by its first valid frame, in a worker
         if joining and not self.sources.may_join(source):
@@ -183,7 +184,7 @@ class DetectionService:
             check_source(source)
         except ValidationError as err:  # refused before it takes a source slot
             self.stats.rejected(_NO_SOURCE, str(err))
-            self._refuse_query(query, error_of(err, source=source))
+            self._refuse_query(query, error_of(err, source=source, kind=WIRE_KIND))
             return
         if not self.sources.may_join(source):  # admitted by its first valid frame, in a worker
             self._refuse_query(query, self._refusal(source))

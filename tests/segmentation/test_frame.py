@@ -69,6 +69,11 @@ def test_frame_validation_names_field(kw: dict[str, object], pattern: str) -> No
         ({"cx": float("inf")}, r"intrinsics.cx: got inf"),
         ({"width": 0}, r"intrinsics.width: got 0"),
         ({"distortion": (0.1, 0.2, 0.3)}, r"intrinsics.distortion: got 3 coefficients"),
+        # values a fuzzer sent (bench/fuzz.py): cx = 1e308 overflowed the plane fit
+        ({"cx": 1e308}, r"intrinsics.cx: got 1e\+308; accepted: -640 to 1280 px"),
+        ({"cy": -481.0}, r"intrinsics.cy: got -481.0; accepted: -480 to 960 px"),
+        ({"fx": 640_001.0}, r"intrinsics.fx: got 640001.0; accepted: at most 1000 x the image's "
+                            r"longer side \(640000 px\)"),
     ],
 )
 def test_intrinsics_validation(kw: dict[str, float], pattern: str) -> None:

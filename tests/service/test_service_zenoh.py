@@ -310,6 +310,7 @@ def test_forbidden_source_names_are_refused(served: Served, name: str) -> None:
     oks = [r for r in replies if r.ok is not None]
     assert len(errs) == 1 and not oks
     assert errs[0]["field"] == "source" and "accepted" in errs[0]["message"]
+    assert errs[0]["kind"] == "wire"  # a protocol error, not a failure of the service
     st = status(served.session, prefix=served.prefix, timeout=10)
     mine = next(s for s in st if s["instance"] == served.instance)
     assert name not in mine["sources"]

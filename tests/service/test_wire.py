@@ -441,6 +441,7 @@ def test_a_frame_beyond_max_aspect_is_refused_naming_the_longer_side(
     header = split(encode_frame(make_frame()))[0]
     for key in ("color", "depth", "intrinsics"):  # within max_pixels, and every byte count right
         header[key].update(width=w, height=h)
+    header["intrinsics"].update(cx=w / 2, cy=h / 2)  # a principal point inside the image
     header["color"]["bytes"], header["depth"]["bytes"] = w * h * 3, w * h * 2
     msg = build(header, b"\0" * (w * h * 3), b"\0" * (w * h * 2))
     with pytest.raises(WireError, match=rf"^color\.{side}: got {w}x{h} \(aspect {re.escape(aspect)}:1\); "

@@ -12,7 +12,14 @@ import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from segmentation.frame import ChannelOrder, Frame, Intrinsics, depth_to_metres
+from segmentation.frame import (
+    MAX_FOCAL_PER_SIDE,
+    PRINCIPAL_MARGIN,
+    ChannelOrder,
+    Frame,
+    Intrinsics,
+    depth_to_metres,
+)
 from service.net.wire import MAGIC, VERSION, WireError, decode_frame, decode_message, encode_frame
 
 FAST = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -34,10 +41,13 @@ def frames(draw: st.DrawFn) -> Frame:
     color = rng.integers(0, 256, (h, w, 3), dtype=np.uint8)
     raw = rng.integers(0, 20_000, (h, w)).astype(np.uint16)
     raw[rng.random((h, w)) < draw(st.floats(0, 1))] = 0
-    fx, fy = draw(st.floats(0.5, 2000)), draw(st.floats(0.5, 2000))
+    focal = st.floats(0.5, min(2000.0, MAX_FOCAL_PER_SIDE * max(w, h)))  # Intrinsics' bounds
+    fx, fy = draw(focal), draw(focal)
     distortion = draw(st.sampled_from([0, 4, 5, 8]).flatmap(
         lambda n: st.tuples(*[st.floats(-0.5, 0.5)] * n)))
-    intr = Intrinsics(fx, fy, draw(_finite), draw(_finite), w, h, distortion)
+    cx = draw(st.floats(-PRINCIPAL_MARGIN * w, (1 + PRINCIPAL_MARGIN) * w))
+    cy = draw(st.floats(-PRINCIPAL_MARGIN * h, (1 + PRINCIPAL_MARGIN) * h))
+    intr = Intrinsics(fx, fy, cx, cy, w, h, distortion)
     pose = draw(st.none() | st.lists(_finite, min_size=16, max_size=16))
     return Frame(color, depth_to_metres(raw, 0.001), intr, draw(st.sampled_from(ChannelOrder)),
                  timestamp_ns=draw(st.integers(0, 2**62)), sequence=draw(st.integers(0, 2**62)),

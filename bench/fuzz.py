@@ -1,0 +1,401 @@
+"""A fuzz and fault run against ``serve``: malformed messages of every kind beside a good camera.
+
+Starts ``rgbd-detect serve`` as a separate process on 127.0.0.1 (multicast off, its log
+captured), times a good source publishing generated 640x480 frames at ``--good-fps`` alone
+("quiet"), then publishes ``--messages`` malformed messages (bounded by ``--max-seconds``)
+while the good source goes on, and prints:
+
+- crashes (the service process gone) and tracebacks in its log (internal errors not caught);
+- per kind of malformed message: sent, answered on the source's ``errors`` key, and the error
+  kinds seen (``wire``: the protocol error of a bad frame, ``limit``: a refused source);
+- the good source's frames answered and its latency p99, quiet and during the fuzz;
+- the service's RSS at start (model loaded), warm (after the quiet phase, before the fuzz),
+  peak (sampled every 20 ms) and end (after ``--settle`` seconds).
+
+Kinds: random bytes; valid messages truncated, bit-flipped, with header fields at or past
+their limits (sizes 0, negative, 2^31, NaN, inf, strings, missing keys, deep nesting);
+PNG/JPEG headers claiming 65535 x 65535 images (image bombs); tall frames (1 x 8,294,400);
+inf and negative depth in 32FC1; NaN depth (no reading: a valid message, answered with
+detections, not an error); junk source
+names (``@admin``, spaces, 201 characters); and, with ``--oversize N``, N messages larger than
+the service's ``max_bytes``, which Zenoh drops in transport (no answer expected, by design:
+docs/protocol.md §2.4).  Messages go round-robin to ``--sources`` source names, so source
+slots are exercised too.
+
+    python bench/fuzz.py [--messages 10000] [--rate 400] [--oversize 3] [--json]
+
+Exit status 1 when the service crashed, a traceback was logged, a malformed message was
+neither answered nor counted as dropped by the service (newest frame wins: a frame replaced by
+a newer one of its source before a worker took it), or the good source lost a frame; else 0.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import signal
+import socket
+import struct
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from collections import Counter
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import zenoh
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).resolve().parent]
+
+from segmentation.frame import Frame
+from segmentation.synthetic import SceneConfig, generate_scene
+from service.net.client import open_session, status
+from service.net.config import ZenohSettings
+from service.net.messages import detections_from_json
+from service.net.wire import encode_frame
+from service.net.wireheader import MAGIC, MAX_MESSAGE_BYTES, PREAMBLE, VERSION
+
+BLOCK = zenoh.CongestionControl.BLOCK  # the client waits rather than drop: every message arrives
+PREFIX = "fuzz"
+GOOD = "good_cam"
+START_S = 3.0  # model load before the first frame
+QUIET_S = 6.0  # the good source alone, for its quiet p99
+ANSWER_WAIT_S = 3.0  # after the last message, answers still counted this long
+RSS_EVERY_S = 0.02
+TALL = (1, 8_294_400)  # a 1 x 8,294,400 frame: 8.3 M pixels, within 4 x 1080p
+BOMB_SIDE = 65535
+HEADER_SPAN = 400  # bytes after the preamble that bit flips favour (a header is ~300 bytes)
+
+Maker = Callable[[np.random.Generator, bytes], bytes]
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def rss_mb(pid: int) -> float:
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1]) / 1024.0
+    return math.nan
+
+
+def split(msg: bytes) -> tuple[dict[str, object], bytes]:
+    """A frame message's header (parsed) and its payloads."""
+    _, _, n = PREAMBLE.unpack_from(msg)
+    start = PREAMBLE.size
+    return json.loads(msg[start:start + n]), msg[start + n:]
+
+
+def join(header: object, body: bytes, *, raw_header: bytes | None = None) -> bytes:
+    text = raw_header if raw_header is not None else json.dumps(header).encode()
+    return PREAMBLE.pack(MAGIC, VERSION, len(text)) + text + body
+
+
+def random_bytes(rng: np.random.Generator, valid: bytes) -> bytes:
+    return rng.bytes(int(rng.integers(0, 4096)))
+
+
+def truncated(rng: np.random.Generator, valid: bytes) -> bytes:
+    return valid[: int(rng.integers(0, len(valid)))]
+
+
+def bit_flipped(rng: np.random.Generator, valid: bytes) -> bytes:
+    b = bytearray(valid)
+    head = PREAMBLE.size + HEADER_SPAN  # most flips land in the preamble and the header
+    for _ in range(int(rng.integers(1, 9))):
+        i = int(rng.integers(0, head if rng.random() < 0.7 else len(b)))
+        b[i] ^= 1 << int(rng.integers(0, 8))
+    return bytes(b)
+
+
+_FIELDS = (("color", "width"), ("color", "height"), ("depth", "width"), ("depth", "bytes"),
+           ("color", "bytes"), ("intrinsics", "fx"), ("intrinsics", "cx"), ("depth", "scale"))
+_VALUES: tuple[object, ...] = (0, -1, 2**31, 2**63, math.nan, math.inf, -math.inf, "640", None,
+                               [1, 2], {"a": 1}, 1e308, True)
+
+
+def header_field(rng: np.random.Generator, valid: bytes) -> bytes:
+    header, body = split(valid)
+    choice = int(rng.integers(0, 4))
+    if choice == 0:  # one field at or past its limit
+        table, key = _FIELDS[int(rng.integers(0, len(_FIELDS)))]
+        sub = header[table]
+        if isinstance(sub, dict):
+            sub[key] = _VALUES[int(rng.integers(0, len(_VALUES)))]
+        return join(header, body)
+    if choice == 1:  # a key missing
+        key = ("sequence", "stamp_ns", "intrinsics", "color", "depth")[int(rng.integers(0, 5))]
+        header.pop(key, None)
+        return join(header, body)
+    if choice == 2:  # deep nesting in place of the header
+        depth = int(rng.integers(100, 5000))
+        return join(None, body, raw_header=b"[" * depth + b"]" * depth)
+    return join(None, body, raw_header=rng.bytes(int(rng.integers(1, 200))))  # not JSON
+
+
+def image_bomb(rng: np.random.Generator, valid: bytes) -> bytes:
+    """A PNG or JPEG color payload whose own header claims a 65535 x 65535 image."""
+    header, _ = split(valid)
+    if rng.random() < 0.5:
+        ihdr = struct.pack(">IIBBBBB", BOMB_SIDE, BOMB_SIDE, 8, 2, 0, 0, 0)
+        data = b"\x89PNG\r\n\x1a\n" + struct.pack(">I", 13) + b"IHDR" + ihdr + b"\0" * 4 + rng.bytes(64)
+        enc = "png"
+    else:
+        sof = b"\xff\xc0" + struct.pack(">HBHHB", 11, 8, BOMB_SIDE, BOMB_SIDE, 1) + b"\x01\x11\x00"
+        data = b"\xff\xd8" + sof + rng.bytes(64)
+        enc = "jpeg"
+    header["color"] = {"encoding": enc, "width": BOMB_SIDE, "height": BOMB_SIDE, "bytes": len(data)}
+    depth = b"\0" * 8
+    header["depth"] = {"encoding": "16UC1", "width": 2, "height": 2, "bytes": len(depth), "scale": 0.001}
+    return join(header, data + depth)
+
+
+def tall_frame(rng: np.random.Generator, valid: bytes) -> bytes:
+    """A raw 1 x 8,294,400 frame (or its transpose): within the pixel and byte limits."""
+    h, w = TALL if rng.random() < 0.5 else TALL[::-1]
+    header, _ = split(valid)
+    color, depth = bytes(3 * h * w), bytes(2 * h * w)
+    header["color"] = {"encoding": "bgr8", "width": w, "height": h, "bytes": len(color)}
+    header["depth"] = {"encoding": "16UC1", "width": w, "height": h, "bytes": len(depth), "scale": 0.001}
+    header["intrinsics"] = {"fx": 500.0, "fy": 500.0, "cx": w / 2, "cy": h / 2, "width": w, "height": h}
+    return join(header, color + depth)
+
+
+def _float_depth(valid: bytes, values: np.ndarray, rng: np.random.Generator) -> bytes:
+    header, body = split(valid)
+    d, c = header["depth"], header["color"]
+    if not (isinstance(d, dict) and isinstance(c, dict)):
+        return valid
+    w, h = int(d["width"]), int(d["height"])
+    z = rng.choice(values.astype(np.float32), size=h * w).astype("<f4").tobytes()
+    header["depth"] = {"encoding": "32FC1", "width": w, "height": h, "bytes": len(z)}
+    return join(header, body[: int(c["bytes"])] + z)
+
+
+def nan_depth(rng: np.random.Generator, valid: bytes) -> bytes:
+    """A valid 32FC1 message whose depth is NaN or 0 (no reading) at most pixels."""
+    return _float_depth(valid, np.array([np.nan, np.nan, 0.0, 1.0]), rng)
+
+
+def bad_depth(rng: np.random.Generator, valid: bytes) -> bytes:
+    """A 32FC1 message with inf and negative depth among NaN: refused (no such distance)."""
+    return _float_depth(valid, np.array([np.nan, np.inf, -np.inf, -1.0, 1.0]), rng)
+
+
+KINDS: dict[str, Maker] = {"random bytes": random_bytes, "truncated": truncated,
+                           "bit-flipped": bit_flipped, "header fields": header_field,
+                           "image bomb": image_bomb, "tall frame": tall_frame,
+                           "inf/negative depth": bad_depth}
+VALID_KINDS: dict[str, Maker] = {"NaN depth": nan_depth}  # answered with detections
+VALID_EVERY = 50  # one message in this many is a valid one (a whole pipeline run, not cheap)
+#: source names the protocol forbids that Zenoh still delivers (a chunk starting with @ is
+#: matched by no wildcard, so the service never sees "@admin"; * $ ? # make no valid key)
+JUNK_SOURCES = ("two words", "x" * 201, "tab\tname", "cam\x7f", "a/ b")
+JUNK_EVERY = 97  # every this many messages, one goes to a junk source name
+
+
+@dataclass
+class Tally:
+    sent: Counter[str] = field(default_factory=Counter)
+    answered: Counter[str] = field(default_factory=Counter)
+    error_kinds: dict[str, Counter[str]] = field(default_factory=dict)
+    good_sent: dict[int, int] = field(default_factory=dict)
+    good_latency_ms: list[tuple[float, bool]] = field(default_factory=list)  # (ms, during fuzz)
+    lock: threading.Lock = field(default_factory=threading.Lock)
+
+
+def good_frames() -> list[Frame]:
+    cfg = SceneConfig(width=640, height=480, n_objects=(4, 8))
+    return [generate_scene(cfg, seed=300 + i)[0] for i in range(4)]
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
+    ap.add_argument("--messages", type=int, default=10_000, help="malformed messages to publish")
+    ap.add_argument("--rate", type=float, default=400.0, help="malformed messages per second")
+    ap.add_argument("--max-seconds", type=float, default=300.0, help="stop publishing after this")
+    ap.add_argument("--sources", type=int, default=50, help="source names the messages go to")
+    ap.add_argument("--good-fps", type=float, default=5.0, help="the good camera's frame rate")
+    ap.add_argument("--oversize", type=int, default=3,
+                    help=f"messages above max_bytes ({MAX_MESSAGE_BYTES >> 20} MiB), dropped by Zenoh")
+    ap.add_argument("--quiet", type=float, default=QUIET_S,
+                    help="seconds of the good source alone before the fuzz (its quiet p99)")
+    ap.add_argument("--settle", type=float, default=3.0, help="seconds before the end RSS")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--config", type=Path, default=None, help="service TOML file for serve")
+    ap.add_argument("--only", action="append", default=None, metavar="KIND",
+                    help=f"send only these kinds (repeatable): {', '.join(KINDS)}")
+    ap.add_argument("--json", action="store_true", help="print one JSON object at the end")
+    a = ap.parse_args()
+    kinds_on = dict(KINDS) if not a.only else {k: KINDS[k] for k in a.only if k in KINDS}
+    if a.only and len(kinds_on) != len(a.only):
+        ap.error(f"--only: got {a.only}; accepted: {', '.join(KINDS)}")
+    rng = np.random.default_rng(a.seed)
+    frames = good_frames()
+    valid = [encode_frame(f) for f in frames]
+    valid32 = [encode_frame(f, depth_encoding="32FC1") for f in frames]
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    fd, log_name = tempfile.mkstemp(prefix="fuzz-serve-", suffix=".log")
+    log = os.fdopen(fd, "wb")  # closed in the finally below
+    proc = subprocess.Popen([sys.executable, "-m", "service", "serve", "--listen", endpoint,
+                             "--no-multicast", "--prefix", PREFIX,
+                             *(["--config", str(a.config)] if a.config else [])],
+                            cwd=ROOT, stdout=log, stderr=log)
+    t = Tally()
+    fuzzing = threading.Event()
+    rss: list[float] = []
+    stop = threading.Event()
+
+    def sample_rss() -> None:
+        while not stop.is_set() and proc.poll() is None:
+            rss.append(rss_mb(proc.pid))
+            time.sleep(RSS_EVERY_S)
+
+    def on_detections(sample: object) -> None:
+        now = time.perf_counter_ns()
+        det, _ = detections_from_json(sample.payload.to_bytes())  # type: ignore[attr-defined]
+        with t.lock:
+            if det.source == GOOD and (sent := t.good_sent.get(det.sequence)) is not None:
+                t.good_latency_ms.append(((now - sent) / 1e6, fuzzing.is_set()))
+            elif det.source != GOOD:  # a malformed message that decoded after all
+                name = source_kind.get(det.source, "?")
+                t.answered[name] += 1
+                t.error_kinds.setdefault(name, Counter())["(detections)"] += 1
+
+    def on_error(sample: object) -> None:
+        err = json.loads(sample.payload.to_bytes())  # type: ignore[attr-defined]
+        with t.lock:
+            name = source_kind.get(str(err.get("source")), "?")
+            t.answered[name] += 1
+            t.error_kinds.setdefault(name, Counter())[str(err.get("kind"))] += 1
+
+    source_kind: dict[str, str] = {}
+    crashed = False
+    try:
+        with open_session(ZenohSettings(mode="peer", connect=(endpoint,), multicast=False)) as s:
+            s.declare_subscriber(f"{PREFIX}/**/detections", on_detections)
+            s.declare_subscriber(f"{PREFIX}/**/errors", on_error)
+            time.sleep(START_S)
+            threading.Thread(target=sample_rss, daemon=True).start()
+            rss_start = rss_mb(proc.pid)
+
+            def good_loop() -> None:
+                k = 0
+                t0 = time.perf_counter()
+                while not stop.is_set():
+                    with t.lock:
+                        t.good_sent[k] = time.perf_counter_ns()
+                    f = frames[k % len(frames)]
+                    s.put(f"{PREFIX}/{GOOD}/frame", encode_frame(
+                        Frame(f.color, f.depth, f.intrinsics, f.channel_order, k, k, GOOD)))
+                    k += 1
+                    time.sleep(max(0.0, t0 + k / a.good_fps - time.perf_counter()))
+
+            good = threading.Thread(target=good_loop, daemon=True)
+            good.start()
+            time.sleep(a.quiet)
+            rss_warm = rss_mb(proc.pid)  # the good source's frames have been through
+            fuzzing.set()
+            kinds = list(kinds_on.items()) + list(VALID_KINDS.items())
+            t0 = time.perf_counter()
+            for i in range(a.messages):
+                if time.perf_counter() - t0 > a.max_seconds or proc.poll() is not None:
+                    break
+                k = i % len(kinds_on) if i % VALID_EVERY else len(kinds_on)  # valid now and then
+                name, make = kinds[k]
+                base = valid32[i % len(valid32)] if name.endswith(" depth") else valid[i % len(valid)]
+                src = f"fz{k}x{(i // len(kinds)) % a.sources}"  # each kind its own sources
+                if i % JUNK_EVERY == 0:  # a junk source name now and then, with a valid frame
+                    src = JUNK_SOURCES[(i // JUNK_EVERY) % len(JUNK_SOURCES)]
+                    name = "junk source"
+                    payload = base
+                else:
+                    payload = make(rng, base)
+                source_kind[src] = name
+                try:
+                    s.put(f"{PREFIX}/{src}/frame", payload, congestion_control=BLOCK)
+                except Exception as err:  # noqa: BLE001 - a key Zenoh itself refuses
+                    t.sent["refused by zenoh: " + type(err).__name__] += 1
+                    continue
+                t.sent[name] += 1
+                time.sleep(max(0.0, t0 + (i + 1) / a.rate - time.perf_counter()))
+            for j in range(a.oversize):
+                s.put(f"{PREFIX}/oversize/frame", bytes(MAX_MESSAGE_BYTES + 2**20 * (1 + j)),
+                      congestion_control=BLOCK)
+                t.sent["oversize (dropped by zenoh)"] += 1
+            time.sleep(ANSWER_WAIT_S)
+            dropped = sum(c.get("dropped", 0) for st in status(s, prefix=PREFIX)
+                          for src, c in st["sources"].items() if src != GOOD)
+            fuzzing.clear()
+            stop.set()
+            good.join()
+            time.sleep(a.settle)
+            rss_end = rss_mb(proc.pid) if proc.poll() is None else math.nan
+            crashed = proc.poll() is not None
+    finally:
+        stop.set()
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGTERM)
+            proc.wait(timeout=30)
+        log.close()
+    text = Path(log_name).read_text(errors="replace")
+    tracebacks = text.count("Traceback (most recent call last)")
+    peak = max(rss, default=math.nan)
+    return report(a, t, crashed, tracebacks, dropped, (rss_start, rss_warm, peak, rss_end), log_name)
+
+
+def report(a: argparse.Namespace, t: Tally, crashed: bool, tracebacks: int, dropped: int,
+           rss: tuple[float, float, float, float], log: str) -> int:
+    """Print the run's figures; the exit status (see the module docstring)."""
+    rss_start, rss_warm, rss_peak, rss_end = rss
+    quiet = [ms for ms, during in t.good_latency_ms if not during]
+    busy = [ms for ms, during in t.good_latency_ms if during]
+    def p99(v: list[float]) -> float:
+        return float(np.percentile(v, 99)) if v else math.nan
+
+    good_sent, good_answered = len(t.good_sent), len(t.good_latency_ms)
+    unanswered = {k: n - t.answered.get(k, 0) for k, n in t.sent.items()
+                  if not k.startswith(("oversize", "refused")) and n > t.answered.get(k, 0)}
+    # newest frame wins: a frame replaced by a newer one of its source before a worker took it
+    # is counted as dropped in status, not answered; what is neither is lost
+    lost = sum(unanswered.values()) - dropped
+    result = {"crashed": crashed, "tracebacks": tracebacks, "sent": dict(t.sent),
+              "answered": dict(t.answered),
+              "error_kinds": {k: dict(v) for k, v in t.error_kinds.items()},
+              "unanswered": unanswered, "dropped": dropped, "lost": lost,
+              "good_sent": good_sent, "good_answered": good_answered,
+              "good_p99_quiet_ms": p99(quiet), "good_p99_fuzz_ms": p99(busy),
+              "rss_mb": {"start": rss_start, "warm": rss_warm, "peak": rss_peak, "end": rss_end},
+              "log": log}
+    if a.json:
+        print(json.dumps(result))
+    else:
+        print(f"service: {'CRASHED' if crashed else 'kept serving'}; tracebacks in its log: "
+              f"{tracebacks} ({log})")
+        print(f"{'kind':<28} {'sent':>6} {'answered':>8}  error kinds")
+        for k, n in t.sent.items():
+            kinds = ", ".join(f"{e} {c}" for e, c in t.error_kinds.get(k, Counter()).items())
+            print(f"{k:<28} {n:>6} {t.answered.get(k, 0):>8}  {kinds}")
+        print(f"unanswered: {sum(unanswered.values())}, of which the service dropped {dropped} "
+              f"(a newer frame of the same source replaced it); lost: {lost}")
+        print(f"good source: {good_answered} of {good_sent} frames answered; p99 quiet "
+              f"{p99(quiet):.1f} ms, during the fuzz {p99(busy):.1f} ms "
+              f"({p99(busy) / p99(quiet):.2f}x)")
+        print(f"service RSS: at start {rss_start:.0f} MB, warm (before the fuzz) {rss_warm:.0f} MB, "
+              f"peak {rss_peak:.0f} MB, end {rss_end:.0f} MB ({rss_end - rss_warm:+.0f} MB)")
+    lost_good = good_answered < good_sent - 1  # the last frame may still be on its way
+    return 1 if crashed or tracebacks or lost > 0 or lost_good else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,28 @@
+"""The short fuzz run (issue 18): bench/fuzz.py with 1,000 malformed messages against serve."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[2]
+PROTOCOL_KINDS = {"wire", "limit", "(detections)"}  # (detections): a message that decoded after all
+
+
+def test_a_thousand_malformed_messages() -> None:
+    out = subprocess.run([sys.executable, str(ROOT / "bench" / "fuzz.py"), "--messages", "1000",
+                          "--oversize", "1", "--quiet", "3", "--settle", "1", "--json"],
+                         cwd=ROOT, capture_output=True, text=True, timeout=240)
+    r = json.loads(out.stdout.strip().splitlines()[-1])
+    assert not r["crashed"] and r["tracebacks"] == 0, r["log"]
+    assert sum(n for k, n in r["sent"].items() if not k.startswith("oversize")) >= 1000
+    assert r["lost"] <= 0, r  # every message answered, or dropped for a newer one (counted)
+    kinds = {k for per_kind in r["error_kinds"].values() for k in per_kind}
+    assert kinds <= PROTOCOL_KINDS, kinds
+    assert r["error_kinds"]["tall frame"].get("wire", 0) > 0
+    assert r["answered"].get("oversize (dropped by zenoh)", 0) == 0  # Zenoh's own limit
+    assert r["good_answered"] >= r["good_sent"] - 1
+    assert r["rss_mb"]["peak"] < 1024
+    assert out.returncode == 0, out.stdout[-2000:]
