@@ -104,6 +104,10 @@ class ServiceSettings:
     max_pending_mb: int = 128
     """Frame bytes waiting for a worker, all sources together; beyond it the oldest waiting
     frames are dropped first (counted).  Higher rides out bursts of many cameras, costs memory."""
+    max_rss_mb: int = 1024
+    """While the service's resident memory is above this (MB), new frames are refused with a
+    ``limit`` error naming ``memory`` (frames already waiting are still served): bounds memory
+    under a flood of large frames.  Lower refuses sooner on a small machine; 0 never refuses."""
     max_queries: int = 8
     """``detect`` queries waiting at most; more get a "busy" error reply at once instead of
     a growing backlog (each waiting query holds its frame).  Higher absorbs bursts, costs
@@ -140,6 +144,10 @@ class ServiceSettings:
         if isinstance(self.keep_freed_mb, bool) or not 0 <= self.keep_freed_mb <= MAX_KEEP_MB:
             raise ConfigError(f"service.keep_freed_mb: got {self.keep_freed_mb!r}; accepted: an "
                               f"integer 0 to {MAX_KEEP_MB} (0 = the C library's defaults)")
+        if isinstance(self.max_rss_mb, bool) or not isinstance(self.max_rss_mb, int) \
+                or self.max_rss_mb < 0:
+            raise ConfigError(f"service.max_rss_mb: got {self.max_rss_mb!r}; accepted: an integer "
+                              ">= 0 (MB; 0 = no limit)")
         if not self.source_idle_s >= 1.0:
             raise ConfigError(f"service.source_idle_s: got {self.source_idle_s}; accepted: "
                               "seconds >= 1")

@@ -17,18 +17,20 @@ from typing import Any
 
 import zenoh
 
-from segmentation.annotate import annotate, encode_jpeg
+from segmentation.annotate import encode_jpeg
 from segmentation.core.errors import RgbdDetectError, ValidationError
 from segmentation.core.settings import to_mapping
 from segmentation.frame import Frame
 from segmentation.registration import DepthModel, to_z_depth
 from service.detections import Detections
+from service.memory_guard import MemoryGuard
 from service.net.client import list_services
 from service.net.config import ServiceSettings, open_zenoh_session
 from service.net.messages import WIRE_KIND, detections_to_json, error_of, refusal_json, with_frame_id
 from service.net.wire import WireLimits, decode_message
 from service.net.wireheader import WireError, check_size
 from service.pending import Pending
+from service.pictures import detection_picture
 from service.pipeline import Pipeline, Prepared
 from service.scheduler import QueryJob, Scheduler
 from service.sinks import Sink
@@ -40,6 +42,7 @@ __all__ = ["DetectionService", "Sink"]
 log = logging.getLogger("rgbd_detect.service")
 
 
+_MEMORY_CHECK_S = 0.05  # the resident set is read at most this often (a /proc read: ~20 us)
 _FRAME_SUFFIX = "/frame"
 _NO_SOURCE = "(no source)"  # status bucket of frames on <prefix>/frame or a forbidden source name
 _REFUSED = "(over max_sources)"  # status bucket of frames and queries of refused sources
@@ -66,6 +69,7 @@ class DetectionService:
                                       idle_s=self.settings.source_idle_s)
         self.sinks = list(sinks or [])
         self.limits = limits or WireLimits()
+        self._memory = MemoryGuard(limit_mb=self.settings.max_rss_mb, check_every_s=_MEMORY_CHECK_S)
         self._session = session
         self._own_session = session is None
         self._cond = threading.Condition()
@@ -165,6 +169,11 @@ class DetectionService:
             self.session.put(f"{self.prefix}/{source}/errors", self._refusal(source))
             return
         self.stats.received(_JOINING if joining else source)
+        if self._memory.over():  # before the copy: waiting frames are served, new ones refused
+            self.stats.rejected(_JOINING if joining else source, self._memory.message())
+            self.session.put(f"{self.prefix}/{source}/errors", refusal_json(
+                source, "limit", self._memory.message(), field="memory"))
+            return
         try:
             check_size(len(sample.payload), self.limits)  # before the copy
         except WireError as err:
@@ -385,8 +394,7 @@ class DetectionService:
             query.drop()  # type: ignore[no-untyped-call]
 
     def _publish_annotated(self, frame: Frame, det: Detections) -> None:
-        texts = [f"{c} {d:.2f} m" for c, d in zip(det.class_names, det.distances, strict=True)]
-        img = annotate(frame.bgr(), det.boxes, texts=texts, color_ids=det.track_ids.tolist())
+        img = detection_picture(frame.bgr(), det)
         q = self.settings.annotated_quality
         if (jpeg := encode_jpeg(img, quality=q)) is not None:
             self.session.put(f"{self.prefix}/{frame.source}/annotated", jpeg)

@@ -164,3 +164,21 @@ def test_junk_on_many_keys_takes_no_slot_and_a_new_camera_is_served_at_once(link
     counts = linked.svc.status()["sources"]
     assert sorted(counts) == ["(new sources)", "cam"]
     assert (counts["(new sources)"]["frames_in"], counts["(new sources)"]["rejected"]) == (JUNK_KEYS,) * 2
+
+
+# ---------------------------------------------------------------- problem 6: a memory bound
+
+
+@pytest.mark.parametrize("linked", [({"max_rss_mb": 1}, None)], indirect=True)
+def test_over_max_rss_new_frames_are_refused_naming_memory(linked: Linked) -> None:
+    """A service whose resident set is over max_rss_mb (1 MB: always) refuses new frames on
+    their errors key with a limit error naming memory, counts them, and keeps serving queries
+    of its status."""
+    publish_frame(linked.client, good_frame("cam", 4), prefix=linked.prefix)
+    (err,) = errors_of(linked.inbox, "cam")
+    assert (err["kind"], err["field"]) == ("limit", "memory")
+    assert str(err["message"]).startswith("memory: got a resident set of ")
+    assert "accepted: at most service.max_rss_mb = 1 MB" in str(err["message"])
+    assert not linked.inbox.dets
+    counts = linked.svc.status()["sources"]
+    assert counts["(new sources)"]["rejected"] == 1 and "cam" not in counts
