@@ -17,10 +17,12 @@ from __future__ import annotations
 import ctypes
 import ctypes.util
 import logging
+from collections.abc import Callable
 
 from segmentation.core.errors import ValidationError
+from service.memory_guard import resident_mb
 
-__all__ = ["MAX_KEEP_MB", "keep_freed_blocks"]
+__all__ = ["MAX_KEEP_MB", "Releaser", "keep_freed_blocks", "release_freed"]
 
 log = logging.getLogger("rgbd_detect.service")
 
@@ -59,3 +61,46 @@ def keep_freed_blocks(keep_mb: int) -> bool:
         log.warning("allocator: mallopt refused the %s threshold for %d MB; freed blocks may still "
                     "go back to the kernel", "mmap" if not mmap_ok else "trim", keep_mb)
     return mmap_ok and trim_ok
+
+
+def release_freed() -> bool:
+    """Hand the C library's free memory back to the kernel (glibc ``malloc_trim(0)``: the heap
+    tops and the free pages inside every arena).  Returns whether it released anything; off
+    glibc it does nothing and returns False."""
+    try:
+        trim = ctypes.CDLL(ctypes.util.find_library("c")).malloc_trim
+    except (OSError, AttributeError, TypeError):
+        return False
+    trim.argtypes = (ctypes.c_size_t,)
+    trim.restype = ctypes.c_int
+    return bool(trim(0))
+
+
+class Releaser:
+    """Release freed memory once the resident set has grown by ``growth_mb`` since the last
+    release (or since start): after a burst of large frames the process shrinks back, while
+    a steady stream, whose resident set does not grow, keeps its blocks and never pays."""
+
+    def __init__(self, *, growth_mb: int, read: Callable[[], float | None] = resident_mb,
+                 release: Callable[[], bool] = release_freed) -> None:
+        self.growth_mb = growth_mb
+        self._read = read
+        self._release = release
+        self._base = read()
+        self.releases = 0
+
+    def maybe_release(self) -> bool:
+        """Release if the resident set is ``growth_mb`` above the base; True if it did."""
+        if self.growth_mb <= 0:
+            return False
+        now = self._read()
+        if now is None or self._base is None:
+            self._base = now
+            return False
+        if now - self._base < self.growth_mb:
+            self._base = min(self._base, now)
+            return False
+        self._release()
+        self.releases += 1
+        self._base = self._read()
+        return True

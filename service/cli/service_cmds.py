@@ -198,6 +198,7 @@ def run_serve(args: argparse.Namespace) -> int:
 def _serve_until(done: threading.Event, svc: Any, sink: Any, ros2: Path | None) -> None:
     """Serve (and bridge ROS 2) until ``done``, copying the counters into the log and its
     health into the status meanwhile (a failing log is told once on the errors keys)."""
+    from service.allocator import Releaser
     from service.cli.sink_watch import LOG_ERROR_KIND, SinkWatch
     from service.net.messages import refusal_json
 
@@ -211,8 +212,10 @@ def _serve_until(done: threading.Event, svc: Any, sink: Any, ros2: Path | None) 
              else "no classifier")
     print(f"serving {svc.prefix}/{svc.settings.sources}/frame as {svc.settings.instance}"
           + (" (+ ROS 2)" if bridge else "") + f"; {model}", flush=True)
+    releaser = Releaser(growth_mb=svc.settings.release_growth_mb)
     try:
         while not done.wait(_TOTALS_EVERY_S):
+            releaser.maybe_release()  # after a burst of large frames: shrink back
             if watch is not None:
                 copy_totals(sink, svc.stats)
                 watch.check(svc.stats, publish)

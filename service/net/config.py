@@ -108,6 +108,11 @@ class ServiceSettings:
     """While the service's resident memory is above this (MB), new frames are refused with a
     ``limit`` error naming ``memory`` (frames already waiting are still served): bounds memory
     under a flood of large frames.  Lower refuses sooner on a small machine; 0 never refuses."""
+    release_growth_mb: int = 16
+    """Once ``serve``'s resident memory has grown this much (MB) since it last shrank, its free
+    memory is handed back to the kernel (glibc malloc_trim, checked every 2 s): a burst of large
+    frames leaves no lasting footprint.  Lower shrinks sooner and costs the next frame fresh
+    pages more often (1-1.5 ms at 640x480); 0 never releases."""
     max_queries: int = 8
     """``detect`` queries waiting at most; more get a "busy" error reply at once instead of
     a growing backlog (each waiting query holds its frame).  Higher absorbs bursts, costs
@@ -148,6 +153,10 @@ class ServiceSettings:
                 or self.max_rss_mb < 0:
             raise ConfigError(f"service.max_rss_mb: got {self.max_rss_mb!r}; accepted: an integer "
                               ">= 0 (MB; 0 = no limit)")
+        if isinstance(self.release_growth_mb, bool) or not isinstance(self.release_growth_mb, int) \
+                or self.release_growth_mb < 0:
+            raise ConfigError(f"service.release_growth_mb: got {self.release_growth_mb!r}; accepted: "
+                              "an integer >= 0 (MB; 0 = never release)")
         if not self.source_idle_s >= 1.0:
             raise ConfigError(f"service.source_idle_s: got {self.source_idle_s}; accepted: "
                               "seconds >= 1")

@@ -13,7 +13,8 @@ import pytest
 from segmentation.core.errors import ConfigError
 from segmentation.frame import Frame
 from segmentation.synthetic import SceneConfig, generate_scene
-from service.allocator import MAX_KEEP_MB, keep_freed_blocks
+from service.allocator import MAX_KEEP_MB, Releaser, keep_freed_blocks, release_freed
+from service.memory_guard import resident_mb
 from service.net.client import open_session, publish_frame, subscribe_detections
 from service.net.config import ServiceSettings, ZenohSettings
 from tests.service.conftest import start_service, wait_alive
@@ -77,3 +78,32 @@ def test_service_setting_is_validated() -> None:
     assert ServiceSettings().keep_freed_mb == MAX_KEEP_MB
     with pytest.raises(ConfigError, match=r"service.keep_freed_mb: got -1; accepted: an integer 0 to 32"):
         ServiceSettings(keep_freed_mb=-1)
+
+
+def test_the_releaser_shrinks_back_after_growth_only() -> None:
+    rss = [200.0]
+    calls: list[int] = []
+
+    def release() -> bool:
+        calls.append(1)
+        rss[0] = 230.0  # what the kernel got back
+        return True
+
+    r = Releaser(growth_mb=64, read=lambda: rss[0], release=release)
+    for level in (210.0, 250.0, 263.0):  # a steady stream's ups and downs: no release
+        rss[0] = level
+        assert not r.maybe_release()
+    rss[0] = 270.0  # 70 MB above the base (200): a burst
+    assert r.maybe_release() and calls == [1] and r.releases == 1
+    rss[0] = 280.0  # 50 MB above the new base (230)
+    assert not r.maybe_release()
+    assert not Releaser(growth_mb=0, read=lambda: 1e6, release=release).maybe_release()
+    assert not Releaser(growth_mb=64, read=lambda: None, release=release).maybe_release()
+    assert calls == [1]
+
+
+def test_release_freed_runs_on_this_c_library() -> None:
+    before = resident_mb()
+    assert isinstance(release_freed(), bool)  # glibc here: malloc_trim exists and returns
+    after = resident_mb()
+    assert before is not None and after is not None and after <= before + 1.0
