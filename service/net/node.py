@@ -27,7 +27,7 @@ from service.memory_guard import MemoryGuard
 from service.net.client import list_services
 from service.net.config import ServiceSettings, open_zenoh_session
 from service.net.messages import WIRE_KIND, detections_to_json, error_of, refusal_json, with_frame_id
-from service.net.wire import WireLimits, decode_message
+from service.net.wire import WireLimits, check_message, decode_message
 from service.net.wireheader import WireError, check_size
 from service.pending import Pending
 from service.pictures import detection_picture
@@ -180,6 +180,11 @@ class DetectionService:
             self._reject(source, err, counted_as=_JOINING if joining else source)
             return
         payload = sample.payload.to_bytes()
+        try:  # what the header decides, here: junk never waits for a worker (or holds one up)
+            check_message(payload, limits=self.limits)
+        except WireError as err:
+            self._reject(source, err, counted_as=_JOINING if joining else source)
+            return
         now = time.time_ns()
         with self._cond:  # a newer frame replaces one not yet started; the budget keeps the newest
             for gone in self._scheduler.put_frame(source, Pending(payload, now, joining)):

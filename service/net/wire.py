@@ -14,6 +14,7 @@ every problem raises :class:`WireError` naming the field, what arrived and what 
 from __future__ import annotations
 
 import json
+from dataclasses import dataclass
 from typing import Any
 
 import cv2
@@ -21,7 +22,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from segmentation.core.errors import ValidationError, describe
-from segmentation.frame import ChannelOrder, Frame, depth_to_metres
+from segmentation.frame import ChannelOrder, Frame, Intrinsics, depth_to_metres
 from service.net.imageheaders import jpeg_size, png_info
 from service.net.wireheader import (
     COLOR_ENCODINGS,
@@ -50,8 +51,8 @@ from service.net.wireheader import (
 )
 
 __all__ = ["COLOR_ENCODINGS", "DEPTH_ENCODINGS", "MAGIC", "SUPPORTED_VERSIONS", "VERSION", "WireError",
-           "WireLimits", "decode_frame", "decode_message", "encode_frame", "encode_frame_parts",
-           "peek_header"]
+           "WireLimits", "check_message", "decode_frame", "decode_message", "encode_frame",
+           "encode_frame_parts", "peek_header"]
 
 _COLOR_CHANNELS = 3
 _UINT16_MAX = 65535
@@ -158,8 +159,40 @@ def decode_message(payload: Payload, *, source: str,
     return frame, header
 
 
-def _decode_body(view: memoryview, header: dict[str, Any], offset: int, *, source: str,
-                 sequence: int, limits: WireLimits, copy: bool) -> Frame:
+def check_message(payload: Payload, *, limits: WireLimits | None = None) -> None:
+    """Everything of a frame message that its preamble and header decide, without decoding
+    an image: the header, intrinsics, image specs and sizes, pose and the payload length.
+
+    Raises :class:`WireError` (with the sequence when it could be read) as
+    :func:`decode_message` would; a message that passes may still fail there on its image
+    data (a corrupt PNG, negative depth).  Cheap (a JSON parse): the service runs it as a
+    message arrives, so junk never waits for a worker.
+    """
+    lim = limits or WireLimits()
+    view = bytes_view(payload)
+    header, offset = read_header(view, lim)
+    sequence = get_int(header, "sequence", "sequence", minimum=0)
+    try:
+        _check_body(view, header, offset, limits=lim)
+    except WireError as err:
+        err.sequence = sequence
+        raise
+
+
+@dataclass(frozen=True, slots=True)
+class _Body:
+    """What the header of a message declares, checked against the message's length."""
+
+    stamp_ns: int
+    intrinsics: Intrinsics
+    color: ImageSpec
+    depth: ImageSpec
+    pose: NDArray[np.float64] | None
+    end: int
+
+
+def _check_body(view: memoryview, header: dict[str, Any], offset: int, *,
+                limits: WireLimits) -> _Body:
     stamp_ns = get_int(header, "stamp_ns", "stamp_ns", minimum=0)
     intrinsics = read_intrinsics(header)
     color = read_image_spec(header, "color", COLOR_ENCODINGS, limits)
@@ -180,12 +213,18 @@ def _decode_body(view: memoryview, header: dict[str, Any], offset: int, *, sourc
         raise bad("payload", f"{len(view)} bytes ({what})",
                   f"exactly {PREAMBLE_SIZE} + header_length {offset - PREAMBLE_SIZE} + color.bytes "
                   f"{color.nbytes} + depth.bytes {depth.nbytes} = {expected}")
-    split = offset + color.nbytes
-    color_img, order = _decode_color(color, view[offset:split], copy=copy)
-    depth_img = _decode_depth(depth, view[split:expected])
+    return _Body(stamp_ns, intrinsics, color, depth, pose, expected)
+
+
+def _decode_body(view: memoryview, header: dict[str, Any], offset: int, *, source: str,
+                 sequence: int, limits: WireLimits, copy: bool) -> Frame:
+    b = _check_body(view, header, offset, limits=limits)
+    split = offset + b.color.nbytes
+    color_img, order = _decode_color(b.color, view[offset:split], copy=copy)
+    depth_img = _decode_depth(b.depth, view[split:b.end])
     try:
-        return Frame(color_img, depth_img, intrinsics, order, timestamp_ns=stamp_ns,
-                     sequence=sequence, source=source, pose=pose)
+        return Frame(color_img, depth_img, b.intrinsics, order, timestamp_ns=b.stamp_ns,
+                     sequence=sequence, source=source, pose=b.pose)
     except ValidationError as err:
         raise bad(err.field, err.got, err.accepted) from err
 

@@ -22,6 +22,7 @@ from service.net.wire import (
     MAGIC,
     WireError,
     WireLimits,
+    check_message,
     decode_frame,
     encode_frame,
     peek_header,
@@ -530,3 +531,26 @@ def test_encoder_rejects_bad_options_and_unrepresentable_depth() -> None:
     with pytest.raises(WireError, match=r"^depth_scale: got 0\.001 with depths up to 70\.000 m"):
         encode_frame(far)
     assert decode(encode_frame(far, depth_scale=0.01)).depth[0, 0] == pytest.approx(70.0)
+
+
+def test_check_message_decides_what_the_header_decides() -> None:
+    """check_message (run as a message arrives) refuses what the header alone shows, with the
+    same error as decoding, and leaves image data to the decoder."""
+    good = encode_frame(make_frame())
+    check_message(good)
+    header, color, depth = split(good)
+    header["color"]["width"] = 0
+    bad_header = build(header, color, depth)
+    with pytest.raises(WireError) as by_check:
+        check_message(bad_header)
+    with pytest.raises(WireError) as by_decode:
+        decode(bad_header)
+    assert str(by_check.value) == str(by_decode.value) and "color.width" in str(by_check.value)
+    assert by_check.value.sequence == header["sequence"]
+    with pytest.raises(WireError, match=r"^payload: got \d+ bytes \(message truncated\)"):
+        check_message(good[:-1])
+    h32, c32, d32 = split(encode_frame(make_frame(), depth_encoding="32FC1"))
+    negative = build(h32, c32, np.full(len(d32) // 4, -1.0, "<f4").tobytes())
+    check_message(negative)  # the header is fine: only decoding reads the depth values
+    with pytest.raises(WireError, match=r"^depth: got \d+ negative or infinite values"):
+        decode(negative)
