@@ -116,6 +116,52 @@ def test_an_abandoned_finish_drops_the_frame_parked_behind_it() -> None:
     assert not s.abandon("cam") and s.idle()
 
 
+def _two_at_once() -> Sched:
+    return Scheduler(budget_bytes=1000, max_queries=2, prepares_per_source=2)
+
+
+def test_two_frames_of_a_source_prepare_at_once_and_finish_in_order() -> None:
+    s = _two_at_once()
+    s.put_frame("cam", _frame(1))
+    one = _prepare(s.next_job())
+    s.put_frame("cam", _frame(2))
+    two = _prepare(s.next_job())  # before frame 1's prepare ended
+    s.put_frame("cam", _frame(3))
+    assert (one.ticket, two.ticket) == (0, 1) and s.next_job() is None  # two in hand at most
+    assert s.prepared("cam", "cam-2", two.ticket) == (None, False)  # parked: frame 1 comes first
+    assert s.prepared("cam", "cam-1", one.ticket) == ("cam-1", True)  # this worker finishes 1
+    three = _prepare(s.next_job())
+    assert s.finished("cam") == ("cam-2", False)  # then the parked frame 2, in order
+    assert s.prepared("cam", "cam-3", three.ticket) == (None, False)  # parked behind 2's finish
+    assert s.finished("cam") == ("cam-3", False)
+    assert s.finished("cam") == (None, False) and s.idle()
+
+
+def test_a_failed_prepare_hands_the_frames_after_it_on() -> None:
+    s = _two_at_once()
+    s.put_frame("cam", _frame(1))
+    one = _prepare(s.next_job())
+    s.put_frame("cam", _frame(2))
+    two = _prepare(s.next_job())
+    assert s.prepared("cam", "cam-2", two.ticket) == (None, False)
+    assert s.prepared("cam", None, one.ticket) == ("cam-2", False)  # 1 failed: finish 2 here
+    assert s.finished("cam") == (None, False) and s.idle()
+
+
+def test_an_abandoned_finish_drops_every_frame_parked_behind_it() -> None:
+    s = _two_at_once()
+    for t in (1, 2, 3):
+        s.put_frame("cam", _frame(t))
+        job = _prepare(s.next_job()) if t < 3 else None
+        if t == 1:
+            assert s.prepared("cam", "cam-1", 0) == ("cam-1", False)  # finishing
+    assert job is None and s.prepared("cam", "cam-2", 1) == (None, True)  # parked; 3 may start
+    three = _prepare(s.next_job())
+    assert s.abandon("cam") == 1  # frame 1's finish escaped: 2 dropped; 3 is still preparing
+    assert s.prepared("cam", "cam-3", three.ticket) == ("cam-3", False)  # finished next
+    assert s.finished("cam") == (None, False) and s.idle()
+
+
 def test_idle_and_stopping() -> None:
     s = _scheduler()
     assert s.idle()
@@ -135,3 +181,5 @@ def test_bad_limits_name_the_field() -> None:
         _scheduler(max_queries=0)
     with pytest.raises(ValidationError, match=r"budget_bytes: got 0; accepted: an integer >= 1"):
         _scheduler(budget_bytes=0)
+    with pytest.raises(ValidationError, match=r"prepares_per_source: got 0; accepted: an integer >= 1"):
+        Scheduler(budget_bytes=1, max_queries=1, prepares_per_source=0)
