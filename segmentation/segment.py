@@ -18,7 +18,7 @@ from segmentation.regions import Regions
 from segmentation.rgbd import Backdrop, RgbdSettings, segment_rgbd
 from segmentation.seed import SeedSettings, seed_watershed
 
-__all__ = ["Preset", "SegmentSettings", "Segmenter", "segment"]
+__all__ = ["Preset", "SegmentSettings", "Segmenter", "SourcePrior", "segment"]
 
 
 class Preset(StrEnum):
@@ -65,6 +65,15 @@ def segment(frame: Frame, *, preset: Preset | str | None = None,
     return segment_rgbd(frame, settings=s.rgbd, prior=prior, debug=debug).regions
 
 
+@dataclass(frozen=True, slots=True)
+class SourcePrior:
+    """What :class:`Segmenter` carries from one frame of a source to its next: the support
+    plane and the wall decision (a few hundred bytes pickled, so it can travel with a job)."""
+
+    plane: Plane | None
+    backdrop: Backdrop | None
+
+
 class Segmenter:
     """Segments frames of many sources, reusing each source's support plane (and wall decision)
     between frames."""
@@ -80,6 +89,21 @@ class Segmenter:
     def plane(self, source: str) -> Plane | None:
         """The last support plane seen for ``source``."""
         return self._planes.get(source)
+
+    def prior(self, source: str) -> SourcePrior | None:
+        """What the next frame of ``source`` starts from (None: nothing seen yet)."""
+        if source not in self._planes and source not in self._backdrops:
+            return None
+        return SourcePrior(self._planes.get(source), self._backdrops.get(source))
+
+    def restore(self, source: str, prior: SourcePrior | None) -> None:
+        """Make ``prior`` (from :meth:`prior`, here or in another process) what the next frame
+        of ``source`` starts from; None forgets it."""
+        if prior is None:
+            self.reset(source)
+        else:
+            self._planes[source] = prior.plane
+            self._backdrops[source] = prior.backdrop
 
     def reset(self, source: str | None = None) -> None:
         """Forget the plane and wall of ``source`` (or of every source)."""

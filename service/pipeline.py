@@ -94,6 +94,11 @@ class Pipeline:
                 "open_set": m.open_set.to_dict() if m.open_set is not None else None,
                 "threshold": self.classifier.min_confidence}
 
+    @property
+    def segmenter(self) -> Segmenter:
+        """The segmenter, which keeps each source's prior (support plane, wall decision)."""
+        return self._segmenter
+
     def prepare(self, frame: Frame) -> Prepared:
         """Segmentation, measurement and crops of ``frame``."""
         t0 = time.perf_counter()

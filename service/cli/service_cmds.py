@@ -69,6 +69,8 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
                             "(default: the model's calibrated threshold, 0.4 for a model "
                             "without one)")
     p.add_argument("--workers", type=int, default=None, help="worker threads (default 2)")
+    p.add_argument("--worker-processes", type=int, default=None, metavar="N",
+                   help="processes that decode and segment frames (default 0: in the threads)")
     p.add_argument("--sources", default=None, metavar="KEYEXPR",
                    help="sources this instance serves (default **: all); instances under one "
                    "prefix split cameras with disjoint ones, e.g. 'robot1/**'")
@@ -130,6 +132,8 @@ def _service_settings(args: argparse.Namespace) -> Any:
         o["prefix"] = args.prefix
     if args.workers is not None:
         o["workers"] = args.workers
+    if args.worker_processes is not None:
+        o["worker_processes"] = args.worker_processes
     if args.sources:
         o["sources"] = args.sources
     if args.annotated:

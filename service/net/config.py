@@ -44,6 +44,7 @@ _RUST_LOCATION = re.compile(r"\s+at\s+/\S+?\.rs:\d+\.?")
 #: limit: more lets a max_bytes frame through under any key, less refuses one with a long key
 ZENOH_OVERHEAD_BYTES = 64 * 1024
 _RX_MAX_MESSAGE = "transport/link/rx/max_message_size"
+_MAX_PROCESSES = 64  # service.worker_processes at most
 
 #: where a session listens (by mode) when neither ``listen`` nor the config file say: loopback
 #: only, where Zenoh's own default (tcp/[::]) is every interface; other hosts then reach this one
@@ -88,6 +89,11 @@ class ServiceSettings:
     instances under one prefix split the cameras between them with disjoint ones."""
     workers: int = 2
     """Worker threads; 2 uses both cores of the reference machine (one per source at a time)."""
+    worker_processes: int = 0
+    """Processes that decode and segment frames (segment, measure, crops), as many frames of
+    one source at once, classify and track staying in the workers (then at least processes + 1
+    threads); 0 = all in the threads.  Escapes the GIL; costs ~160 MB resident a process and
+    ~2 ms of the service's CPU a frame (hand-over)."""
     publish_annotated: bool = False
     """Also publish a JPEG of each frame with boxes and labels (costs ~2 ms a frame)."""
     annotated_quality: int = 80
@@ -146,6 +152,10 @@ class ServiceSettings:
         for name in ("workers", "max_pending_mb", "max_queries", "max_sources"):
             if (value := getattr(self, name)) < 1:
                 raise ConfigError(f"service.{name}: got {value}; accepted: an integer >= 1")
+        if isinstance(self.worker_processes, bool) or not isinstance(self.worker_processes, int) \
+                or not 0 <= self.worker_processes <= _MAX_PROCESSES:
+            raise ConfigError(f"service.worker_processes: got {self.worker_processes!r}; accepted: "
+                              f"an integer 0 to {_MAX_PROCESSES} (0 = worker threads only)")
         if isinstance(self.keep_freed_mb, bool) or not 0 <= self.keep_freed_mb <= MAX_KEEP_MB:
             raise ConfigError(f"service.keep_freed_mb: got {self.keep_freed_mb!r}; accepted: an "
                               f"integer 0 to {MAX_KEEP_MB} (0 = the C library's defaults)")

@@ -21,17 +21,17 @@ from segmentation.annotate import encode_jpeg
 from segmentation.core.errors import RgbdDetectError, ValidationError
 from segmentation.core.settings import to_mapping
 from segmentation.frame import Frame
-from segmentation.registration import DepthModel, to_z_depth
 from service.detections import Detections
 from service.memory_guard import MemoryGuard
 from service.net.client import list_services
 from service.net.config import ServiceSettings, open_zenoh_session
 from service.net.messages import WIRE_KIND, detections_to_json, error_of, refusal_json, with_frame_id
-from service.net.wire import WireLimits, check_message, decode_message
+from service.net.wire import WireLimits, check_message
 from service.net.wireheader import WireError, check_size
 from service.pending import Pending
 from service.pictures import detection_picture
 from service.pipeline import Pipeline, Prepared
+from service.prepare_pool import PreparePool, WorkerError, decode_frame, pixel_work
 from service.scheduler import QueryJob, Scheduler
 from service.sinks import Sink
 from service.sources import SourceRegistry, check_source, refusal_message
@@ -74,10 +74,12 @@ class DetectionService:
         self._own_session = session is None
         self._cond = threading.Condition()
         self._scheduler: Scheduler[_Query, _Ready] = Scheduler(
-            budget_bytes=self.settings.max_pending_mb * 2**20, max_queries=self.settings.max_queries)
+            budget_bytes=self.settings.max_pending_mb * 2**20, max_queries=self.settings.max_queries,
+            prepares_per_source=max(1, self.settings.worker_processes))
         self._last: dict[str, Detections] = {}
         self._stop = False
         self._workers: list[threading.Thread] = []
+        self._pool: PreparePool | None = None
         self._declared: list[Any] = []
 
     # ---------------------------------------------------------------- lifecycle
@@ -96,6 +98,9 @@ class DetectionService:
             self._session = open_zenoh_session(self.settings.zenoh, max_message_bytes=self.limits.max_bytes)
         s, p, inst, src = self._session, self.prefix, self.settings.instance, self.settings.sources
         self._warn_if_shared(s)
+        if self.settings.worker_processes and self._pool is None:  # before frames come in
+            self._pool = PreparePool(self.settings.worker_processes, settings=self.pipeline.settings,
+                                     limits=self.limits, keep_freed_mb=self.settings.keep_freed_mb)
         self._declared = [
             s.declare_subscriber(f"{p}/{src}/frame", self._on_frame),
             s.declare_queryable(f"{p}/detect", self._on_detect),
@@ -103,11 +108,15 @@ class DetectionService:
             s.declare_queryable(f"{p}/{src}/objects", self._on_objects),
             s.liveliness().declare_token(f"{p}/@service/{inst}"),
         ]
-        for i in range(self.settings.workers):
+        threads = self.settings.workers  # with processes, one more than them: a finish too
+        if self.settings.worker_processes:
+            threads = max(threads, self.settings.worker_processes + 1)
+        for i in range(threads):
             t = threading.Thread(target=self._work, name=f"rgbd-worker-{i}", daemon=True)
             t.start()
             self._workers.append(t)
-        log.info("service %s on %s/%s (%d workers)", inst, p, src, self.settings.workers)
+        log.info("service %s on %s/%s (%d worker threads, %d worker processes)", inst, p, src,
+                 threads, self.settings.worker_processes)
         return self
 
     def _warn_if_shared(self, session: zenoh.Session) -> None:
@@ -125,6 +134,9 @@ class DetectionService:
         for t in self._workers:
             t.join()
         self._workers.clear()
+        if self._pool is not None:
+            self._pool.close()
+            self._pool = None
         for obj in reversed(self._declared):
             obj.undeclare()
         self._declared.clear()
@@ -235,6 +247,8 @@ class DetectionService:
             with self._cond:
                 self._last.pop(adm.evicted, None)
             self.pipeline.forget(adm.evicted)
+            if self._pool is not None:
+                self._pool.forget(adm.evicted)
             self.stats.forget(adm.evicted, into=_FORGOTTEN)
             log.info("source %s displaced %s (idle %.0f s or more)", source, adm.evicted,
                      self.sources.idle_s)
@@ -284,15 +298,15 @@ class DetectionService:
             if isinstance(job, QueryJob):
                 self._answer_query(*job.query)
             else:
-                self._prepare_then_finish(job.source, job.frame)
+                self._prepare_then_finish(job.source, job.frame, job.ticket)
 
-    def _prepare_then_finish(self, source: str, pending: Pending) -> None:
+    def _prepare_then_finish(self, source: str, pending: Pending, ticket: int) -> None:
         ready = None
         try:
             ready = self._prepare(source, pending)
         finally:
             with self._cond:
-                ready, wake = self._scheduler.prepared(source, ready)
+                ready, wake = self._scheduler.prepared(source, ready, ticket)
                 if wake:
                     self._cond.notify()  # the next frame may be prepared meanwhile
         if ready is not None:
@@ -311,30 +325,32 @@ class DetectionService:
         finally:
             if item is not None:  # only when something escaped _finish (it catches Exception)
                 with self._cond:
-                    if self._scheduler.abandon(source):
+                    for _ in range(self._scheduler.abandon(source)):
                         self.stats.dropped(source)  # parked behind it: counted, not lost silently
                     self._cond.notify()
 
     def _decode(self, payload: bytes, source: str) -> tuple[Frame, str]:
-        frame, header = decode_message(payload, source=source, limits=self.limits)
-        if source in self.settings.radial_sources:  # time-of-flight: radial distance -> z
-            f = frame
-            frame = Frame(f.color, to_z_depth(f.depth, f.intrinsics, DepthModel.RADIAL), f.intrinsics,
-                          f.channel_order, f.timestamp_ns, f.sequence, f.source, f.pose)
-        frame_id = header.get("frame_id")
-        return frame, frame_id if isinstance(frame_id, str) else ""
+        return decode_frame(payload, source=source, limits=self.limits,
+                            radial=source in self.settings.radial_sources)
 
     def _prepare(self, source: str, pending: Pending) -> _Ready | None:
         counted_as = _JOINING if pending.joining else source  # until the frame admits its source
         try:
-            frame, frame_id = self._decode(pending.payload, source)
+            prepare = pixel_work(pending.payload, source=source, limits=self.limits,
+                                 radial=source in self.settings.radial_sources,
+                                 pipeline=self.pipeline, pool=self._pool)
             if not self._admit(source):
                 self.session.put(f"{self.prefix}/{source}/errors", self._refusal(source))
                 return None
             if pending.joining:
                 self.stats.joined(source, came_from=_JOINING)
             counted_as = source
-            return self.pipeline.prepare(frame), frame_id, pending
+            prepared, frame_id = prepare()
+            return prepared, frame_id, pending
+        except WorkerError as err:  # as the same error in this process would be answered
+            if err.trace:
+                log.error("internal error on a frame of %s (worker process):\n%s", source, err.trace)
+            self._reject(source, err, kind=err.kind, counted_as=counted_as)
         except RgbdDetectError as err:
             self._reject(source, err, counted_as=counted_as)
         except Exception as err:

@@ -82,6 +82,8 @@ def test_the_old_flag_predict_percent_still_works_with_a_warning(
     ('[service]\ninstance = "lab/pc"\n', r"service.instance: got 'lab/pc'; accepted: one key chunk"),
     ("[service]\nmax_pending_mb = 0\n", r"service.max_pending_mb: got 0; accepted: an integer >= 1"),
     ("[service]\nmax_queries = 0\n", r"service.max_queries: got 0; accepted: an integer >= 1"),
+    ("[service]\nworker_processes = -1\n", r"service.worker_processes: got -1; accepted: an integer 0 to 64"),
+    ("[service]\nworker_processes = true\n", r"service.worker_processes: got True; accepted: an integer"),
     ("[service]\nmax_sources = 0\n", r"service.max_sources: got 0; accepted: an integer >= 1"),
     ("[service]\nsource_idle_s = 0.5\n", r"service.source_idle_s: got 0.5; accepted: seconds >= 1"),
     ("[service]\nwrokers = 2\n", r"service.wrokers: unknown setting; accepted: \["),

@@ -7,8 +7,10 @@ from __future__ import annotations
 import time
 import uuid
 from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -53,17 +55,18 @@ NO_SHM = "{ transport: { shared_memory: { enabled: false } } }"
 messages up to its shared-memory pool's size over as a reference, without reassembly)."""
 
 
-@pytest.fixture
-def linked(request: pytest.FixtureRequest, tmp_path: Path) -> Iterator[Linked]:
-    """Parametrize indirectly with (ServiceSettings keywords, WireLimits) to change either."""
-    kwargs, limits = getattr(request, "param", ({}, None))
+@contextmanager
+def linked_service(tmp_path: Path, *, limits: WireLimits | None = None,
+                   pipeline: PipelineSettings | None = None, **kwargs: Any) -> Iterator[Linked]:
+    """A service (``kwargs``: ServiceSettings keywords; without classification unless
+    ``pipeline`` says) and a client linked to it."""
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     remote = tmp_path / "remote.json5"
     remote.write_text(NO_SHM)
-    settings = ServiceSettings(prefix=f"lim{uuid.uuid4().hex[:6]}", instance="svc",
+    pipe = pipeline or PipelineSettings(classify=False)
+    settings = ServiceSettings(prefix=f"lim{uuid.uuid4().hex[:6]}", instance="svc", pipeline=pipe,
                                zenoh=ZenohSettings(listen=(endpoint,), multicast=False), **kwargs)
-    with DetectionService(settings, pipeline=Pipeline(PipelineSettings(classify=False)),
-                          limits=limits) as svc, \
+    with DetectionService(settings, pipeline=Pipeline(pipe), limits=limits) as svc, \
             open_session(ZenohSettings(config_file=str(remote), mode="peer", connect=(endpoint,),
                                        multicast=False)) as client:
         inbox = Inbox()
@@ -75,6 +78,14 @@ def linked(request: pytest.FixtureRequest, tmp_path: Path) -> Iterator[Linked]:
         finally:
             for sub in subs:
                 sub.undeclare()  # type: ignore[no-untyped-call]
+
+
+@pytest.fixture
+def linked(request: pytest.FixtureRequest, tmp_path: Path) -> Iterator[Linked]:
+    """Parametrize indirectly with (ServiceSettings keywords, WireLimits) to change either."""
+    kwargs, limits = getattr(request, "param", ({}, None))
+    with linked_service(tmp_path, limits=limits, **kwargs) as link:
+        yield link
 
 
 def good_frame(source: str, sequence: int = 0) -> Frame:
