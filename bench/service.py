@@ -14,6 +14,7 @@ camera), the same at the frame rate (p99), and the two real TUM desk frames repl
 frame rate (every frame answered?)::
 
     python bench/service.py [--seconds 16] [--fps 30] [--frames-rss 10000] [--sizes 640x480]
+                            [--worker-processes N] [--only-issue17]
 
 Transport overhead ("overhead") = median latency over Zenoh / median time of the same
 pipeline called in-process on the same frames.  The two are measured paired, one frame at a
@@ -199,9 +200,10 @@ def run_closed_loop(publisher: FramePublisher, source: str, frames: list[Frame],
         f = frames[k % len(frames)]
         message = publisher.encode(Frame(f.color, f.depth, f.intrinsics, f.channel_order, k, k, source))
         with cond:
-            while len(sent) >= in_flight:
-                if not cond.wait(PAIR_TIMEOUT_S):  # a frame the service dropped or lost
-                    sent.pop(min(sent))
+            while len(sent) >= in_flight:  # a reply frees a slot, so does a frame without one
+                cond.wait(PAIR_TIMEOUT_S)  # for PAIR_TIMEOUT_S (dropped for a newer one, or lost)
+                if sent and time.perf_counter_ns() - min(sent.values()) > PAIR_TIMEOUT_S * 1e9:
+                    sent.pop(min(sent, key=sent.__getitem__))
             sent[k] = time.perf_counter_ns()
         publisher.send(message)
         k += 1
@@ -360,6 +362,9 @@ def main() -> None:
                     help="frames for the RSS growth check (the goal is 10000)")
     ap.add_argument("--workers", type=int, default=ServiceSettings().workers,
                     help="the service's worker threads (serve --workers)")
+    ap.add_argument("--worker-processes", type=int, default=ServiceSettings().worker_processes,
+                    help="the service's worker processes (serve --worker-processes)")
+    ap.add_argument("--only-issue17", action="store_true", help="only issue 17's single-source cases")
     ap.add_argument("--in-flight", type=int, default=2,
                     help="frames unanswered at once in the as-fast-as-answered case")
     ap.add_argument("--sizes", default="640x480,1280x720,1920x1080",
@@ -372,11 +377,12 @@ def main() -> None:
     keep_freed_blocks(ServiceSettings().keep_freed_mb)  # the in-process baseline gets what serve gets
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     proc = subprocess.Popen([sys.executable, "-m", "service", "serve", "--listen", endpoint,
-                             "--no-multicast", "--prefix", PREFIX, "--workers", str(args.workers)], cwd=ROOT,
+                             "--no-multicast", "--prefix", PREFIX, "--workers", str(args.workers),
+                             "--worker-processes", str(args.worker_processes)], cwd=ROOT,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         with open_session(ZenohSettings(mode="peer", connect=(endpoint,), multicast=False)) as s:
-            time.sleep(3.0)  # model load
+            time.sleep(3.0 + 2.0 * args.worker_processes)  # model load
             rss0 = rss_mb(proc.pid)
             print(f"service RSS after start: {rss0:.0f} MB")
             print(f"{'':<26} {'load at the frame rate':^46}   "
@@ -385,9 +391,10 @@ def main() -> None:
                   f"{'p99 ms':>7} {'svc ms':>7} {'faults':>6} {'net ms':>6} | {'zenoh ms':>8} "
                   f"{'in-proc ms':>10} {'overhead':>8} {'95% range':>10} {'vs pipe':>7} {'hot ms':>7}")
             pub = FramePublisher(s, prefix=PREFIX)  # frames written into shared memory
-            cases = [(w, h, pub, f"{w}x{h} 1 source @{args.fps:.0f}") for w, h in sizes]
+            cases = [(w, h, pub, f"{w}x{h} 1 source @{args.fps:.0f}") for w, h in sizes
+                     if not args.only_issue17]
             plain = FramePublisher(s, prefix=PREFIX, shm_mb=0)  # put(bytes): what shm saves
-            if (640, 480) in sizes:
+            if (640, 480) in sizes and not args.only_issue17:
                 cases.insert(sizes.index((640, 480)) + 1, (640, 480, plain, "640x480 plain bytes"))
             for w, h, publisher, label in cases:
                 src = f"cam{w}x{h}" + ("" if publisher is pub else "plain")
@@ -418,6 +425,8 @@ def main() -> None:
             run_load(pub, {"desk": desk}, args.fps, WARMUP_S)
             print_load(f"real TUM desk @{args.fps:.0f}",
                        run_load(pub, {"desk": desk}, args.fps, args.seconds).summary())
+            if args.only_issue17:
+                return print_service_counts(s)
             # a quarter of the rate each, staggered and in step; then more than two cores can
             # take (SATURATE_FPS each, staggered): frames/s is the capacity, the rest dropped
             for rate, staggered, how in ((args.fps / 4, True, "staggered"),
@@ -442,7 +451,7 @@ def main() -> None:
     finally:
         proc.send_signal(signal.SIGTERM)
         proc.wait(timeout=30)
-    print(json.dumps({"service_exit_code": proc.returncode}))
+        print(json.dumps({"service_exit_code": proc.returncode}))
 
 
 if __name__ == "__main__":
