@@ -186,7 +186,7 @@ def run_serve(args: argparse.Namespace) -> int:
             sink = open_sink(settings.log_path, settings=settings.log,
                              run_info={"config": effective, "model": pipeline.model_card})
         svc = DetectionService(settings, pipeline=pipeline, session=session,
-                               sinks=[sink] if sink else [])
+                               sinks=[sink] if sink else [], owns_process=True)
         try:
             with svc:
                 _serve_until(done, svc, sink, args.ros2)

@@ -111,9 +111,10 @@ class ServiceSettings:
     """Frame bytes waiting for a worker, all sources together; beyond it the oldest waiting
     frames are dropped first (counted).  Higher rides out bursts of many cameras, costs memory."""
     max_rss_mb: int = 1024
-    """While the service's resident memory is above this (MB), new frames are refused with a
+    """While ``serve``'s resident memory is above this (MB), new frames are refused with a
     ``limit`` error naming ``memory`` (frames already waiting are still served): bounds memory
-    under a flood of large frames.  Lower refuses sooner on a small machine; 0 never refuses."""
+    under a flood of large frames.  Lower refuses sooner on a small machine; 0 never refuses.
+    (A service embedded in another program does not apply it: that program's memory counts.)"""
     release_growth_mb: int = 16
     """Once ``serve``'s resident memory has grown this much (MB) since it last shrank, its free
     memory is handed back to the kernel (glibc malloc_trim, checked every 2 s): a burst of large

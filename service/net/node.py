@@ -57,11 +57,16 @@ _Ready = tuple[Prepared, str, Pending]  # a prepared frame: its frame_id and how
 
 
 class DetectionService:
-    """Run with ``with DetectionService(settings) as svc: svc.wait()`` (or ``start``/``stop``)."""
+    """Run with ``with DetectionService(settings) as svc: svc.wait()`` (or ``start``/``stop``).
+
+    ``owns_process``: the service is the program (``serve``), so the process's resident
+    memory is its own and ``settings.max_rss_mb`` bounds it; a service embedded in another
+    program (a test, the demo) leaves that bound off, as the program's memory counts too.
+    """
 
     def __init__(self, settings: ServiceSettings | None = None, *, pipeline: Pipeline | None = None,
                  session: zenoh.Session | None = None, sinks: list[Sink] | None = None,
-                 limits: WireLimits | None = None) -> None:
+                 limits: WireLimits | None = None, owns_process: bool = False) -> None:
         self.settings = settings or ServiceSettings()
         self.pipeline = pipeline or Pipeline(self.settings.pipeline)
         self.stats = ServiceStats(latency_window=self.settings.latency_window)
@@ -69,7 +74,8 @@ class DetectionService:
                                       idle_s=self.settings.source_idle_s)
         self.sinks = list(sinks or [])
         self.limits = limits or WireLimits()
-        self._memory = MemoryGuard(limit_mb=self.settings.max_rss_mb, check_every_s=_MEMORY_CHECK_S)
+        self._memory = MemoryGuard(limit_mb=self.settings.max_rss_mb if owns_process else 0,
+                                   check_every_s=_MEMORY_CHECK_S)
         self._session = session
         self._own_session = session is None
         self._cond = threading.Condition()

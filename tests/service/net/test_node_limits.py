@@ -66,7 +66,8 @@ def linked_service(tmp_path: Path, *, limits: WireLimits | None = None,
     pipe = pipeline or PipelineSettings(classify=False)
     settings = ServiceSettings(prefix=f"lim{uuid.uuid4().hex[:6]}", instance="svc", pipeline=pipe,
                                zenoh=ZenohSettings(listen=(endpoint,), multicast=False), **kwargs)
-    with DetectionService(settings, pipeline=Pipeline(pipe), limits=limits) as svc, \
+    with DetectionService(settings, pipeline=Pipeline(pipe), limits=limits,
+                          owns_process="max_rss_mb" in kwargs) as svc, \
             open_session(ZenohSettings(config_file=str(remote), mode="peer", connect=(endpoint,),
                                        multicast=False)) as client:
         inbox = Inbox()
