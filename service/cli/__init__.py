@@ -9,6 +9,7 @@ code).  Modules import heavy dependencies (torch, zenoh) inside their handlers o
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
 import os
 import sys
@@ -95,6 +96,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 130
     except BrokenPipeError:  # `rgbd-detect segment ... | head`: the reader has what it wanted
         _quiet_stdout()
+        with contextlib.suppress(OSError):  # one line for whoever reads stderr (may be closed too)
+            print(f"rgbd-detect {args.command}: output closed before the end (broken pipe); "
+                  "stopped", file=sys.stderr)
         return EXIT_BROKEN_PIPE
     return int(code or 0)
 

@@ -13,7 +13,7 @@ import time
 from pathlib import Path
 
 # the Zenoh session and --timeout flags exactly as replay's (private there: one definition)
-from service.cli.service_cmds import _add_timeout_flag, _zenoh, add_zenoh_flags
+from service.cli.service_cmds import add_timeout_flag, add_zenoh_flags, zenoh_from_args
 from service.net.publisher import SHM_POOL_MB
 
 __all__ = ["register"]
@@ -52,7 +52,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument("--shm-mb", type=int, default=SHM_POOL_MB, metavar="MB",
                    help=f"Zenoh shared memory for frames in flight (default {SHM_POOL_MB}; "
                    "0 = plain bytes)")
-    _add_timeout_flag(p)
+    add_timeout_flag(p)
     add_zenoh_flags(p)
     p.set_defaults(handler=run_realsense)
 
@@ -70,7 +70,7 @@ def run_realsense(args: argparse.Namespace) -> int:
     fps = None if args.playback is None else float(args.fps or camera.fps)
     prefix = args.prefix or "rgbd"
     sent = 0
-    with reached_session(_zenoh(args), timeout=args.timeout) as session:
+    with reached_session(zenoh_from_args(args), timeout=args.timeout) as session:
         time.sleep(_SUBSCRIPTIONS_S)
         publisher = FramePublisher(session, prefix=prefix, shm_mb=args.shm_mb)
         print(f"camera {camera.name}: publishing on {prefix}/{args.source}/frame "

@@ -99,15 +99,11 @@ def _frames(args: argparse.Namespace) -> tuple[Iterator[Any], int, str]:
 def _pair(args: argparse.Namespace, color: Path, depth: Path) -> Any:
     import dataclasses
 
-    from segmentation.frame import Intrinsics
-    from segmentation.loaders import load_frame, read_color, read_intrinsics
+    from segmentation.loaders import load_frame
+    from service.cli.recording_args import intrinsics_for_image
 
-    h, w = read_color(color).shape[:2]
-    if Path(args.intrinsics).suffix.lower() in {".json", ".yaml", ".yml"}:
-        intr = read_intrinsics(args.intrinsics, width=w, height=h)
-    else:
-        intr = Intrinsics.parse(args.intrinsics, width=w, height=h)
-    frame = load_frame(color, depth, unit=args.depth_unit, intrinsics=intr)
+    frame = load_frame(color, depth, unit=args.depth_unit,
+                       intrinsics=intrinsics_for_image(args.intrinsics, color))
     return dataclasses.replace(frame, source=args.as_source) if args.as_source else frame
 
 

@@ -11,6 +11,7 @@ from typing import TYPE_CHECKING, Any
 from service.camera.realsense import CAMERA_FRAMES
 
 if TYPE_CHECKING:
+    from segmentation.frame import Intrinsics
     from service.recording_sources import FrameSource
 
 __all__ = ["add_recording_flags", "check_recording_unit", "open_from_args"]
@@ -92,3 +93,15 @@ def check_recording_unit(rec: FrameSource, *, command: str) -> None:
                                  where=f"recording {rec.path}", fix=fix)
     if warning:
         print(warning, file=sys.stderr)
+
+
+def intrinsics_for_image(text: str, color: Path) -> Intrinsics:
+    """``--intrinsics`` for one image pair: FX,FY,CX,CY or a JSON / camera_info YAML file, at
+    the size of the color image ``color``."""
+    from segmentation.frame import Intrinsics
+    from segmentation.loaders import read_color, read_intrinsics
+
+    h, w = read_color(color).shape[:2]
+    if Path(text).suffix.lower() in _INTRINSICS_FILES:
+        return read_intrinsics(text, width=w, height=h)
+    return Intrinsics.parse(text, width=w, height=h)

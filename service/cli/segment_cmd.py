@@ -15,12 +15,13 @@ from segmentation.annotate import annotate, encode_png
 from segmentation.core.errors import ConfigError
 from segmentation.core.settings import atomic_write_bytes, from_mapping, load_toml, save_toml, to_mapping
 from segmentation.debugviews import stage_pictures
-from segmentation.frame import Frame, Intrinsics
-from segmentation.loaders import load_frame, read_color, read_intrinsics
+from segmentation.frame import Frame
+from segmentation.loaders import load_frame
 from segmentation.measure import Measurements, MeasureSettings, measure
 from segmentation.regions import Regions
 from segmentation.segment import Preset, SegmentSettings, segment
 from segmentation.settings_doc import commented_toml
+from service.cli.recording_args import intrinsics_for_image
 from service.units_check import depth_unit_warning
 
 __all__ = ["example_config", "regions_json", "register"]
@@ -106,13 +107,6 @@ def regions_json(regions: Regions, m: Measurements) -> dict[str, Any]:
     return {"regions": out}
 
 
-def _intrinsics(text: str, color: Path) -> Intrinsics:
-    h, w = read_color(color).shape[:2]
-    if Path(text).suffix.lower() in {".json", ".yaml", ".yml"}:
-        return read_intrinsics(text, width=w, height=h)
-    return Intrinsics.parse(text, width=w, height=h)
-
-
 def write_stage_pictures(folder: Path, frame: Frame, regions: Regions, stages: dict[str, Any],
                          config: dict[str, Any]) -> list[Path]:
     """The stage pictures of one frame as PNG files in ``folder`` (made if missing), with the
@@ -140,7 +134,7 @@ def distance_text(d: float) -> str:
 def run(args: argparse.Namespace) -> int:
     seg_s, mea_s = load_settings(args.config, args.preset)
     frame: Frame = load_frame(args.color, args.depth, unit=args.depth_unit,
-                              intrinsics=_intrinsics(args.intrinsics, args.color))
+                              intrinsics=intrinsics_for_image(args.intrinsics, args.color))
     warning = depth_unit_warning(frame.depth, unit=args.depth_unit, command="segment",
                                  where=f"depth {args.depth}",
                                  fix=lambda u: f"try --depth-unit {u}" if u else "check --depth-unit")

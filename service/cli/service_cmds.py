@@ -17,7 +17,7 @@ from service.cli.recording_args import add_recording_flags, open_from_args
 from service.net.client import PEER_TIMEOUT_S
 from service.net.publisher import SHM_POOL_MB
 
-__all__ = ["add_zenoh_flags", "register", "zenoh_overrides"]
+__all__ = ["add_timeout_flag", "add_zenoh_flags", "register", "zenoh_from_args", "zenoh_overrides"]
 
 
 def add_zenoh_flags(p: argparse.ArgumentParser) -> None:
@@ -34,7 +34,7 @@ def add_zenoh_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--prefix", default=None, help="key expression prefix (default rgbd)")
 
 
-def _add_timeout_flag(p: argparse.ArgumentParser, *, also: str = "") -> None:
+def add_timeout_flag(p: argparse.ArgumentParser, *, also: str = "") -> None:
     p.add_argument("--timeout", type=float, default=PEER_TIMEOUT_S, metavar="S",
                    help=f"seconds to wait for a Zenoh peer or router{also} before failing "
                    f"(default {PEER_TIMEOUT_S:g})")
@@ -100,7 +100,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument("--shm-mb", type=int, default=SHM_POOL_MB, metavar="MB",
                    help=f"Zenoh shared memory for frames in flight (default {SHM_POOL_MB}; "
                    "0 = plain bytes); see docs/protocol.md section 10")
-    _add_timeout_flag(p)
+    add_timeout_flag(p)
     add_recording_flags(p)
     add_zenoh_flags(p)
     p.set_defaults(handler=run_replay)
@@ -110,14 +110,14 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
                        "objects (id, class, score, distance, state, speed).  Redraws in place on "
                        "a terminal; to a pipe or file, prints each message once as it arrives.")
     p.add_argument("--seconds", type=float, default=0.0, help="stop after this long (0 = never)")
-    _add_timeout_flag(p)
+    add_timeout_flag(p)
     add_zenoh_flags(p)
     p.set_defaults(handler=run_watch)
 
     p = sub.add_parser("status", help="query the status of every live service instance",
                        description="Every live instance under the prefix (from its liveliness "
                        "token) with its per-source counts and latency.")
-    _add_timeout_flag(p, also=", then for instances to answer,")
+    add_timeout_flag(p, also=", then for instances to answer,")
     p.add_argument("--json", action="store_true", help="print the raw status JSON")
     add_zenoh_flags(p)
     p.set_defaults(handler=run_status)
@@ -268,7 +268,7 @@ _TOTALS_EVERY_S = 2.0  # how often serve copies the frame counters into the log'
 _LOG_SINK_ERRORS_EVERY = 100  # a failing log is logged the first time and every 100th
 
 
-def _zenoh(args: argparse.Namespace) -> Any:
+def zenoh_from_args(args: argparse.Namespace) -> Any:
     from segmentation.core.settings import from_mapping
     from service.net.config import ZenohSettings
 
@@ -284,7 +284,7 @@ def run_replay(args: argparse.Namespace) -> int:
     fps = args.fps or rec.fps
     prefix = args.prefix or "rgbd"
     sent = 0
-    with reached_session(_zenoh(args), timeout=args.timeout) as session:
+    with reached_session(zenoh_from_args(args), timeout=args.timeout) as session:
         time.sleep(0.2)  # let the peers' subscriptions arrive before the first frame
         publisher = FramePublisher(session, prefix=prefix, shm_mb=args.shm_mb)
         while True:
@@ -313,7 +313,7 @@ def run_watch(args: argparse.Namespace) -> int:
     prefix = args.prefix or "rgbd"
     end = time.monotonic() + args.seconds if args.seconds else float("inf")
     redraw = sys.stdout.isatty()  # a terminal: redraw in place; a pipe or file: each message once
-    with reached_session(_zenoh(args), timeout=args.timeout) as session:
+    with reached_session(zenoh_from_args(args), timeout=args.timeout) as session:
         subs = [subscribe_detections(session, board.detections, prefix=prefix),
                 subscribe_errors(session, board.error, prefix=prefix)]
         try:
@@ -338,7 +338,7 @@ def run_status(args: argparse.Namespace) -> int:
     from service.net.client import list_services, reached_session, status, where
 
     prefix = args.prefix or "rgbd"
-    zenoh_settings = _zenoh(args)
+    zenoh_settings = zenoh_from_args(args)
     with reached_session(zenoh_settings, timeout=args.timeout) as session:
         time.sleep(0.2)
         alive = list_services(session, prefix=prefix, timeout=args.timeout)

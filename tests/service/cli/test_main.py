@@ -28,6 +28,8 @@ def test_a_closed_pipe_ends_quietly_without_a_traceback() -> None:
     err = proc.stderr.read()
     assert proc.wait(timeout=120) == EXIT_BROKEN_PIPE
     assert "Traceback" not in err and "BrokenPipeError" not in err, err
+    assert err.strip().splitlines()[-1] == ("rgbd-detect segment: output closed before the end "
+                                            "(broken pipe); stopped"), err
 
 
 @pytest.mark.parametrize(("name", "command"), [
