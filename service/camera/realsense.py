@@ -58,6 +58,9 @@ at 30 fps): more records longer; a playback always stops at the file's end."""
 FRAME_TIMEOUT_S = 5.0
 """Longest wait for the camera's next frames before failing: longer tolerates a slow USB
 start, shorter reports an unplugged camera sooner."""
+PLAYBACK_ATTEMPTS = 3
+"""Playbacks of a file started before one gives a frameset: the SDK starts a playback in real
+time before it can be slowed, so on a busy machine a short file can run out unread."""
 PLAYBACK_POLL_S = 0.1
 """How often a playback is checked for its end while waiting: shorter ends sooner, wakes more."""
 _COLOR_FORMATS = {"rgb8": ChannelOrder.RGB, "bgr8": ChannelOrder.BGR,
@@ -68,6 +71,11 @@ _OPENCV_MODELS = {"brown_conrady"}  # RealSense distortion models whose coeffici
 def has_wheel() -> bool:
     """Whether this platform is one :data:`WHEEL_PLATFORMS` holds (pip can install the SDK)."""
     return (sys.platform, platform.machine()) in WHEEL_PLATFORMS
+
+
+
+class _EmptyPlaybackError(CameraError):
+    """A playback that ended before giving a frameset with depth and color (tried again)."""
 
 
 def sdk() -> Any:
@@ -232,16 +240,21 @@ class RealsenseCamera:
 
     def _frames(self, source: str) -> Iterator[Frame]:
         rs = sdk()
-        pipe = rs.pipeline()
-        try:
-            profile = pipe.start(self._config(rs))
-        except RuntimeError as err:
-            raise CameraError(f"{self.name}: the RealSense SDK could not start it ({err}); "
-                              f"accepted: {self._accepted()}") from err
-        try:
-            yield from self._read(rs, pipe, profile, source)
-        finally:
-            pipe.stop()
+        for attempt in range(1, PLAYBACK_ATTEMPTS + 1):
+            pipe = rs.pipeline()
+            try:
+                profile = pipe.start(self._config(rs))
+            except RuntimeError as err:
+                raise CameraError(f"{self.name}: the RealSense SDK could not start it ({err}); "
+                                  f"accepted: {self._accepted()}") from err
+            try:
+                yield from self._read(rs, pipe, profile, source)
+                return
+            except _EmptyPlaybackError:
+                if attempt == PLAYBACK_ATTEMPTS:
+                    raise
+            finally:
+                pipe.stop()
 
     def _read(self, rs: Any, pipe: Any, profile: Any, source: str) -> Iterator[Frame]:
         device = profile.get_device()
@@ -273,8 +286,9 @@ class RealsenseCamera:
                                    depth_scale=info.depth_scale, source=source)
             sent += 1
         if playback is not None and sent == 0:
-            raise CameraError(f"{self.name}: the playback ended without a frameset holding both "
-                              f"depth and color ({info.framesets} framesets)")
+            raise _EmptyPlaybackError(f"{self.name}: the playback ended without a frameset holding "
+                                 f"both depth and color ({info.framesets} framesets, "
+                                 f"{PLAYBACK_ATTEMPTS} attempts)")
 
     def _next(self, rs: Any, pipe: Any, playback: Any, sent: int) -> Any:
         """The next frameset; None at a playback's end; CameraError after FRAME_TIMEOUT_S."""
