@@ -128,9 +128,10 @@ class ServiceSettings:
     """Sources the service keeps state for at a time (tracker, counters, latest objects); a
     new one beyond it is refused unless the longest-idle source has been silent
     ``source_idle_s``.  Higher serves more cameras per instance, bounds memory less."""
-    source_idle_s: float = 300.0
-    """Silence after which a source's slot may go to a new source (its track state is then
-    forgotten); shorter admits churning source names sooner, forgets pauses sooner."""
+    source_idle_s: float = 10.0
+    """Silence after which a source's slot may go to a new source while every slot is taken
+    (its track state is then forgotten; with a free slot nothing is forgotten): shorter lets
+    a new camera in sooner after a burst of names, forgets a paused camera sooner."""
     log_path: str = ""
     """Experiment log (.xlsx, .csv or .jsonl) written by ``serve``; empty = none."""
     zenoh: ZenohSettings = field(default_factory=ZenohSettings)
