@@ -66,7 +66,10 @@ BLOCK = zenoh.CongestionControl.BLOCK  # the client waits rather than drop: ever
 PREFIX = "fuzz"
 GOOD = "good_cam"
 START_S = 3.0  # model load before the first frame
-QUIET_S = 6.0  # the good source alone, for its quiet p99
+QUIET_S = 10.0  # the good source alone, for its quiet p99
+#: the good source's first answers (model warm-up, first allocations: 50-130 ms against a
+#: steady 25-35 ms here) are left out of its quiet p99, which would otherwise be their maximum
+WARMUP_FRAMES = 3
 ANSWER_WAIT_S = 3.0  # after the last message, answers still counted this long
 RSS_EVERY_S = 0.02
 TALL = (1, 8_294_400)  # a 1 x 8,294,400 frame: 8.3 M pixels, within 4 x 1080p
@@ -358,10 +361,14 @@ def report(a: argparse.Namespace, t: Tally, crashed: bool, tracebacks: int, drop
            rss: tuple[float, float, float, float], log: str) -> int:
     """Print the run's figures; the exit status (see the module docstring)."""
     rss_start, rss_warm, rss_peak, rss_end = rss
-    quiet = [ms for ms, during in t.good_latency_ms if not during]
+    quiet = [ms for ms, during in t.good_latency_ms[WARMUP_FRAMES:] if not during]
     busy = [ms for ms, during in t.good_latency_ms if during]
+
     def p99(v: list[float]) -> float:
         return float(np.percentile(v, 99)) if v else math.nan
+
+    def p50(v: list[float]) -> float:
+        return float(np.median(v)) if v else math.nan
 
     good_sent, good_answered = len(t.good_sent), len(t.good_latency_ms)
     unanswered = {k: n - t.answered.get(k, 0) for k, n in t.sent.items()
@@ -375,6 +382,7 @@ def report(a: argparse.Namespace, t: Tally, crashed: bool, tracebacks: int, drop
               "unanswered": unanswered, "dropped": dropped, "lost": lost,
               "good_sent": good_sent, "good_answered": good_answered,
               "good_p99_quiet_ms": p99(quiet), "good_p99_fuzz_ms": p99(busy),
+              "good_p50_quiet_ms": p50(quiet), "good_p50_fuzz_ms": p50(busy),
               "rss_mb": {"start": rss_start, "warm": rss_warm, "peak": rss_peak, "end": rss_end},
               "log": log}
     if a.json:
@@ -389,8 +397,9 @@ def report(a: argparse.Namespace, t: Tally, crashed: bool, tracebacks: int, drop
         print(f"unanswered: {sum(unanswered.values())}, of which the service dropped {dropped} "
               f"(a newer frame of the same source replaced it); lost: {lost}")
         print(f"good source: {good_answered} of {good_sent} frames answered; p99 quiet "
-              f"{p99(quiet):.1f} ms, during the fuzz {p99(busy):.1f} ms "
-              f"({p99(busy) / p99(quiet):.2f}x)")
+              f"{p99(quiet):.1f} ms (its first {WARMUP_FRAMES} answers left out: warm-up), during "
+              f"the fuzz {p99(busy):.1f} ms ({p99(busy) / p99(quiet):.2f}x); p50 {p50(quiet):.1f} "
+              f"and {p50(busy):.1f} ms")
         print(f"service RSS: at start {rss_start:.0f} MB, warm (before the fuzz) {rss_warm:.0f} MB, "
               f"peak {rss_peak:.0f} MB, end {rss_end:.0f} MB ({rss_end - rss_warm:+.0f} MB)")
     lost_good = good_answered < good_sent - 1  # the last frame may still be on its way
