@@ -18,7 +18,7 @@ from numpy.typing import NDArray
 
 from service.detections import Detections, MotionState
 
-__all__ = ["crowd", "random_scene"]
+__all__ = ["crowd", "random_scene", "scene"]
 
 FPS = 15.0
 NS = 1_000_000_000
@@ -84,13 +84,22 @@ def crowd(n: int, *, frames: int = 60, seed: int = 0) -> list[Detections]:
 
 
 def random_scene(seed: int) -> list[Detections]:
-    """One scene in the manner of the property tests' ``scenes`` strategy."""
+    """One scene of the property tests' ``scenes`` strategy, its choices drawn from ``seed``."""
     rng = np.random.default_rng(seed)
     n_obj = int(rng.integers(1, 6))
     n_frames = int(rng.integers(1, 41))
+    return scene(rng, n_obj=n_obj, n_frames=n_frames, speed=float(rng.choice([0.0, 0.05, 0.5])),
+                 presence=float(rng.uniform(0.3, 1.0)))
+
+
+def scene(rng: np.random.Generator, *, n_obj: int, n_frames: int, speed: float,
+          presence: float) -> list[Detections]:
+    """``n_obj`` objects 8 cm across that stand (``speed`` 0), drift or jump (m/s, normal
+    velocities), each present in a frame with probability ``presence``, some without a centre,
+    at irregular stamps (repeated ones too); ids not yet filled."""
     start = rng.uniform([-0.6, -0.3, 0.5], [0.6, 0.3, 3.0], (n_obj, 3))
-    velocity = rng.normal(0, float(rng.choice([0.0, 0.05, 0.5])), (n_obj, 3))
-    present = rng.random((n_frames, n_obj)) < rng.uniform(0.3, 1.0)
+    velocity = rng.normal(0, speed, (n_obj, 3))
+    present = rng.random((n_frames, n_obj)) < presence
     classes = rng.choice(["apple", "cup", "unknown"], n_obj)
     frames, stamp = [], 0
     for k in range(n_frames):
@@ -98,7 +107,7 @@ def random_scene(seed: int) -> list[Detections]:
         idx = np.flatnonzero(present[k])
         c = start[idx] + velocity[idx] * stamp / NS + rng.normal(0, 0.005, (len(idx), 3))
         if len(idx) and rng.random() < 0.2:
-            c[rng.integers(len(idx))] = np.nan
+            c[rng.integers(len(idx))] = np.nan  # a region without depth
         boxes = np.array([[10 + 70 * i, 10, 40, 40] for i in idx], np.int32).reshape(-1, 4)
         frames.append(_detections(c, np.full((len(idx), 3), 0.08), boxes,
                                   tuple(str(x) for x in classes[idx]), stamp, k))

@@ -10,6 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from numpy.typing import NDArray
 
+from bench.tracking_scenes import scene
 from service.detections import Detections, MotionState
 from service.tracking import MotionTracker, TrackerSettings
 
@@ -37,24 +38,11 @@ def detections(centers: NDArray[np.float64], stamp_ns: int, classes: tuple[str, 
 @st.composite
 def scenes(draw: st.DrawFn) -> list[Detections]:
     """Frames of a few objects that stand, drift or jump, come and go (some detections
-    without a centre), with irregular stamps (repeated ones too)."""
-    n_obj = draw(st.integers(1, 5))
-    n_frames = draw(st.integers(1, 40))
-    rng = np.random.default_rng(draw(st.integers(0, 2**32 - 1)))
-    start = rng.uniform([-0.6, -0.3, 0.5], [0.6, 0.3, 3.0], (n_obj, 3))
-    velocity = rng.normal(0, draw(st.sampled_from([0.0, 0.05, 0.5])), (n_obj, 3))
-    present = rng.random((n_frames, n_obj)) < draw(st.floats(0.3, 1.0))
-    classes = rng.choice(["apple", "cup", "unknown"], n_obj)
-    frames, stamp = [], 0
-    for k in range(n_frames):
-        stamp += int(rng.choice([0, NS // FPS, 2 * NS // FPS, NS]))
-        idx = np.flatnonzero(present[k])
-        c = start[idx] + velocity[idx] * stamp / NS + rng.normal(0, 0.005, (len(idx), 3))
-        if len(idx) and rng.random() < 0.2:
-            c[rng.integers(len(idx))] = np.nan  # a region without depth
-        boxes = np.array([[10 + 70 * i, 10, 40, 40] for i in idx], np.int32).reshape(-1, 4)
-        frames.append(detections(c, stamp, tuple(classes[idx]), boxes))
-    return frames
+    without a centre), with irregular stamps (repeated ones too): bench/tracking_scenes.py's
+    scenes, with Hypothesis choosing their size, speed and presence."""
+    return scene(np.random.default_rng(draw(st.integers(0, 2**32 - 1))),
+                 n_obj=draw(st.integers(1, 5)), n_frames=draw(st.integers(1, 40)),
+                 speed=draw(st.sampled_from([0.0, 0.05, 0.5])), presence=draw(st.floats(0.3, 1.0)))
 
 
 @FAST
