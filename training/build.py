@@ -70,12 +70,34 @@ def pick_square(bgr: NDArray[np.uint8], cfg: BuildConfig) -> tuple[NDArray[np.in
     margin = round(cfg.margin_fraction * max(h, w))
     squares = square_from_box(regions.boxes, margin=margin)
     min_side = max(1, round(cfg.min_side_fraction * min(h, w)))
-    big = squares[squares[:, 2] >= min_side]
+    big = np.flatnonzero(squares[:, 2] >= min_side)
     if len(big) == 0:
         return None, f"no square of at least {min_side} px"
-    centres = big[:, :2] + big[:, 2:3] / 2.0
+    centres = squares[big, :2] + squares[big, 2:3] / 2.0
     dist = np.hypot(centres[:, 0] - w / 2.0, centres[:, 1] - h / 2.0)
-    return big[int(np.argmin(dist))], ""
+    # a line drawing's strokes are all the object's (an outline broken where it touched the
+    # photo's border comes out as separate arcs); a photo's regions only when they are close
+    gap = max(h, w) if cfg.thicken_dark_px else round(cfg.join_gap_fraction * max(h, w))
+    box = _joined_box(regions.boxes, int(big[int(np.argmin(dist))]), gap=gap)
+    return square_from_box(box[None, :], margin=margin)[0], ""
+
+
+def _joined_box(boxes: NDArray[np.int32], first: int, *, gap: int) -> NDArray[np.int32]:
+    """The box (x, y, w, h) of region ``first`` grown by every region whose box comes within
+    ``gap`` pixels of it, until none does: the pieces of one object (the arcs of an outline
+    broken where it touched the photo's border, the halves of a banana) make one crop."""
+    x0, y0 = boxes[:, 0], boxes[:, 1]
+    x1, y1 = x0 + boxes[:, 2], y0 + boxes[:, 3]
+    taken = np.zeros(len(boxes), bool)
+    taken[first] = True
+    bx0, by0, bx1, by1 = int(x0[first]), int(y0[first]), int(x1[first]), int(y1[first])
+    while True:
+        near = ~taken & (x0 <= bx1 + gap) & (x1 >= bx0 - gap) & (y0 <= by1 + gap) & (y1 >= by0 - gap)
+        if not near.any():
+            return np.array([bx0, by0, bx1 - bx0, by1 - by0], np.int32)
+        taken |= near
+        bx0, by0 = min(bx0, int(x0[near].min())), min(by0, int(y0[near].min()))
+        bx1, by1 = max(bx1, int(x1[near].max())), max(by1, int(y1[near].max()))
 
 
 def read_reject_list(path: Path) -> set[str]:

@@ -79,10 +79,15 @@ class BuildConfig:
     """Photos whose smaller side is below this many pixels are rejected as too small."""
     thicken_dark_px: int = 0
     """Thicken dark strokes by this many pixels before segmenting (line drawings: the original's
-    3x3 openings erase 1-px outlines); 0 for photos of solid objects."""
+    3x3 openings erase 1-px outlines; every stroke of the drawing is then the object's); 0 for
+    photos of solid objects."""
     foreground_fraction: float = 0.4
     """Watershed sure-foreground threshold (fraction of the distance maximum); lower merges
     touching objects, higher loses thin ones."""
+    join_gap_fraction: float = 0.03
+    """Regions whose boxes come within this fraction of the photo's larger side of the
+    object's are part of it (a fruit cut in two by a highlight; with ``thicken_dark_px`` every
+    stroke is); higher also takes in things lying beside it, 0 joins only overlapping boxes."""
     augment: bool = False
     """Also write the original's five augmented copies of each crop (x6 on disk); training
     makes them in memory anyway, so leave off unless another tool reads the folder."""
@@ -95,6 +100,7 @@ class BuildConfig:
                "0 to 20 pixels")
         _check(self.min_image_side >= 8, "build.min_image_side", self.min_image_side, ">= 8")
         _fraction("build.foreground_fraction", self.foreground_fraction, lo=0.01, hi=0.99)
+        _fraction("build.join_gap_fraction", self.join_gap_fraction, hi=0.5)
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)

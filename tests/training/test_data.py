@@ -168,3 +168,45 @@ def test_outline_mask_finds_the_inside_of_an_open_outline() -> None:
     cfg = AugmentConfig(outline_objects=True, shade_prob=1.0, background_prob=1.0)
     out = augment(img, cfg, np.random.default_rng(0))
     assert out.shape == img.shape and out.dtype == np.uint8
+
+
+def _ring_cut_at_the_sides(size: int = 100) -> np.ndarray:
+    """A 1-px circle outline filling a white photo, cut where it meets the left and right
+    borders: two arcs, as the fruit outlines come."""
+    img = np.full((size, size, 3), 255, np.uint8)
+    cv2.circle(img, (size // 2, size // 2), size // 2 + 2, (0, 0, 0), 1)
+    img[:, :2] = 255
+    img[:, -2:] = 255
+    return img
+
+
+def test_an_outline_broken_in_arcs_is_cropped_whole() -> None:
+    """With thicken_dark_px every stroke is the drawing's: the square holds both arcs (it
+    held one arc, the one nearer the centre, and the orange outlines came out as half
+    circles)."""
+    from training.build import pick_square
+
+    img = _ring_cut_at_the_sides()
+    square, why = pick_square(img, BuildConfig(thicken_dark_px=2, margin_fraction=0.0))
+    assert square is not None, why
+    x, y, side = (int(v) for v in square)
+    assert x <= 2 and x + side >= 98, square
+    assert y <= 2 and y + side >= 98 and side <= 102, square
+
+
+def test_a_photo_joins_only_regions_close_to_the_object() -> None:
+    """Without thicken_dark_px, a region within join_gap_fraction of the central one is part of
+    the object, one farther away is not."""
+    from training.build import pick_square
+
+    img = np.full((200, 200, 3), 255, np.uint8)
+    cv2.rectangle(img, (60, 60), (139, 99), (30, 30, 30), -1)  # the object, in the centre
+    cv2.rectangle(img, (60, 104), (139, 139), (30, 30, 30), -1)  # its other half, 4 px below
+    cv2.rectangle(img, (170, 170), (195, 195), (30, 30, 30), -1)  # something else, far off
+    cfg = BuildConfig(margin_fraction=0.0, join_gap_fraction=0.05)
+    square, why = pick_square(img, cfg)
+    assert square is not None, why
+    x, y, side = (int(v) for v in square)
+    assert y <= 62 and y + side >= 138 and x + side < 170, square  # both halves, not the far one
+    alone, _ = pick_square(img, BuildConfig(margin_fraction=0.0, join_gap_fraction=0.0))
+    assert alone is not None and int(alone[1]) + int(alone[2]) < 138  # 0: the upper half alone
