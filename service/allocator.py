@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import ctypes
 import ctypes.util
+import functools
 import logging
 from collections.abc import Callable
 
@@ -45,12 +46,10 @@ def keep_freed_blocks(keep_mb: int) -> bool:
                               f"an integer 0 to {MAX_KEEP_MB} (0 = the C library's defaults)")
     if keep_mb == 0:
         return False
-    name = ctypes.util.find_library("c")
-    try:
-        libc = ctypes.CDLL(name)
-        mallopt = libc.mallopt
-    except (OSError, AttributeError, TypeError):
-        log.info("allocator: no mallopt in %s; leaving the C library's defaults", name)
+    libc = _libc()
+    mallopt = getattr(libc, "mallopt", None) if libc is not None else None
+    if mallopt is None:
+        log.info("allocator: no mallopt in the C library; leaving its defaults")
         return False
     mallopt.argtypes = (ctypes.c_int, ctypes.c_int)
     mallopt.restype = ctypes.c_int
@@ -63,13 +62,22 @@ def keep_freed_blocks(keep_mb: int) -> bool:
     return mmap_ok and trim_ok
 
 
+@functools.cache
+def _libc() -> ctypes.CDLL | None:
+    """The C library, loaded once (``find_library`` runs ``ldconfig``: ~3 ms a call), or None."""
+    try:
+        return ctypes.CDLL(ctypes.util.find_library("c"))
+    except (OSError, TypeError):
+        return None
+
+
 def release_freed() -> bool:
     """Hand the C library's free memory back to the kernel (glibc ``malloc_trim(0)``: the heap
     tops and the free pages inside every arena).  Returns whether it released anything; off
     glibc it does nothing and returns False."""
-    try:
-        trim = ctypes.CDLL(ctypes.util.find_library("c")).malloc_trim
-    except (OSError, AttributeError, TypeError):
+    libc = _libc()
+    trim = getattr(libc, "malloc_trim", None) if libc is not None else None
+    if trim is None:
         return False
     trim.argtypes = (ctypes.c_size_t,)
     trim.restype = ctypes.c_int
