@@ -8,7 +8,8 @@ Depth encodings (:class:`DepthFileEncoding`), all returned as float32 metres wit
 - ``nyu``: raw Kinect v1 11-bit disparity (NYU Depth v2 raw dumps): metres = 351.3 / (1092.5 - d),
   2047 = no reading.  NYU's PGM files store the samples little-endian although the PGM header
   promises big-endian, so values decoded from a Netpbm file (.pgm/.pnm) are byte-swapped first;
-  values from .npy or PNG are taken as they are.
+  values from .npy or PNG are taken as they are.  Raw dumps are in the depth camera's view, not
+  registered to color: load them with :func:`segmentation.depthcamera.load_unregistered_frame`.
 - ``sun``: SUN3D millimetres, each uint16 rotated left by 3 bits: mm = (v >> 3) | (v << 13).
 
 Intrinsics files (:func:`read_intrinsics`): our JSON ``{"fx","fy","cx","cy","width","height",

@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from service.cli.pair_args import add_pair_flags
 from service.cli.recording_args import add_recording_flags, open_from_args
 
 __all__ = ["next_run_dir", "register"]
@@ -55,6 +56,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument("--as-source", default=None, help="source id of the frames")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON line")
     add_recording_flags(p)
+    add_pair_flags(p)
     p.set_defaults(handler=run)
 
 
@@ -99,11 +101,9 @@ def _frames(args: argparse.Namespace) -> tuple[Iterator[Any], int, str]:
 def _pair(args: argparse.Namespace, color: Path, depth: Path) -> Any:
     import dataclasses
 
-    from segmentation.loaders import load_frame
-    from service.cli.recording_args import intrinsics_for_image
+    from service.cli.pair_args import load_pair
 
-    frame = load_frame(color, depth, unit=args.depth_unit,
-                       intrinsics=intrinsics_for_image(args.intrinsics, color))
+    frame = load_pair(args, color, depth)
     return dataclasses.replace(frame, source=args.as_source) if args.as_source else frame
 
 
@@ -129,6 +129,9 @@ def run(args: argparse.Namespace) -> int:
     pipeline = Pipeline(settings.pipeline)
     effective = {"source": " ".join(args.source), "pipeline": to_mapping(settings.pipeline),
                  "log": to_mapping(settings.log)}
+    if args.depth_to_color is not None:  # the pair's depth was registered with these files
+        effective["registration"] = {"depth_intrinsics": str(args.depth_intrinsics),
+                                     "depth_to_color": str(args.depth_to_color)}
     save_toml(out / "config.toml", effective)
     run_info = {"config": effective, "model": pipeline.model_card}
     sinks = [open_sink(out / "detections.jsonl", settings=settings.log, run_info=run_info),

@@ -16,12 +16,11 @@ from segmentation.core.errors import ConfigError
 from segmentation.core.settings import atomic_write_bytes, from_mapping, load_toml, save_toml, to_mapping
 from segmentation.debugviews import stage_pictures
 from segmentation.frame import Frame
-from segmentation.loaders import load_frame
 from segmentation.measure import Measurements, MeasureSettings, measure
 from segmentation.regions import Regions
 from segmentation.segment import Preset, SegmentSettings, segment
 from segmentation.settings_doc import commented_toml
-from service.cli.recording_args import intrinsics_for_image
+from service.cli.pair_args import add_pair_flags, load_pair
 from service.units_check import depth_unit_warning
 
 __all__ = ["example_config", "regions_json", "register"]
@@ -31,13 +30,15 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser(
         "segment", help="segment one color + depth pair and measure each object",
         description="Run segmentation and 3D measurement on one registered color + depth pair. "
-        "Prints a table, or one JSON object with --json.",
+        "Prints a table, or one JSON object with --json. A depth image in its own camera's "
+        "view is registered first when --depth-intrinsics and --depth-to-color are given.",
     )
     p.add_argument("--color", required=True, type=Path, help="color image (PNG/JPEG/PPM)")
     p.add_argument("--depth", required=True, type=Path,
-                   help="depth image registered to color (16-bit PNG/PGM, or .npy metres)")
+                   help="depth image registered to color (16-bit PNG/PGM, or .npy metres), or "
+                   "unregistered with --depth-intrinsics and --depth-to-color")
     p.add_argument("--intrinsics", required=True,
-                   help="FX,FY,CX,CY in pixels, or a JSON / camera_info YAML file")
+                   help="the color camera's FX,FY,CX,CY in pixels, or a JSON / camera_info YAML file")
     p.add_argument("--depth-unit", default="mm",
                    choices=["mm", "m", "tum", "nyu", "sun"],
                    help="raw depth encoding: mm (uint16 millimetres), m (float metres), "
@@ -56,6 +57,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
                    help="write a picture of every stage (support surfaces, 3D components, "
                    "foreground, markers, pieces, final labels) and the effective config into DIR: "
                    "see why an object was missed and which setting to change (docs/segmentation.md)")
+    add_pair_flags(p)
     p.set_defaults(handler=run)
 
 
@@ -133,8 +135,7 @@ def distance_text(d: float) -> str:
 
 def run(args: argparse.Namespace) -> int:
     seg_s, mea_s = load_settings(args.config, args.preset)
-    frame: Frame = load_frame(args.color, args.depth, unit=args.depth_unit,
-                              intrinsics=intrinsics_for_image(args.intrinsics, args.color))
+    frame: Frame = load_pair(args, args.color, args.depth)
     warning = depth_unit_warning(frame.depth, unit=args.depth_unit, command="segment",
                                  where=f"depth {args.depth}",
                                  fix=lambda u: f"try --depth-unit {u}" if u else "check --depth-unit")

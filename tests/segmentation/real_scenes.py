@@ -12,14 +12,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from segmentation.depthcamera import load_unregistered_frame, read_depth_camera
 from segmentation.frame import Frame, Intrinsics
-from segmentation.loaders import load_frame, read_color
+from segmentation.loaders import load_frame, read_color, read_intrinsics
 from tests.conftest import DATA, DESK_K
 
 LABELS = DATA / "real_scenes" / "labels"
 
 UOIS_K = (612.937, 613.173, 322.549, 248.158)  # uois_tabletop/SOURCES.md (camera_params.json)
 PRIMESENSE_K = (525.0, 525.0, 319.5, 239.5)  # Open3D's PrimeSense default, rtabmap's calib
+NYU_COLOR_K = (518.858, 519.470, 325.582, 253.736)  # NYU toolbox (open3d_rgbd/nyu_color_intrinsics.json)
 
 #: name -> (color file, depth file, depth unit, (fx, fy, cx, cy)), paths under tests/data
 SCENES: dict[str, tuple[str, str, str, tuple[float, float, float, float]]] = {
@@ -30,7 +32,8 @@ SCENES: dict[str, tuple[str, str, str, tuple[float, float, float, float]]] = {
     # a freiburg3 office desk: fr3 intrinsics (Open3D's SOURCES.md)
     "tum_office": ("open3d_rgbd/TUM_color.png", "open3d_rgbd/TUM_depth.png", "tum",
                    (535.4, 539.2, 320.1, 247.6)),
-    "nyu": ("open3d_rgbd/NYU_color.ppm", "open3d_rgbd/NYU_depth.pgm", "nyu", PRIMESENSE_K),
+    # raw Kinect depth, registered on loading with the NYU toolbox's calibration (UNREGISTERED)
+    "nyu": ("open3d_rgbd/NYU_color.ppm", "open3d_rgbd/NYU_depth.pgm", "nyu", NYU_COLOR_K),
     "rtabmap_17": ("rtabmap_rgbd/rgb/17.jpg", "rtabmap_rgbd/depth/17.png", "mm", PRIMESENSE_K),
     "rtabmap_154": ("rtabmap_rgbd/rgb/154.jpg", "rtabmap_rgbd/depth/154.png", "mm", PRIMESENSE_K),
     # the D435 bag's frame, depth registered to color by service.ros.bag (SOURCES.md there)
@@ -41,6 +44,14 @@ SCENES: dict[str, tuple[str, str, str, tuple[float, float, float, float]]] = {
     # ground-truth disparity: z = f * B / (d + doffs)
     "motorcycle": ("middlebury_motorcycle/color.png", "middlebury_motorcycle/depth_mm.png", "mm",
                    (994.978, 994.978, 311.193, 254.877)),
+}
+
+
+#: frames whose depth is in a separate depth camera's view:
+#: name -> (color intrinsics, depth intrinsics, depth_to_color) files under tests/data
+UNREGISTERED: dict[str, tuple[str, str, str]] = {
+    "nyu": ("open3d_rgbd/nyu_color_intrinsics.json", "open3d_rgbd/nyu_depth_intrinsics.json",
+            "open3d_rgbd/nyu_depth_to_color.json"),
 }
 
 
@@ -58,6 +69,11 @@ class LabeledObject:
 def load_scene(name: str) -> Frame:
     """The real frame ``name`` of :data:`SCENES` as a :class:`Frame` (depth in metres)."""
     color, depth, unit, (fx, fy, cx, cy) = SCENES[name]
+    if name in UNREGISTERED:
+        color_k, depth_k, extrinsic = UNREGISTERED[name]
+        return load_unregistered_frame(
+            DATA / color, DATA / depth, unit=unit, intrinsics=read_intrinsics(DATA / color_k),
+            depth_camera=read_depth_camera(DATA / depth_k, DATA / extrinsic), source=name)
     h, w = read_color(DATA / color).shape[:2]
     return load_frame(DATA / color, DATA / depth, unit=unit,
                       intrinsics=Intrinsics(fx, fy, cx, cy, w, h), source=name)

@@ -13,7 +13,8 @@ import pytest
 
 from service.cli import main
 from service.cli.segment_cmd import example_config
-from tests.conftest import DESK_DIR
+from tests.conftest import DESK_DIR, box_iou
+from tests.segmentation.real_scenes import load_labels
 
 ROOT = Path(__file__).resolve().parents[2]
 ARGS = ["segment", "--color", str(DESK_DIR / "1.png"), "--depth", str(DESK_DIR / "1_depth.png"),
@@ -125,3 +126,29 @@ def test_tum_depth_read_as_millimetres_warns_once_with_the_fix(
     assert line.endswith("it would be 1.5 m: try --depth-unit tum")
     assert main(ARGS) == 0
     assert capsys.readouterr().err == ""
+
+
+NYU = ROOT / "tests" / "data" / "open3d_rgbd"
+NYU_ARGS = ["segment", "--color", str(NYU / "NYU_color.ppm"), "--depth", str(NYU / "NYU_depth.pgm"),
+            "--depth-unit", "nyu", "--intrinsics", str(NYU / "nyu_color_intrinsics.json"), "--json"]
+NYU_CAMERA = ["--depth-intrinsics", str(NYU / "nyu_depth_intrinsics.json"),
+              "--depth-to-color", str(NYU / "nyu_depth_to_color.json")]
+
+
+def test_unregistered_depth_is_registered_before_segmenting(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main([*NYU_ARGS]) == 0
+    raw = json.loads(capsys.readouterr().out)["regions"]
+    assert main([*NYU_ARGS, *NYU_CAMERA]) == 0
+    reg = json.loads(capsys.readouterr().out)["regions"]
+    labels = [o.box for o in load_labels("nyu") if not o.optional]
+
+    def found(regions: list[dict[str, list[int]]]) -> int:
+        return sum(any(box_iou(b, tuple(r["box"])) >= 0.5 for r in regions) for b in labels)
+
+    assert found(reg) >= found(raw) + 3  # measured: 5 and 2 of the 18 labelled objects
+
+
+@pytest.mark.parametrize("half", [NYU_CAMERA[:2], NYU_CAMERA[2:]])
+def test_half_a_depth_camera_is_a_clear_error(half: list[str], capsys: pytest.CaptureFixture[str]) -> None:
+    assert main([*NYU_ARGS, *half]) == 1
+    assert "was given without --depth-" in capsys.readouterr().err

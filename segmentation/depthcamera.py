@@ -1,0 +1,86 @@
+"""Color + depth pairs whose depth is not registered to color: register them on loading.
+
+Raw Kinect v1 dumps (NYU Depth v2's raw frames), a RealSense recording without its
+``aligned_depth_to_color`` stream, or any rig of a separate depth camera: the depth image sits in
+the depth camera's view (often a different size), some centimetres beside the color camera.
+Used as if it were registered, a depth edge lands 10-25 px beside the color edge it belongs to,
+and objects lose their depth (the NYU test frame: edge alignment 0.39 unregistered, 0.68
+registered with the NYU toolbox's calibration; 2 labelled objects found instead of 4).
+
+A :class:`DepthCamera` names the depth camera's intrinsics and the rigid transform
+``depth_to_color`` (``p_color = depth_to_color @ p_depth``, metres);
+:func:`load_unregistered_frame` reads the pair and registers the depth into the color image
+with :func:`segmentation.registration.register_depth` (nearest surface per color pixel,
+occlusion shadows left without depth).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from segmentation.calibration.camera_io import read_extrinsic
+from segmentation.core.errors import ValidationError
+from segmentation.frame import DepthUnit, Frame, Intrinsics
+from segmentation.loaders import DepthFileEncoding, PathLike, read_color, read_depth, read_intrinsics
+from segmentation.registration import register_depth, validate_transform
+
+__all__ = ["DepthCamera", "load_unregistered_frame", "read_depth_camera"]
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class DepthCamera:
+    """The depth camera of an unregistered pair.
+
+    intrinsics: the depth image's pinhole intrinsics (with its OpenCV distortion, if any);
+    depth_to_color: (4, 4) rigid transform of depth-camera points into the color camera, metres.
+    """
+
+    intrinsics: Intrinsics
+    depth_to_color: NDArray[np.float64]
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.intrinsics, Intrinsics):
+            raise ValidationError("depth_camera.intrinsics", type(self.intrinsics).__name__,
+                                  "an Intrinsics")
+        m = np.array(validate_transform(self.depth_to_color), dtype=np.float64)
+        m.flags.writeable = False
+        object.__setattr__(self, "depth_to_color", m)
+
+
+def read_depth_camera(intrinsics: Intrinsics | PathLike, extrinsic: str | Path) -> DepthCamera:
+    """A :class:`DepthCamera` from an intrinsics file (or :class:`Intrinsics`) and an extrinsic
+    file (:func:`segmentation.calibration.read_extrinsic`) holding ``depth_to_color``, or its
+    inverse ``color_to_depth``."""
+    intr = intrinsics if isinstance(intrinsics, Intrinsics) else read_intrinsics(intrinsics)
+    ext = read_extrinsic(extrinsic, source="depth", target="color")
+    return DepthCamera(intrinsics=intr, depth_to_color=ext.matrix)
+
+
+def load_unregistered_frame(
+    color_path: PathLike, depth_path: PathLike, *, unit: DepthFileEncoding | DepthUnit | str,
+    intrinsics: Intrinsics, depth_camera: DepthCamera, timestamp_ns: int = 0, sequence: int = 0,
+    source: str = "default", pose: NDArray[np.float64] | None = None,
+) -> Frame:
+    """Read a color image and an unregistered depth image and return a registered :class:`Frame`.
+
+    ``intrinsics`` are the color camera's (the frame's); the depth image must have the size
+    that ``depth_camera.intrinsics`` state.  Color pixels that no depth pixel sees have no depth.
+    """
+    depth = read_depth(depth_path, unit)  # checks the unit first
+    color = read_color(color_path)
+    h, w = color.shape[:2]
+    if (intrinsics.width, intrinsics.height) != (w, h):
+        raise ValidationError("intrinsics", f"size {intrinsics.width}x{intrinsics.height}",
+                              f"the size of {Path(color_path)}: {w}x{h}")
+    di = depth_camera.intrinsics
+    if depth.shape != (di.height, di.width):
+        raise ValidationError(f"depth file {Path(depth_path)}", f"size {depth.shape[1]}x{depth.shape[0]}",
+                              f"the depth camera's size {di.width}x{di.height} (its intrinsics)")
+    registered = register_depth(depth, depth_intrinsics=di, color_intrinsics=intrinsics,
+                                depth_to_color=depth_camera.depth_to_color)
+    return Frame(color, registered, intrinsics, timestamp_ns=timestamp_ns, sequence=sequence,
+                 source=source, pose=pose)
