@@ -2,8 +2,9 @@
 
 Starts ``rgbd-detect serve`` as a separate process on 127.0.0.1 (multicast off, its log
 captured), times a good source publishing generated 640x480 frames at ``--good-fps`` alone
-("quiet"), then publishes ``--messages`` malformed messages (bounded by ``--max-seconds``)
-while the good source goes on, and prints:
+("quiet"; the camera is a process of its own with its own Zenoh session and link, as another
+device would be: bench/fuzz_camera.py), then publishes ``--messages`` malformed messages
+(bounded by ``--max-seconds``) while the good source goes on, and prints:
 
 - crashes (the service process gone) and tracebacks in its log (internal errors not caught);
 - per kind of malformed message: sent, answered on the source's ``errors`` key, and the error
@@ -32,6 +33,7 @@ a newer one of its source before a worker took it), or the good source lost a fr
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import math
 import os
@@ -53,7 +55,10 @@ import zenoh
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).resolve().parent]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
 
+from bench.fuzz_camera import GOOD, start_camera
 from segmentation.frame import Frame
 from segmentation.synthetic import SceneConfig, generate_scene
 from service.net.client import open_session, status
@@ -64,7 +69,6 @@ from service.net.wireheader import MAGIC, MAX_MESSAGE_BYTES, PREAMBLE, VERSION
 
 BLOCK = zenoh.CongestionControl.BLOCK  # the client waits rather than drop: every message arrives
 PREFIX = "fuzz"
-GOOD = "good_cam"
 START_S = 3.0  # model load before the first frame
 QUIET_S = 10.0  # the good source alone, for its quiet p99
 #: the good source's first answers (model warm-up, first allocations: 50-130 ms against a
@@ -165,7 +169,14 @@ def image_bomb(rng: np.random.Generator, valid: bytes) -> bytes:
 
 def tall_frame(rng: np.random.Generator, valid: bytes) -> bytes:
     """A raw 1 x 8,294,400 frame (or its transpose): within the pixel and byte limits."""
-    h, w = TALL if rng.random() < 0.5 else TALL[::-1]
+    return _tall(valid, rng.random() < 0.5)
+
+
+@functools.lru_cache(maxsize=16)
+def _tall(valid: bytes, upright: bool) -> bytes:
+    """The 41 MB message, made once per base frame and side (building it costs the fuzzer
+    ~50 ms of CPU, which on a shared machine the service would pay for)."""
+    h, w = TALL if upright else TALL[::-1]
     header, _ = split(valid)
     color, depth = bytes(3 * h * w), bytes(2 * h * w)
     header["color"] = {"encoding": "bgr8", "width": w, "height": h, "bytes": len(color)}
@@ -212,7 +223,7 @@ class Tally:
     sent: Counter[str] = field(default_factory=Counter)
     answered: Counter[str] = field(default_factory=Counter)
     error_kinds: dict[str, Counter[str]] = field(default_factory=dict)
-    good_sent: dict[int, int] = field(default_factory=dict)
+    good_sent: int = 0
     good_latency_ms: list[tuple[float, bool]] = field(default_factory=list)  # (ms, during fuzz)
     lock: threading.Lock = field(default_factory=threading.Lock)
 
@@ -255,7 +266,6 @@ def main() -> int:
                              *(["--config", str(a.config)] if a.config else [])],
                             cwd=ROOT, stdout=log, stderr=log)
     t = Tally()
-    fuzzing = threading.Event()
     rss: list[float] = []
     stop = threading.Event()
 
@@ -265,12 +275,10 @@ def main() -> int:
             time.sleep(RSS_EVERY_S)
 
     def on_detections(sample: object) -> None:
-        now = time.perf_counter_ns()
         det, _ = detections_from_json(sample.payload.to_bytes())  # type: ignore[attr-defined]
         with t.lock:
-            if det.source == GOOD and (sent := t.good_sent.get(det.sequence)) is not None:
-                t.good_latency_ms.append(((now - sent) / 1e6, fuzzing.is_set()))
-            elif det.source != GOOD:  # a malformed message that decoded after all
+            if det.source != GOOD:  # a malformed message that decoded after all (the good
+                # camera times its own answers, in its own process)
                 name = source_kind.get(det.source, "?")
                 t.answered[name] += 1
                 t.error_kinds.setdefault(name, Counter())["(detections)"] += 1
@@ -292,23 +300,11 @@ def main() -> int:
             threading.Thread(target=sample_rss, daemon=True).start()
             rss_start = rss_mb(proc.pid)
 
-            def good_loop() -> None:
-                k = 0
-                t0 = time.perf_counter()
-                while not stop.is_set():
-                    with t.lock:
-                        t.good_sent[k] = time.perf_counter_ns()
-                    f = frames[k % len(frames)]
-                    s.put(f"{PREFIX}/{GOOD}/frame", encode_frame(
-                        Frame(f.color, f.depth, f.intrinsics, f.channel_order, k, k, GOOD)))
-                    k += 1
-                    time.sleep(max(0.0, t0 + k / a.good_fps - time.perf_counter()))
-
-            good = threading.Thread(target=good_loop, daemon=True)
-            good.start()
+            # the good camera: another device, with its own process, session and link
+            camera = start_camera(endpoint, PREFIX, fps=a.good_fps)
             time.sleep(a.quiet)
             rss_warm = rss_mb(proc.pid)  # the good source's frames have been through
-            fuzzing.set()
+            camera.fuzzing.set()
             kinds = list(kinds_on.items()) + list(VALID_KINDS.items())
             t0 = time.perf_counter()
             for i in range(a.messages):
@@ -339,9 +335,10 @@ def main() -> int:
             time.sleep(ANSWER_WAIT_S)
             dropped = sum(c.get("dropped", 0) for st in status(s, prefix=PREFIX)
                           for src, c in st["sources"].items() if src != GOOD)
-            fuzzing.clear()
+            camera.fuzzing.clear()
+            seen = camera.finish()
+            t.good_sent, t.good_latency_ms = seen.sent, seen.latency_ms
             stop.set()
-            good.join()
             time.sleep(a.settle)
             rss_end = rss_mb(proc.pid) if proc.poll() is None else math.nan
             crashed = proc.poll() is not None
@@ -370,7 +367,7 @@ def report(a: argparse.Namespace, t: Tally, crashed: bool, tracebacks: int, drop
     def p50(v: list[float]) -> float:
         return float(np.median(v)) if v else math.nan
 
-    good_sent, good_answered = len(t.good_sent), len(t.good_latency_ms)
+    good_sent, good_answered = t.good_sent, len(t.good_latency_ms)
     unanswered = {k: n - t.answered.get(k, 0) for k, n in t.sent.items()
                   if not k.startswith(("oversize", "refused")) and n > t.answered.get(k, 0)}
     # newest frame wins: a frame replaced by a newer one of its source before a worker took it

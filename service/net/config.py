@@ -132,6 +132,13 @@ class ServiceSettings:
     """Silence after which a source's slot may go to a new source while every slot is taken
     (its track state is then forgotten; with a free slot nothing is forgotten): shorter lets
     a new camera in sooner after a burst of names, forgets a paused camera sooner."""
+    joining_mb_s: int = 64
+    """Frame bytes a second (MB) copied out of Zenoh for sources not admitted yet (admitted by
+    their first valid frame), all new sources together; beyond it their frames are refused
+    unread with a ``limit`` error naming ``joining``.  The copy holds the GIL (~0.5 ms a MB),
+    so junk under ever new names would otherwise slow the admitted cameras: higher admits a
+    new camera sooner during such a flood, lower shields the admitted ones more; 0 = no
+    budget.  Admitted sources are never limited by it."""
     log_path: str = ""
     """Experiment log (.xlsx, .csv or .jsonl) written by ``serve``; empty = none."""
     zenoh: ZenohSettings = field(default_factory=ZenohSettings)
@@ -169,6 +176,10 @@ class ServiceSettings:
                 or self.release_growth_mb < 0:
             raise ConfigError(f"service.release_growth_mb: got {self.release_growth_mb!r}; accepted: "
                               "an integer >= 0 (MB; 0 = never release)")
+        if isinstance(self.joining_mb_s, bool) or not isinstance(self.joining_mb_s, int) \
+                or self.joining_mb_s < 0:
+            raise ConfigError(f"service.joining_mb_s: got {self.joining_mb_s!r}; accepted: an "
+                              "integer >= 0 (MB a second; 0 = no budget)")
         if not self.source_idle_s >= 1.0:
             raise ConfigError(f"service.source_idle_s: got {self.source_idle_s}; accepted: "
                               "seconds >= 1")

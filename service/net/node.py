@@ -25,6 +25,7 @@ from service.detections import Detections
 from service.memory_guard import MemoryGuard
 from service.net.client import list_services
 from service.net.config import ServiceSettings, open_zenoh_session
+from service.net.intake_budget import ByteBudget
 from service.net.messages import WIRE_KIND, detections_to_json, error_of, refusal_json, with_frame_id
 from service.net.wire import WireLimits, check_message
 from service.net.wireheader import WireError, check_size
@@ -76,6 +77,9 @@ class DetectionService:
         self.limits = limits or WireLimits()
         self._memory = MemoryGuard(limit_mb=self.settings.max_rss_mb if owns_process else 0,
                                    check_every_s=_MEMORY_CHECK_S)
+        rate = self.settings.joining_mb_s * 2**20
+        self._joining_budget = (ByteBudget(rate_bytes_s=rate, capacity=max(rate, self.limits.max_bytes))
+                                if rate else None)
         self._session = session
         self._own_session = session is None
         self._cond = threading.Condition()
@@ -192,10 +196,14 @@ class DetectionService:
             self.session.put(f"{self.prefix}/{source}/errors", refusal_json(
                 source, "limit", self._memory.message(), field="memory"))
             return
+        size = len(sample.payload)
         try:
-            check_size(len(sample.payload), self.limits)  # before the copy
+            check_size(size, self.limits)  # before the copy
         except WireError as err:
             self._reject(source, err, counted_as=_JOINING if joining else source)
+            return
+        if joining and self._joining_budget is not None and not self._joining_budget.take(size):
+            self._refuse_unread(source, size)
             return
         payload = sample.payload.to_bytes()
         try:  # what the header decides, here: junk never waits for a worker (or holds one up)
@@ -393,6 +401,20 @@ class DetectionService:
                 if _worth_logging(n, first=1):
                     log.error("log %s failed %d time(s), frames are not logged: %s", name, n, err,
                               exc_info=n == 1)
+
+    def _refuse_unread(self, source: str, size: int) -> None:
+        """A frame of a source not admitted yet, beyond ``service.joining_mb_s``: counted and
+        answered with a ``limit`` error, its bytes never copied."""
+        rate = self.settings.joining_mb_s
+        message = (f"joining: got a {size / 2**20:.1f} MB frame of a source not admitted yet while "
+                   f"new sources' frames arrive faster than service.joining_mb_s = {rate} MB/s; "
+                   "accepted: frames within that budget (send again: a source is admitted by its "
+                   "first valid frame, and admitted sources are not limited by it)")
+        n = self.stats.rejected(_JOINING, message)
+        self.session.put(f"{self.prefix}/{source}/errors",
+                         refusal_json(source, "limit", message, field="joining"))
+        if _worth_logging(n, first=_LOG_FIRST_REJECTS):
+            log.warning("refused frame %d of new sources unread: %s", n, message)
 
     def _reject(self, source: str, err: Exception, *, kind: str = "", counted_as: str = "") -> None:
         n = self.stats.rejected(counted_as or source, str(err))

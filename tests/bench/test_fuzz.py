@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
-GOOD_SHARE = 0.9  # of the good camera's frames answered during the fuzz, at least
+GOOD_SHARE = 0.98  # of the good camera's frames answered (its own process and link), at least
 PROTOCOL_KINDS = {"wire", "limit", "(detections)"}  # (detections): a message that decoded after all
 
 
@@ -24,8 +24,8 @@ def test_a_thousand_malformed_messages() -> None:
     assert kinds <= PROTOCOL_KINDS, kinds
     assert r["error_kinds"]["tall frame"].get("wire", 0) > 0
     assert r["answered"].get("oversize (dropped by zenoh)", 0) == 0  # Zenoh's own limit
-    # issue 18 asks for every frame of the good camera (not met under the tall-frame flood:
-    # docs/protocol.md); what the suite holds is that it keeps being served
+    # issue 18 asks for every frame of the good camera: 809/809, 979/979 and 560/560 in full
+    # runs (docs/security.md); a frame replaced by a newer one while waiting is allowed for
     assert r["good_answered"] >= GOOD_SHARE * r["good_sent"], r
     assert r["rss_mb"]["peak"] < 1024
     assert out.returncode in (0, 1), out.stderr[-2000:]  # 1: the good camera lost a frame

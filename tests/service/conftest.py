@@ -127,3 +127,13 @@ def served() -> Iterator[Served]:
 
 def payload_of(obj: Any) -> bytes:
     return bytes(obj)
+
+
+class Clock:
+    """A settable clock for code that takes ``clock=`` (seconds; starts at 1000)."""
+
+    def __init__(self) -> None:
+        self.t = 1000.0
+
+    def __call__(self) -> float:
+        return self.t

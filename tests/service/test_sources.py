@@ -20,16 +20,10 @@ from service.net.node import DetectionService
 from service.net.wire import WireLimits
 from service.pipeline import Pipeline, PipelineSettings
 from service.sources import MAX_SOURCE_CHARS, Admission, SourceRegistry, check_source
+from tests.service.conftest import Clock
 
 PREFIX = "srcs"
 
-
-class Clock:
-    def __init__(self) -> None:
-        self.t = 1000.0
-
-    def __call__(self) -> float:
-        return self.t
 
 
 def test_registry_admits_up_to_the_limit_then_reuses_the_longest_idle_slot() -> None:

@@ -178,6 +178,34 @@ def test_junk_on_many_keys_takes_no_slot_and_a_new_camera_is_served_at_once(link
     assert (counts["(new sources)"]["frames_in"], counts["(new sources)"]["rejected"]) == (JUNK_KEYS,) * 2
 
 
+# ---------------------------------------------------------------- new sources' byte budget
+
+FRAME_BYTES = len(encode_frame(good_frame("cam")))  # a 640x480 frame: ~1.5 MB
+
+
+@pytest.mark.parametrize("linked", [({"joining_mb_s": 1}, WireLimits(max_bytes=FRAME_BYTES + 400_000))],
+                         indirect=True)
+def test_new_sources_beyond_their_budget_are_refused_unread_and_admitted_ones_never(linked: Linked) -> None:
+    """joining_mb_s = 1: the bucket holds one frame (capacity max_bytes); the first new
+    source's frame spends it, a second new source's right behind it is refused unread with a
+    limit error naming joining; the first source, admitted by its valid frame, is served on."""
+    publish_frame(linked.client, good_frame("cam"), prefix=linked.prefix)
+    publish_frame(linked.client, good_frame("late"), prefix=linked.prefix)
+    (err,) = errors_of(linked.inbox, "late")
+    assert (err["kind"], err["field"]) == ("limit", "joining")
+    assert str(err["message"]).startswith("joining: got a 1.5 MB frame of a source not admitted yet")
+    assert "service.joining_mb_s = 1 MB/s" in str(err["message"])
+    assert answered(linked.inbox, "cam")
+    for k in range(1, 4):  # an admitted source does not draw on the budget
+        publish_frame(linked.client, good_frame("cam", k), prefix=linked.prefix)
+    with linked.inbox.cond:
+        assert linked.inbox.cond.wait_for(
+            lambda: sum(d.source == "cam" for d in linked.inbox.dets) == 4, timeout=30)
+    counts = linked.svc.status()["sources"]
+    assert counts["(new sources)"]["rejected"] == 1 and "late" not in counts
+    assert not [e for e in linked.inbox.errors if e["source"] == "cam"]
+
+
 # ---------------------------------------------------------------- problem 6: a memory bound
 
 
