@@ -9,7 +9,6 @@ answered by a worker.
 
 from __future__ import annotations
 
-import json
 import logging
 import threading
 import time
@@ -27,6 +26,7 @@ from service.net.client import list_services
 from service.net.config import ServiceSettings, open_zenoh_session
 from service.net.intake_budget import ByteBudget
 from service.net.messages import WIRE_KIND, detections_to_json, error_of, refusal_json, with_frame_id
+from service.net.queries import FORGOTTEN, JOINING, NO_SOURCE, REFUSED, Query, QueryHandlers
 from service.net.wire import WireLimits, check_message
 from service.net.wireheader import WireError, check_size
 from service.pending import Pending
@@ -45,19 +45,14 @@ log = logging.getLogger("rgbd_detect.service")
 
 _MEMORY_CHECK_S = 0.05  # the resident set is read at most this often (a /proc read: ~20 us)
 _FRAME_SUFFIX = "/frame"
-_NO_SOURCE = "(no source)"  # status bucket of frames on <prefix>/frame or a forbidden source name
-_REFUSED = "(over max_sources)"  # status bucket of frames and queries of refused sources
-_FORGOTTEN = "(forgotten sources)"  # status bucket of the counts of displaced idle sources
-_JOINING = "(new sources)"  # status bucket of frames and queries of sources not admitted yet
 _LOG_EVERY = 100  # a failure repeating every frame (a log, a junk source) is logged every 100th
 _LOG_FIRST_REJECTS = 3  # ... after the first few rejected frames of a source
 _PEERS_TIMEOUT_S = 0.3  # start waits this long for other instances' tokens; longer delays start
 
-_Query = tuple[zenoh.Query, bytes, str, int]  # a waiting query: it, its payload, source, received ns
 _Ready = tuple[Prepared, str, Pending]  # a prepared frame: its frame_id and how it arrived
 
 
-class DetectionService:
+class DetectionService(QueryHandlers):
     """Run with ``with DetectionService(settings) as svc: svc.wait()`` (or ``start``/``stop``).
 
     ``owns_process``: the service is the program (``serve``), so the process's resident
@@ -83,7 +78,7 @@ class DetectionService:
         self._session = session
         self._own_session = session is None
         self._cond = threading.Condition()
-        self._scheduler: Scheduler[_Query, _Ready] = Scheduler(
+        self._scheduler: Scheduler[Query, _Ready] = Scheduler(
             budget_bytes=self.settings.max_pending_mb * 2**20, max_queries=self.settings.max_queries,
             prepares_per_source=max(1, self.settings.worker_processes))
         self._last: dict[str, Detections] = {}
@@ -177,12 +172,12 @@ class DetectionService:
     def _on_frame(self, sample: zenoh.Sample) -> None:
         source = self._source_of(str(sample.key_expr), _FRAME_SUFFIX)
         if not source:  # <prefix>/frame: no source chunk to answer on
-            self.stats.rejected(_NO_SOURCE, f"{sample.key_expr}: no <source> between prefix and /frame")
+            self.stats.rejected(NO_SOURCE, f"{sample.key_expr}: no <source> between prefix and /frame")
             return
         try:
             check_source(source)
         except ValidationError as err:  # counted; answered on its errors key (a valid key: it came as one)
-            self.stats.rejected(_NO_SOURCE, str(err))
+            self.stats.rejected(NO_SOURCE, str(err))
             self.session.put(f"{self.prefix}/{source}/errors",
                              error_of(err, source=source, kind=WIRE_KIND))
             return
@@ -190,9 +185,9 @@ class DetectionService:
         if joining and not self.sources.may_join(source):
             self.session.put(f"{self.prefix}/{source}/errors", self._refusal(source))
             return
-        self.stats.received(_JOINING if joining else source)
+        self.stats.received(JOINING if joining else source)
         if self._memory.over():  # before the copy: waiting frames are served, new ones refused
-            self.stats.rejected(_JOINING if joining else source, self._memory.message())
+            self.stats.rejected(JOINING if joining else source, self._memory.message())
             self.session.put(f"{self.prefix}/{source}/errors", refusal_json(
                 source, "limit", self._memory.message(), field="memory"))
             return
@@ -200,7 +195,7 @@ class DetectionService:
         try:
             check_size(size, self.limits)  # before the copy
         except WireError as err:
-            self._reject(source, err, counted_as=_JOINING if joining else source)
+            self._reject(source, err, counted_as=JOINING if joining else source)
             return
         if joining and self._joining_budget is not None and not self._joining_budget.take(size):
             self._refuse_unread(source, size)
@@ -209,49 +204,13 @@ class DetectionService:
         try:  # what the header decides, here: junk never waits for a worker (or holds one up)
             check_message(payload, limits=self.limits)
         except WireError as err:
-            self._reject(source, err, counted_as=_JOINING if joining else source)
+            self._reject(source, err, counted_as=JOINING if joining else source)
             return
         now = time.time_ns()
         with self._cond:  # a newer frame replaces one not yet started; the budget keeps the newest
             for gone in self._scheduler.put_frame(source, Pending(payload, now, joining)):
-                self.stats.dropped(gone if gone in self.sources else _JOINING)
+                self.stats.dropped(gone if gone in self.sources else JOINING)
             self._cond.notify()
-
-    def _on_detect(self, query: zenoh.Query) -> None:
-        source = query.parameters.get("source")
-        source = "query" if source is None else source
-        try:
-            check_source(source)
-        except ValidationError as err:  # refused before it takes a source slot
-            self.stats.rejected(_NO_SOURCE, str(err))
-            self._refuse_query(query, error_of(err, source=source, kind=WIRE_KIND))
-            return
-        if not self.sources.may_join(source):  # admitted by its first valid frame, in a worker
-            self._refuse_query(query, self._refusal(source))
-            return
-        try:
-            check_size(len(query.payload) if query.payload is not None else 0, self.limits)
-        except WireError as err:
-            self._refuse_query(query, error_of(err, source=source))
-            return
-        payload = query.payload.to_bytes() if query.payload is not None else b""
-        with self._cond:
-            busy = not self._scheduler.put_query((query, payload, source, time.time_ns()))
-            if not busy:
-                self._cond.notify()
-        if busy:
-            n = self.settings.max_queries
-            self._refuse_query(query, refusal_json(
-                source, "busy", f"queries: got one more while {n} wait; accepted: at most {n} "
-                "waiting (service.max_queries); retry, or publish frames instead (newest wins)"))
-
-    def _refuse_query(self, query: zenoh.Query, body: bytes) -> None:
-        """Answer ``query`` at once with the error ``body`` (counted) and release it."""
-        self.stats.query(ok=False)
-        try:
-            query.reply_err(body)
-        finally:
-            query.drop()  # type: ignore[no-untyped-call]  # zenoh's stub is untyped
 
     def _admit(self, source: str) -> bool:
         """After a valid frame or query: whether ``source`` is served (if not, tell it
@@ -263,7 +222,7 @@ class DetectionService:
             self.pipeline.forget(adm.evicted)
             if self._pool is not None:
                 self._pool.forget(adm.evicted)
-            self.stats.forget(adm.evicted, into=_FORGOTTEN)
+            self.stats.forget(adm.evicted, into=FORGOTTEN)
             log.info("source %s displaced %s (idle %.0f s or more)", source, adm.evicted,
                      self.sources.idle_s)
         return adm.admitted
@@ -271,20 +230,8 @@ class DetectionService:
     def _refusal(self, source: str) -> bytes:
         """Counted, and the error message a refused source gets."""
         message = refusal_message(source, self.sources)
-        self.stats.rejected(_REFUSED, message)
+        self.stats.rejected(REFUSED, message)
         return refusal_json(source, "limit", message, field="source")
-
-    def _on_status(self, query: zenoh.Query) -> None:
-        query.reply(query.key_expr, json.dumps(self.status(), default=str, allow_nan=False).encode())
-
-    def _on_objects(self, query: zenoh.Query) -> None:
-        key = str(query.key_expr)
-        with self._cond:
-            last = dict(self._last)
-        for source, det in last.items():
-            k = f"{self.prefix}/{source}/objects"
-            if zenoh.KeyExpr(k).intersects(zenoh.KeyExpr(key)):
-                query.reply(k, detections_to_json(det, received_ns=0, published_ns=time.time_ns()))
 
     # ---------------------------------------------------------------- status
     def status(self) -> dict[str, Any]:
@@ -348,7 +295,7 @@ class DetectionService:
                             radial=source in self.settings.radial_sources)
 
     def _prepare(self, source: str, pending: Pending) -> _Ready | None:
-        counted_as = _JOINING if pending.joining else source  # until the frame admits its source
+        counted_as = JOINING if pending.joining else source  # until the frame admits its source
         try:
             prepare = pixel_work(pending.payload, source=source, limits=self.limits,
                                  radial=source in self.settings.radial_sources,
@@ -357,7 +304,7 @@ class DetectionService:
                 self.session.put(f"{self.prefix}/{source}/errors", self._refusal(source))
                 return None
             if pending.joining:
-                self.stats.joined(source, came_from=_JOINING)
+                self.stats.joined(source, came_from=JOINING)
             counted_as = source
             prepared, frame_id = prepare()
             return prepared, frame_id, pending
@@ -410,7 +357,7 @@ class DetectionService:
                    f"new sources' frames arrive faster than service.joining_mb_s = {rate} MB/s; "
                    "accepted: frames within that budget (send again: a source is admitted by its "
                    "first valid frame, and admitted sources are not limited by it)")
-        n = self.stats.rejected(_JOINING, message)
+        n = self.stats.rejected(JOINING, message)
         self.session.put(f"{self.prefix}/{source}/errors",
                          refusal_json(source, "limit", message, field="joining"))
         if _worth_logging(n, first=_LOG_FIRST_REJECTS):
@@ -421,26 +368,6 @@ class DetectionService:
         self.session.put(f"{self.prefix}/{source}/errors", error_of(err, source=source, kind=kind))
         if _worth_logging(n, first=_LOG_FIRST_REJECTS):  # a flood does not flood the log
             log.warning("rejected frame %d of %s: %s", n, source, err)
-
-    def _answer_query(self, query: zenoh.Query, payload: bytes, source: str, received: int) -> None:
-        counted_as = source if source in self.sources else _JOINING  # until it admits its source
-        try:
-            frame, frame_id = self._decode(payload, source)
-            if not self._admit(source):
-                self._refuse_query(query, self._refusal(source))
-                return
-            counted_as = source
-            det = with_frame_id(self.pipeline(frame), frame_id)
-        except Exception as err:  # noqa: BLE001 - answered as an error reply, never raised
-            self.stats.rejected(counted_as, str(err))
-            self._refuse_query(query, error_of(err, source=source))
-            return
-        try:
-            self.stats.query(ok=True)
-            query.reply(f"{self.prefix}/detect",
-                        detections_to_json(det, received_ns=received, published_ns=time.time_ns()))
-        finally:
-            query.drop()  # type: ignore[no-untyped-call]
 
     def _publish_annotated(self, frame: Frame, det: Detections) -> None:
         img = detection_picture(frame.bgr(), det)
