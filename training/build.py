@@ -15,7 +15,6 @@ from __future__ import annotations
 import csv
 import io
 import shutil
-import tempfile
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -34,6 +33,7 @@ from training.config import BuildConfig, DatasetError
 from training.data import list_class_images, negatives_dir, read_image
 from training.negatives import photo_files
 from training.reports import contact_sheet_png, encode_png
+from training.workdirs import remove_leftovers, work_dir
 
 __all__ = ["REJECT_FILE", "BuildReport", "build_dataset", "pick_square", "read_reject_list"]
 
@@ -55,6 +55,8 @@ class BuildReport:
     reasons: dict[str, int] = field(default_factory=dict)
     negatives: int = 0
     """Photos copied from the raw folders' ``unknown/`` (your negatives) to ``out/unknown/``."""
+    leftovers: tuple[Path, ...] = ()
+    """Work folders of earlier builds killed outright, removed before this one."""
 
 
 def pick_square(bgr: NDArray[np.uint8], cfg: BuildConfig) -> tuple[NDArray[np.int32] | None, str]:
@@ -156,7 +158,8 @@ def build_dataset(raw_dirs: Sequence[str | Path], out_dir: str | Path, *,
     rejects = read_reject_list(reject_path)
     rng = np.random.default_rng(seed)
     make_dirs(out.parent)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.build-", dir=out.parent))
+    leftovers = remove_leftovers(out.parent, out.name, "build")  # of builds killed outright
+    tmp = work_dir(out.parent, out.name, "build")
     try:
         rows, sheet = _build_into(tmp, items, raws, cfg, rejects, rng, progress)
         negatives = _copy_negatives(raws, tmp / UNKNOWN)
@@ -172,7 +175,8 @@ def build_dataset(raw_dirs: Sequence[str | Path], out_dir: str | Path, *,
             key = r["reason"].split(" (")[0]
             reasons[key] = reasons.get(key, 0) + 1
     kept = sum(r["status"] == "kept" for r in rows)
-    return BuildReport(out, tuple(rows), classes, kept, len(rows) - kept, reasons, negatives)
+    return BuildReport(out, tuple(rows), classes, kept, len(rows) - kept, reasons, negatives,
+                       tuple(leftovers))
 
 
 def _copy_negatives(raws: Sequence[Path], dest: Path) -> int:

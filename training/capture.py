@@ -22,7 +22,6 @@ import io
 import os
 import re
 import shutil
-import tempfile
 from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
@@ -48,6 +47,7 @@ from training.capture_pick import (
 from training.config import DatasetError
 from training.data import read_image
 from training.reports import contact_sheet_png, encode_png
+from training.workdirs import remove_leftovers, work_dir
 
 __all__ = ["CaptureReport", "CaptureSettings", "Pick", "capture", "check_label", "manifest_path",
            "sheet_path"]
@@ -250,7 +250,8 @@ def capture(frames: Iterable[Frame], *, label: str, out_dir: str | os.PathLike[s
     old = _read_manifest(manifest_path(out, label))
     prefix = _prefix(display, recording, old)
     try:
-        tmp = Path(tempfile.mkdtemp(prefix=f".{label}.capture-", dir=out))
+        remove_leftovers(out, label, "capture")  # of captures killed outright
+        tmp = work_dir(out, label, "capture")
     except OSError as err:
         raise OutputError(f"data folder {out}: cannot write ({err.strerror or err})") from err
     try:

@@ -79,6 +79,8 @@ def _build(args: argparse.Namespace) -> int:
     *raw, out = args.dirs
     report = build_dataset(raw, out, config=cfg, reject_file=args.reject, seed=args.seed,
                            progress=not args.quiet)
+    for d in report.leftovers:
+        print(f"dataset build: removed {d}, the work folder of a build that was killed")
     why = ", ".join(f"{k}: {v}" for k, v in sorted(report.reasons.items())) or "none"
     total = report.kept + report.rejected
     print(f"dataset build: kept {report.kept} of {total} photos "
