@@ -9,7 +9,10 @@ device would be: bench/fuzz_camera.py), then publishes ``--messages`` malformed 
 - crashes (the service process gone) and tracebacks in its log (internal errors not caught);
 - per kind of malformed message: sent, answered on the source's ``errors`` key, and the error
   kinds seen (``wire``: the protocol error of a bad frame, ``limit``: a refused source);
-- the good source's frames answered and its latency p99, quiet and during the fuzz;
+- the good source's frames answered and its latency p99, quiet and during the fuzz: the
+  fuzzer sends in windows of ``--window`` seconds with quiet windows of half that between
+  them, so the quiet p99 is measured at the same time as the busy one (frames sent in one
+  phase and answered in another are left out);
 - the service's RSS at start (model loaded), warm (after the quiet phase, before the fuzz),
   peak (sampled every 20 ms) and end (after ``--settle`` seconds).
 
@@ -58,7 +61,7 @@ sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__)
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from bench.fuzz_camera import GOOD, start_camera
+from bench.fuzz_camera import FIRST, FUZZ, GAP, GOOD, QUIET, CameraResult, start_camera
 from segmentation.frame import Frame
 from segmentation.synthetic import SceneConfig, generate_scene
 from service.net.client import open_session, status
@@ -70,7 +73,13 @@ from service.net.wireheader import MAGIC, MAX_MESSAGE_BYTES, PREAMBLE, VERSION
 BLOCK = zenoh.CongestionControl.BLOCK  # the client waits rather than drop: every message arrives
 PREFIX = "fuzz"
 START_S = 3.0  # model load before the first frame
-QUIET_S = 10.0  # the good source alone, for its quiet p99
+QUIET_S = 10.0  # the good source alone before the fuzz (warm, and a first quiet p99)
+WINDOW_S = 6.0  # the fuzzer sends for this long, then pauses (GAP_S, then QUIET_SHARE x this)
+GAP_S = 1.0  # after a sending window: the junk still queued is answered (not counted either way)
+#: the quiet windows between sending windows are this share of a sending window long: the
+#: quiet p99 is then measured at the same time as the busy one, and a shared machine's
+#: minute-to-minute drift (quiet p99 43-71 ms in one afternoon) falls on both alike
+QUIET_SHARE = 0.5
 #: the good source's first answers (model warm-up, first allocations: 50-130 ms against a
 #: steady 25-35 ms here) are left out of its quiet p99, which would otherwise be their maximum
 WARMUP_FRAMES = 3
@@ -224,7 +233,7 @@ class Tally:
     answered: Counter[str] = field(default_factory=Counter)
     error_kinds: dict[str, Counter[str]] = field(default_factory=dict)
     good_sent: int = 0
-    good_latency_ms: list[tuple[float, bool]] = field(default_factory=list)  # (ms, during fuzz)
+    good_camera: CameraResult = field(default_factory=CameraResult)
     lock: threading.Lock = field(default_factory=threading.Lock)
 
 
@@ -243,7 +252,9 @@ def main() -> int:
     ap.add_argument("--oversize", type=int, default=3,
                     help=f"messages above max_bytes ({MAX_MESSAGE_BYTES >> 20} MiB), dropped by Zenoh")
     ap.add_argument("--quiet", type=float, default=QUIET_S,
-                    help="seconds of the good source alone before the fuzz (its quiet p99)")
+                    help="seconds of the good source alone before the fuzz")
+    ap.add_argument("--window", type=float, default=WINDOW_S,
+                    help="seconds of each sending window; quiet windows of half that lie between")
     ap.add_argument("--settle", type=float, default=3.0, help="seconds before the end RSS")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--config", type=Path, default=None, help="service TOML file for serve")
@@ -304,12 +315,20 @@ def main() -> int:
             camera = start_camera(endpoint, PREFIX, fps=a.good_fps)
             time.sleep(a.quiet)
             rss_warm = rss_mb(proc.pid)  # the good source's frames have been through
-            camera.fuzzing.set()
             kinds = list(kinds_on.items()) + list(VALID_KINDS.items())
-            t0 = time.perf_counter()
+            started = t0 = time.perf_counter()
+            camera.set_phase(FUZZ)
+            sent_in_window = 0
             for i in range(a.messages):
-                if time.perf_counter() - t0 > a.max_seconds or proc.poll() is not None:
+                if time.perf_counter() - started > a.max_seconds or proc.poll() is not None:
                     break
+                if time.perf_counter() - t0 > a.window:  # a quiet window, for the same-time baseline
+                    camera.set_phase(GAP)
+                    time.sleep(GAP_S)  # the junk still queued is answered
+                    camera.set_phase(QUIET)
+                    time.sleep(a.window * QUIET_SHARE)
+                    camera.set_phase(FUZZ)
+                    t0, sent_in_window = time.perf_counter(), 0
                 k = i % len(kinds_on) if i % VALID_EVERY else len(kinds_on)  # valid now and then
                 name, make = kinds[k]
                 base = valid32[i % len(valid32)] if name.endswith(" depth") else valid[i % len(valid)]
@@ -327,7 +346,8 @@ def main() -> int:
                     t.sent["refused by zenoh: " + type(err).__name__] += 1
                     continue
                 t.sent[name] += 1
-                time.sleep(max(0.0, t0 + (i + 1) / a.rate - time.perf_counter()))
+                sent_in_window += 1
+                time.sleep(max(0.0, t0 + sent_in_window / a.rate - time.perf_counter()))
             for j in range(a.oversize):
                 s.put(f"{PREFIX}/oversize/frame", bytes(MAX_MESSAGE_BYTES + 2**20 * (1 + j)),
                       congestion_control=BLOCK)
@@ -335,9 +355,9 @@ def main() -> int:
             time.sleep(ANSWER_WAIT_S)
             dropped = sum(c.get("dropped", 0) for st in status(s, prefix=PREFIX)
                           for src, c in st["sources"].items() if src != GOOD)
-            camera.fuzzing.clear()
+            camera.set_phase(GAP)
             seen = camera.finish()
-            t.good_sent, t.good_latency_ms = seen.sent, seen.latency_ms
+            t.good_sent, t.good_camera = seen.sent, seen
             stop.set()
             time.sleep(a.settle)
             rss_end = rss_mb(proc.pid) if proc.poll() is None else math.nan
@@ -358,8 +378,11 @@ def report(a: argparse.Namespace, t: Tally, crashed: bool, tracebacks: int, drop
            rss: tuple[float, float, float, float], log: str) -> int:
     """Print the run's figures; the exit status (see the module docstring)."""
     rss_start, rss_warm, rss_peak, rss_end = rss
-    quiet = [ms for ms, during in t.good_latency_ms[WARMUP_FRAMES:] if not during]
-    busy = [ms for ms, during in t.good_latency_ms if during]
+    cam = t.good_camera
+    first = cam.of(FIRST, skip=WARMUP_FRAMES)
+    between = cam.of(QUIET)
+    quiet = first + between
+    busy = cam.of(FUZZ)
 
     def p99(v: list[float]) -> float:
         return float(np.percentile(v, 99)) if v else math.nan
@@ -367,7 +390,7 @@ def report(a: argparse.Namespace, t: Tally, crashed: bool, tracebacks: int, drop
     def p50(v: list[float]) -> float:
         return float(np.median(v)) if v else math.nan
 
-    good_sent, good_answered = t.good_sent, len(t.good_latency_ms)
+    good_sent, good_answered = t.good_sent, len(cam.latency_ms)
     unanswered = {k: n - t.answered.get(k, 0) for k, n in t.sent.items()
                   if not k.startswith(("oversize", "refused")) and n > t.answered.get(k, 0)}
     # newest frame wins: a frame replaced by a newer one of its source before a worker took it
@@ -380,6 +403,9 @@ def report(a: argparse.Namespace, t: Tally, crashed: bool, tracebacks: int, drop
               "good_sent": good_sent, "good_answered": good_answered,
               "good_p99_quiet_ms": p99(quiet), "good_p99_fuzz_ms": p99(busy),
               "good_p50_quiet_ms": p50(quiet), "good_p50_fuzz_ms": p50(busy),
+              "good_p99_first_quiet_ms": p99(first), "good_p99_quiet_windows_ms": p99(between),
+              "good_answers": {"first quiet": len(first), "quiet windows": len(between),
+                               "fuzz": len(busy)},
               "rss_mb": {"start": rss_start, "warm": rss_warm, "peak": rss_peak, "end": rss_end},
               "log": log}
     if a.json:
@@ -394,9 +420,10 @@ def report(a: argparse.Namespace, t: Tally, crashed: bool, tracebacks: int, drop
         print(f"unanswered: {sum(unanswered.values())}, of which the service dropped {dropped} "
               f"(a newer frame of the same source replaced it); lost: {lost}")
         print(f"good source: {good_answered} of {good_sent} frames answered; p99 quiet "
-              f"{p99(quiet):.1f} ms (its first {WARMUP_FRAMES} answers left out: warm-up), during "
-              f"the fuzz {p99(busy):.1f} ms ({p99(busy) / p99(quiet):.2f}x); p50 {p50(quiet):.1f} "
-              f"and {p50(busy):.1f} ms")
+              f"{p99(quiet):.1f} ms ({len(quiet)} answers: before the fuzz {p99(first):.1f} ms, "
+              f"its first {WARMUP_FRAMES} left out, and in the quiet windows between its sending "
+              f"windows {p99(between):.1f} ms), during the fuzz {p99(busy):.1f} ms ({len(busy)} "
+              f"answers; {p99(busy) / p99(quiet):.2f}x); p50 {p50(quiet):.1f} and {p50(busy):.1f} ms")
         print(f"service RSS: at start {rss_start:.0f} MB, warm (before the fuzz) {rss_warm:.0f} MB, "
               f"peak {rss_peak:.0f} MB, end {rss_end:.0f} MB ({rss_end - rss_warm:+.0f} MB)")
     lost_good = good_answered < good_sent - 1  # the last frame may still be on its way

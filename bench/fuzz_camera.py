@@ -5,8 +5,9 @@ the service.  Published from the fuzzer's session instead, a 1.5 MB frame would 
 the fuzzer's 41 MB messages in that session's transmit queue (and, with Zenoh's default
 ``drop`` congestion control, be dropped there), so the figure would measure the fuzzer's own
 link, not the service.  The camera publishes generated 640x480 frames at ``fps``, times each
-answer on its detections key (sent to answered, one clock), tags it with whether the fuzz was
-on when it was answered, and hands the figures back when told to stop.
+answer on its detections key (sent to answered, one clock), tags it with the fuzzer's phase
+(:data:`FIRST`, :data:`QUIET`, :data:`FUZZ`, :data:`GAP`) when the frame was sent and when it was answered,
+and hands the figures back when told to stop.
 """
 
 from __future__ import annotations
@@ -15,9 +16,14 @@ import multiprocessing as mp
 import threading
 import time
 from dataclasses import dataclass, field
+from multiprocessing.sharedctypes import Synchronized
 from multiprocessing.synchronize import Event
 
-__all__ = ["CameraResult", "start_camera"]
+__all__ = ["FIRST", "FUZZ", "GAP", "QUIET", "CameraResult", "start_camera"]
+
+#: the fuzzer's phases: silent windows between its sending windows, sending, silent while the
+#: junk still queued is answered, and the silent phase before the first window
+QUIET, FUZZ, GAP, FIRST = 0, 1, 2, 3
 
 GOOD = "good_cam"
 FRAMES = 4  # distinct generated scenes cycled through
@@ -25,14 +31,20 @@ FRAMES = 4  # distinct generated scenes cycled through
 
 @dataclass
 class CameraResult:
-    """What the camera saw: frames sent, and (latency ms, during the fuzz) per answer."""
+    """What the camera saw: frames sent, and (latency ms, phase at sending, phase at the
+    answer) per answer."""
 
     sent: int = 0
-    latency_ms: list[tuple[float, bool]] = field(default_factory=list)
+    latency_ms: list[tuple[float, int, int]] = field(default_factory=list)
+
+    def of(self, phase: int, *, skip: int = 0) -> list[float]:
+        """Latencies of the frames sent and answered in ``phase``, the first ``skip`` answers
+        of all left out (warm-up)."""
+        return [ms for ms, sent, got in self.latency_ms[skip:] if sent == got == phase]
 
 
-def _run(endpoint: str, prefix: str, fps: float, fuzzing: Event, stop: Event, ready: Event,
-         out: mp.Queue[CameraResult]) -> None:
+def _run(endpoint: str, prefix: str, fps: float, phase: Synchronized[int], stop: Event,
+         ready: Event, out: mp.Queue[CameraResult]) -> None:
     from segmentation.frame import Frame
     from segmentation.synthetic import SceneConfig, generate_scene
     from service.net.client import open_session
@@ -43,15 +55,15 @@ def _run(endpoint: str, prefix: str, fps: float, fuzzing: Event, stop: Event, re
     cfg = SceneConfig(width=640, height=480, n_objects=(4, 8))
     frames = [generate_scene(cfg, seed=300 + i)[0] for i in range(FRAMES)]
     result = CameraResult()
-    sent_at: dict[int, int] = {}
+    sent_at: dict[int, tuple[int, int]] = {}  # sequence -> (ns, phase)
     lock = threading.Lock()
 
     def on_detections(sample: object) -> None:
         now = time.perf_counter_ns()
         det, _ = detections_from_json(sample.payload.to_bytes())  # type: ignore[attr-defined]
         with lock:
-            if (t0 := sent_at.get(det.sequence)) is not None:
-                result.latency_ms.append(((now - t0) / 1e6, fuzzing.is_set()))
+            if (sent := sent_at.get(det.sequence)) is not None:
+                result.latency_ms.append(((now - sent[0]) / 1e6, sent[1], int(phase.value)))
 
     with open_session(ZenohSettings(mode="peer", connect=(endpoint,), multicast=False)) as s:
         s.declare_subscriber(f"{prefix}/{GOOD}/detections", on_detections)
@@ -62,7 +74,7 @@ def _run(endpoint: str, prefix: str, fps: float, fuzzing: Event, stop: Event, re
             f = frames[k % len(frames)]
             payload = encode_frame(Frame(f.color, f.depth, f.intrinsics, f.channel_order, k, k, GOOD))
             with lock:
-                sent_at[k] = time.perf_counter_ns()
+                sent_at[k] = (time.perf_counter_ns(), int(phase.value))
             s.put(f"{prefix}/{GOOD}/frame", payload)
             k += 1
             time.sleep(max(0.0, t0 + k / fps - time.perf_counter()))
@@ -74,12 +86,16 @@ def _run(endpoint: str, prefix: str, fps: float, fuzzing: Event, stop: Event, re
 
 @dataclass
 class Camera:
-    """A running camera process: set ``fuzzing`` while the fuzz runs, then :meth:`finish`."""
+    """A running camera process: tell it the fuzzer's phase (:meth:`set_phase`), then
+    :meth:`finish`."""
 
     process: mp.process.BaseProcess
-    fuzzing: Event
+    phase: Synchronized[int]
     stop: Event
     out: mp.Queue[CameraResult]
+
+    def set_phase(self, phase: int) -> None:
+        self.phase.value = phase
 
     def finish(self, *, timeout: float = 60.0) -> CameraResult:
         self.stop.set()
@@ -91,12 +107,13 @@ class Camera:
 def start_camera(endpoint: str, prefix: str, *, fps: float, timeout: float = 60.0) -> Camera:
     """Start the camera process (spawned: no Zenoh state inherited) and wait until it listens."""
     ctx = mp.get_context("spawn")
-    fuzzing, stop, ready = ctx.Event(), ctx.Event(), ctx.Event()
+    phase: Synchronized[int] = ctx.Value("i", FIRST)
+    stop, ready = ctx.Event(), ctx.Event()
     out: mp.Queue[CameraResult] = ctx.Queue()
-    proc = ctx.Process(target=_run, args=(endpoint, prefix, fps, fuzzing, stop, ready, out),
+    proc = ctx.Process(target=_run, args=(endpoint, prefix, fps, phase, stop, ready, out),
                        name="fuzz-good-camera", daemon=True)
     proc.start()
     if not ready.wait(timeout):
         proc.kill()
         raise RuntimeError(f"the good camera process did not connect to {endpoint} in {timeout} s")
-    return Camera(proc, fuzzing, stop, out)
+    return Camera(proc, phase, stop, out)
