@@ -161,11 +161,33 @@ class Intrinsics:
     def deproject(
         self, u: NDArray[np.floating[Any]], v: NDArray[np.floating[Any]], z: NDArray[np.floating[Any]]
     ) -> NDArray[np.float64]:
-        """Pixel coordinates and z-depth (metres) to camera-frame points, shape (n, 3)."""
+        """Pixel coordinates and z-depth (metres) to camera-frame points, shape (n, 3).
+
+        With ``distortion``, the pixels are undistorted first (``cv2.undistortPoints``), so a
+        point seen near the corner of a distorted image lands where it is in the world.
+        """
         zz = np.asarray(z, dtype=np.float64)
-        x = (np.asarray(u, dtype=np.float64) - self.cx) / self.fx * zz
-        y = (np.asarray(v, dtype=np.float64) - self.cy) / self.fy * zz
-        return np.stack([x, y, zz], axis=-1)
+        uu = np.asarray(u, dtype=np.float64)
+        vv = np.asarray(v, dtype=np.float64)
+        if self.distortion and uu.size:
+            xn, yn = self._undistorted(uu, vv)
+        else:
+            xn, yn = (uu - self.cx) / self.fx, (vv - self.cy) / self.fy
+        return np.stack([xn * zz, yn * zz, zz], axis=-1)
+
+    def _undistorted(self, u: NDArray[np.float64], v: NDArray[np.float64]
+                     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Normalised image coordinates (x/z, y/z) of distorted pixels; NaN stays NaN."""
+        import cv2  # only for distorted cameras
+
+        shape = np.broadcast_shapes(u.shape, v.shape)
+        uv = np.stack(np.broadcast_arrays(u, v), axis=-1).reshape(-1, 1, 2)
+        ok = np.isfinite(uv).all(axis=2).ravel()
+        out = np.full((uv.shape[0], 2), np.nan)
+        if ok.any():
+            k = np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
+            out[ok] = cv2.undistortPoints(uv[ok], k, np.asarray(self.distortion, np.float64)).reshape(-1, 2)
+        return out[:, 0].reshape(shape), out[:, 1].reshape(shape)
 
     def project(self, points: NDArray[np.floating[Any]]) -> NDArray[np.float64]:
         """Camera-frame points (n, 3) to pixel coordinates (n, 2); no distortion applied."""

@@ -141,3 +141,19 @@ def test_radial_z_conversion() -> None:
     np.testing.assert_allclose(radial_to_z(r, INTR), z, rtol=1e-6)
     with pytest.raises(ValidationError, match="radial"):
         radial_to_z(np.zeros((2, 2), np.float32), INTR)
+
+
+def test_deproject_undoes_the_lens_distortion() -> None:
+    import cv2
+
+    dist = (-0.28, 0.09, 0.001, -0.0005, -0.012)  # a wide-angle webcam's kind
+    k = Intrinsics(600.0, 600.0, 320.0, 240.0, 640, 480, dist)
+    pts = np.array([[0.0, 0.0, 1.0], [0.45, 0.3, 1.0], [-0.5, -0.38, 1.2], [0.2, -0.1, 2.5]])
+    kmat = np.array([[600.0, 0, 320.0], [0, 600.0, 240.0], [0, 0, 1]])
+    uv = cv2.projectPoints(pts, np.zeros(3), np.zeros(3), kmat, np.array(dist))[0].reshape(-1, 2)
+    back = k.deproject(uv[:, 0], uv[:, 1], pts[:, 2])
+    np.testing.assert_allclose(back, pts, atol=2e-3)  # within 2 mm at 1-2.5 m
+    plain = Intrinsics(600.0, 600.0, 320.0, 240.0, 640, 480).deproject(uv[:, 0], uv[:, 1], pts[:, 2])
+    assert np.abs(plain - pts).max() > 0.03  # ignoring the distortion is off by centimetres
+    with_nan = k.deproject(np.array([np.nan, uv[1, 0]]), np.array([1.0, uv[1, 1]]), np.array([1.0, 1.0]))
+    assert np.isnan(with_nan[0, :2]).all() and np.allclose(with_nan[1], pts[1], atol=2e-3)
