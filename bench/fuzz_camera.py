@@ -27,6 +27,8 @@ QUIET, FUZZ, GAP, FIRST = 0, 1, 2, 3
 
 GOOD = "good_cam"
 FRAMES = 4  # distinct generated scenes cycled through
+ROUTE_TIMEOUT_S = 30.0  # the camera's new session sees the service's token within this
+LAST_ANSWERS_S = 5.0  # after the last frame, answers still waited for this long
 
 
 @dataclass
@@ -47,7 +49,7 @@ def _run(endpoint: str, prefix: str, fps: float, phase: Synchronized[int], stop:
          ready: Event, out: mp.Queue[CameraResult]) -> None:
     from segmentation.frame import Frame
     from segmentation.synthetic import SceneConfig, generate_scene
-    from service.net.client import open_session
+    from service.net.client import list_services, open_session
     from service.net.config import ZenohSettings
     from service.net.messages import detections_from_json
     from service.net.wire import encode_frame
@@ -67,6 +69,10 @@ def _run(endpoint: str, prefix: str, fps: float, phase: Synchronized[int], stop:
 
     with open_session(ZenohSettings(mode="peer", connect=(endpoint,), multicast=False)) as s:
         s.declare_subscriber(f"{prefix}/{GOOD}/detections", on_detections)
+        deadline = time.monotonic() + ROUTE_TIMEOUT_S
+        while not list_services(s, prefix=prefix, timeout=0.5):  # its route to the service is up
+            if time.monotonic() > deadline:
+                return  # never ready: start_camera reports it
         ready.set()
         k = 0
         t0 = time.perf_counter()
@@ -78,7 +84,12 @@ def _run(endpoint: str, prefix: str, fps: float, phase: Synchronized[int], stop:
             s.put(f"{prefix}/{GOOD}/frame", payload)
             k += 1
             time.sleep(max(0.0, t0 + k / fps - time.perf_counter()))
-        time.sleep(1.0)  # the last answers
+        deadline = time.monotonic() + LAST_ANSWERS_S
+        while time.monotonic() < deadline:  # the last answers (a loaded machine: seconds)
+            with lock:
+                if len(result.latency_ms) >= k:
+                    break
+            time.sleep(0.05)
         with lock:
             result.sent = k
             out.put(result)
