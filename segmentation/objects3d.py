@@ -72,6 +72,13 @@ class ObjectsSettings:
     """A hanging component with at least this share of its footprint over a larger hanging
     one is part of it (a chair's back over its seat); lower joins things that hang side by
     side."""
+    base_max_height_m: float = 0.2
+    """A standing piece no higher than this above its support, alone in its group (a chair's
+    star base seen as its arms), may join a hanging component above it (the seat): higher
+    ties more low things to what hangs over them."""
+    base_reach_m: float = 0.4
+    """...when that component's footprint centre lies within this of the piece's (about a
+    chair base's radius): larger ties bases to seats farther off; 0 ties none."""
     min_rise_fraction: float = 0.1
     """Share of a component's pixels that must stand higher than ``min_height_m`` above its
     support; lower keeps flat patches of noise, higher loses low objects."""
@@ -83,6 +90,10 @@ class ObjectsSettings:
         for name in ("structure_tol_m", "footprint_cell_m", "post_max_width_m"):
             if getattr(self, name) <= 0:
                 raise ValidationError(f"objects.{name}", getattr(self, name), "a length > 0 (m)")
+        for name in ("base_max_height_m", "base_reach_m"):
+            if not getattr(self, name) >= 0:
+                raise ValidationError(f"objects.{name}", getattr(self, name),
+                                      "a length >= 0 (m; 0 = chair bases are not tied)")
         for name in ("max_below_fraction", "under_fraction", "over_fraction", "min_rise_fraction"):
             if not 0 <= getattr(self, name) <= 1:
                 raise ValidationError(f"objects.{name}", getattr(self, name), "0 <= f <= 1")
@@ -374,4 +385,36 @@ def _tie_floating(fp: _Footprints, floating: NDArray[np.bool_], own_level: NDArr
                 union(group, hk, ok)
     for child, (_, parent) in best.items():
         union(group, child, parent)
+    _tie_bases(fp, hanging, own_level, group, s)
     group[:] = roots(group)
+
+
+def _tie_bases(fp: _Footprints, hanging: NDArray[np.bool_], own_level: NDArray[np.float64],
+               group: NDArray[np.int64], s: ObjectsSettings) -> None:
+    """A low piece on the floor (the lowest support) left alone (the visible arms of a
+    chair's star base, whose column has no depth) joins the nearest hanging component above
+    it on the floor that is larger than it, when that one's footprint centre lies within
+    ``base_reach_m`` of the piece's (in place)."""
+    n = fp.n
+    c = fp.comp
+    cnt = np.bincount(c, minlength=n)
+    if not hanging.any() or cnt.max(initial=0) == 0:
+        return
+    top = np.full(n, -np.inf)
+    np.maximum.at(top, c, np.nan_to_num(fp.height, nan=-np.inf))
+    low = np.full(n, np.inf)
+    np.minimum.at(low, c, np.nan_to_num(fp.height, nan=np.inf))
+    ca, cb, _ = fp.centroids(np.ones(len(c), bool))
+    r = roots(group.copy())
+    alone = np.bincount(r, minlength=n) == 1
+    bases = np.flatnonzero((own_level == fp.lowest) & alone & (cnt > 0)
+                           & (top - np.nan_to_num(own_level, nan=0.0) < s.base_max_height_m))
+    tops = np.flatnonzero(hanging & (cnt > 0))
+    for b in bases.tolist():
+        cand = tops[(own_level[tops] == own_level[b]) & (low[tops] > top[b]) & (cnt[tops] > cnt[b])]
+        if len(cand) == 0:
+            continue
+        d = np.hypot(ca[cand] - ca[b], cb[cand] - cb[b])
+        j = int(np.argmin(d))
+        if d[j] <= s.base_reach_m:
+            union(group, int(cand[j]), b)

@@ -59,6 +59,18 @@ def chair(x: float, z: float, *, color: tuple[int, int, int] = (40, 40, 170)) ->
     return out
 
 
+def office_chair(x: float, z: float, *, color: tuple[int, int, int] = (40, 40, 170)) -> list[Box]:
+    """An office chair whose column the sensor does not see (thin, dark: no depth): a seat
+    and a back over a star base of four low arms, nothing in between (one labelled object)."""
+    s, h, arm, w = 0.36, 0.48, 0.3, 0.05
+    out = [Box(x - s / 2, x + s / 2, h - 0.08, h, z - s / 2, z + s / 2, color, "chair"),
+           Box(x - s / 2, x + s / 2, h, h + 0.5, z + s / 2 - 0.05, z + s / 2, color, "chair")]
+    base = (30, 30, 30)
+    out += [Box(x - arm, x + arm, 0.05, 0.12, z - w / 2, z + w / 2, base, "chair"),
+            Box(x - w / 2, x + w / 2, 0.05, 0.12, z - arm, z + arm, base, "chair")]
+    return out
+
+
 def render(boxes: list[Box], *, camera_height: float, pitch_deg: float, width: int = 640,
            height: int = 480, focal: float = 525.0, noise_m: float = 0.001,
            seed: int = 0) -> tuple[Frame, NDArray[np.int32], list[str]]:

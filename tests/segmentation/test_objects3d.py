@@ -8,11 +8,14 @@ import cv2
 import numpy as np
 import pytest
 
+from segmentation.core.errors import ValidationError
 from segmentation.evaluate import score_frame
 from segmentation.frame import Frame
+from segmentation.objects3d import ObjectsSettings
 from segmentation.rgbd import segment_rgbd
+from segmentation.rgbdsettings import RgbdSettings
 from tests.conftest import box_iou
-from tests.segmentation.boxworld import Box, chair, render, table
+from tests.segmentation.boxworld import Box, chair, office_chair, render, table
 
 
 def _truth_box(truth: np.ndarray, label: int) -> tuple[int, int, int, int]:
@@ -55,6 +58,25 @@ def test_the_chair_is_one_region_over_its_legs() -> None:
     assert box_iou(_truth_box(truth, names.index("chair") + 1), r.boxes[0]) >= 0.8
 
 
+def test_an_office_chair_s_base_seen_without_its_column_joins_the_seat() -> None:
+    """A robot's low view (0.3 m; rtabmap's camera is at 0.43 m): the seat floats over the
+    arms of the star base, its column unseen. Tied (base_reach_m 0.4), the arms are no
+    regions of their own and the chair's best box covers it; untied (0), they are fragments
+    and the best box is the seat's."""
+    frame, truth, names = render(office_chair(0.0, 2.0), camera_height=0.3, pitch_deg=0)
+    whole = _truth_box(truth, names.index("chair") + 1)
+
+    def run(reach_m: float) -> tuple[float, int]:
+        settings = RgbdSettings(objects=ObjectsSettings(base_reach_m=reach_m))
+        boxes = segment_rgbd(frame, settings=settings).regions.boxes
+        fragments = sum(int(b[3]) < 0.15 * whole[3] for b in boxes)  # an arm alone: a thin strip
+        return max(box_iou(whole, b) for b in boxes), fragments
+
+    (tied, tied_fragments), (untied, untied_fragments) = run(0.4), run(0.0)
+    assert tied >= 0.7 and tied_fragments == 0  # measured: 0.74, 0
+    assert untied < 0.5 and untied_fragments >= 2  # measured: 0.39, 2
+
+
 def test_objects_on_a_table_with_the_floor_below() -> None:
     """The table top is the dominant plane; the floor below it is a second support; the
     table's front edge and legs are its structure."""
@@ -94,3 +116,8 @@ def test_a_pose_gives_gravity_whatever_the_roll(roll_deg: float) -> None:
     assert len(found) == 1
     assert box_iou(_truth_box(truth, 1), found.boxes[0]) >= 0.7
     assert cv2.countNonZero((found.labels > 0).astype(np.uint8)) > 0.5 * (truth > 0).sum()
+
+
+def test_negative_base_settings_are_refused() -> None:
+    with pytest.raises(ValidationError, match=r"objects.base_reach_m: got -0.1; accepted: a length >= 0"):
+        ObjectsSettings(base_reach_m=-0.1)
