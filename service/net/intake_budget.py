@@ -16,7 +16,7 @@ import threading
 import time
 from collections.abc import Callable
 
-__all__ = ["ByteBudget"]
+__all__ = ["ByteBudget", "joining_refusal"]
 
 
 class ByteBudget:
@@ -45,3 +45,12 @@ class ByteBudget:
                 return False
             self._tokens -= n
             return True
+
+
+def joining_refusal(size: int, rate_mb_s: int) -> str:
+    """The error message of a frame (or query) of a source not admitted yet, refused unread
+    beyond ``service.joining_mb_s``."""
+    return (f"joining: got a {size / 2**20:.1f} MB frame of a source not admitted yet while "
+            f"new sources' frames arrive faster than service.joining_mb_s = {rate_mb_s} MB/s; "
+            "accepted: frames within that budget (send again: a source is admitted by its "
+            "first valid frame, and admitted sources are not limited by it)")

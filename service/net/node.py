@@ -24,7 +24,7 @@ from service.detections import Detections
 from service.memory_guard import MemoryGuard
 from service.net.client import list_services
 from service.net.config import ServiceSettings, open_zenoh_session
-from service.net.intake_budget import ByteBudget
+from service.net.intake_budget import ByteBudget, joining_refusal
 from service.net.messages import WIRE_KIND, detections_to_json, error_of, refusal_json, with_frame_id
 from service.net.queries import FORGOTTEN, JOINING, NO_SOURCE, REFUSED, Query, QueryHandlers
 from service.net.wire import WireLimits, check_message
@@ -352,11 +352,7 @@ class DetectionService(QueryHandlers):
     def _refuse_unread(self, source: str, size: int) -> None:
         """A frame of a source not admitted yet, beyond ``service.joining_mb_s``: counted and
         answered with a ``limit`` error, its bytes never copied."""
-        rate = self.settings.joining_mb_s
-        message = (f"joining: got a {size / 2**20:.1f} MB frame of a source not admitted yet while "
-                   f"new sources' frames arrive faster than service.joining_mb_s = {rate} MB/s; "
-                   "accepted: frames within that budget (send again: a source is admitted by its "
-                   "first valid frame, and admitted sources are not limited by it)")
+        message = joining_refusal(size, self.settings.joining_mb_s)
         n = self.stats.rejected(JOINING, message)
         self.session.put(f"{self.prefix}/{source}/errors",
                          refusal_json(source, "limit", message, field="joining"))

@@ -18,6 +18,7 @@ import zenoh
 from segmentation.core.errors import ValidationError
 from segmentation.frame import Frame
 from service.detections import Detections
+from service.net.intake_budget import ByteBudget, joining_refusal
 from service.net.messages import WIRE_KIND, detections_to_json, error_of, refusal_json, with_frame_id
 from service.net.wire import WireLimits
 from service.net.wireheader import WireError, check_size
@@ -51,6 +52,7 @@ class QueryHandlers:
     _cond: threading.Condition
     _scheduler: Scheduler[Query, Any]
     _last: dict[str, Detections]
+    _joining_budget: ByteBudget | None
 
     if TYPE_CHECKING:
         @property
@@ -76,10 +78,17 @@ class QueryHandlers:
         if not self.sources.may_join(source):  # admitted by its first valid frame, in a worker
             self._refuse_query(query, self._refusal(source))
             return
+        size = len(query.payload) if query.payload is not None else 0
         try:
-            check_size(len(query.payload) if query.payload is not None else 0, self.limits)
+            check_size(size, self.limits)
         except WireError as err:
             self._refuse_query(query, error_of(err, source=source))
+            return
+        budget = self._joining_budget
+        if source not in self.sources and budget is not None and not budget.take(size):
+            message = joining_refusal(size, self.settings.joining_mb_s)  # refused unread
+            self.stats.rejected(JOINING, message)
+            self._refuse_query(query, refusal_json(source, "limit", message, field="joining"))
             return
         payload = query.payload.to_bytes() if query.payload is not None else b""
         with self._cond:

@@ -18,7 +18,7 @@ import zenoh
 
 from segmentation.frame import Frame, Intrinsics
 from segmentation.synthetic import SceneConfig, generate_scene
-from service.net.client import open_session, publish_frame, subscribe_detections
+from service.net.client import ServiceError, detect, open_session, publish_frame, subscribe_detections
 from service.net.config import ZENOH_OVERHEAD_BYTES, ServiceSettings, ZenohSettings
 from service.net.node import DetectionService
 from service.net.wire import WireLimits, encode_frame
@@ -204,6 +204,19 @@ def test_new_sources_beyond_their_budget_are_refused_unread_and_admitted_ones_ne
     counts = linked.svc.status()["sources"]
     assert counts["(new sources)"]["rejected"] == 1 and "late" not in counts
     assert not [e for e in linked.inbox.errors if e["source"] == "cam"]
+
+
+@pytest.mark.parametrize("linked", [({"joining_mb_s": 1}, WireLimits(max_bytes=FRAME_BYTES + 400_000))],
+                         indirect=True)
+def test_a_new_source_s_query_beyond_the_budget_is_refused_unread(linked: Linked) -> None:
+    """The same budget covers detect queries of sources not admitted yet."""
+    publish_frame(linked.client, good_frame("cam"), prefix=linked.prefix)  # spends the bucket
+    with pytest.raises(ServiceError, match=r"detect: joining: got a 1.5 MB frame of a source not "
+                                           r"admitted yet .* service.joining_mb_s = 1 MB/s"):
+        detect(linked.client, good_frame("late"), prefix=linked.prefix, timeout=30)
+    assert answered(linked.inbox, "cam")
+    det, _ = detect(linked.client, good_frame("cam", 1), prefix=linked.prefix, timeout=30)
+    assert det.source == "cam"  # admitted: its queries are not limited
 
 
 # ---------------------------------------------------------------- problem 6: a memory bound
