@@ -12,7 +12,7 @@ import pytest
 
 from service.cli import main
 from service.cli.predict_cmd import next_run_dir
-from tests.conftest import DESK_DIR
+from tests.conftest import DATA, DESK_DIR
 
 INTRINSICS = "520.9,521.0,325.1,249.7"  # TUM freiburg2 (the desk frames)
 FRAMES = 5
@@ -93,6 +93,19 @@ def test_a_color_depth_pair(tmp_path: Path, capsys: pytest.CaptureFixture[str]) 
     assert len(list((tmp_path / "p" / "frames").iterdir())) == 1
     assert main(["predict", *pair, "--out", str(tmp_path / "q")]) != 0
     assert "--intrinsics is required" in capsys.readouterr().err
+
+
+def test_an_unregistered_pair_is_registered_and_the_run_says_how(tmp_path: Path) -> None:
+    nyu = DATA / "open3d_rgbd"
+    args = ["predict", str(nyu / "NYU_color.ppm"), str(nyu / "NYU_depth.pgm"), "--depth-unit", "nyu",
+            "--intrinsics", str(nyu / "nyu_color_intrinsics.json"), "--no-pictures",
+            "--depth-intrinsics", str(nyu / "nyu_depth_intrinsics.json"),
+            "--depth-to-color", str(nyu / "nyu_depth_to_color.json"), "--out", str(tmp_path / "r")]
+    assert main(args) == 0
+    saved = (tmp_path / "r" / "config.toml").read_text()
+    assert "[registration]" in saved and "nyu_depth_to_color.json" in saved
+    rows = (tmp_path / "r" / "detections.jsonl").read_text().splitlines()
+    assert len(rows) >= 5  # one row an object: 18 here, in metres from the registered depth
 
 
 def test_bad_arguments_name_what_is_accepted(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
