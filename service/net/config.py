@@ -134,11 +134,11 @@ class ServiceSettings:
     a new camera in sooner after a burst of names, forgets a paused camera sooner."""
     joining_mb_s: int = 64
     """Frame bytes a second (MB) copied out of Zenoh for sources not admitted yet (admitted by
-    their first valid frame), their frames and ``detect`` queries, all new sources together; beyond it their frames are refused
-    unread with a ``limit`` error naming ``joining``.  The copy holds the GIL (~0.5 ms a MB),
-    so junk under ever new names would otherwise slow the admitted cameras: higher admits a
-    new camera sooner during such a flood, lower shields the admitted ones more; 0 = no
-    budget.  Admitted sources are never limited by it."""
+    their first valid frame), frames and ``detect`` queries, all new sources together; beyond
+    it they are refused unread with a ``limit`` error naming ``joining``.  The copy holds the
+    GIL (~0.5 ms a MB), so junk under ever new names would otherwise slow the admitted
+    cameras: higher admits a new camera sooner during such a flood, lower shields the
+    admitted ones more; 0 = no budget.  Admitted sources are never limited by it."""
     log_path: str = ""
     """Experiment log (.xlsx, .csv or .jsonl) written by ``serve``; empty = none."""
     zenoh: ZenohSettings = field(default_factory=ZenohSettings)
