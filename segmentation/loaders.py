@@ -45,6 +45,7 @@ from segmentation.frame import DepthUnit, Frame, Intrinsics, depth_to_metres
 __all__ = [
     "DepthFileEncoding",
     "PathLike",
+    "check_intrinsics_size",
     "format_error",
     "load_frame",
     "read_color",
@@ -368,6 +369,14 @@ def read_intrinsics(path: PathLike, *, width: int | None = None,
     raise format_error(f"intrinsics file {p}", f"suffix {p.suffix!r}", INTRINSICS_ACCEPTED)
 
 
+def check_intrinsics_size(intr: Intrinsics, color: ColorImage, color_path: PathLike) -> None:
+    """ValidationError unless ``intr`` states the size of the color image read from ``color_path``."""
+    h, w = color.shape[:2]
+    if (intr.width, intr.height) != (w, h):
+        raise ValidationError("intrinsics", f"size {intr.width}x{intr.height}",
+                              f"the size of {Path(color_path)}: {w}x{h}")
+
+
 def load_frame(
     color_path: PathLike, depth_path: PathLike, *, unit: DepthFileEncoding | DepthUnit | str,
     intrinsics: Intrinsics | PathLike, timestamp_ns: int = 0, sequence: int = 0,
@@ -390,8 +399,6 @@ def load_frame(
         intr = intrinsics
     else:
         intr = read_intrinsics(intrinsics, width=w, height=h)
-    if (intr.width, intr.height) != (w, h):
-        raise ValidationError("intrinsics", f"size {intr.width}x{intr.height}",
-                              f"the size of {Path(color_path)}: {w}x{h}")
+    check_intrinsics_size(intr, color, color_path)
     return Frame(color, depth, intr, timestamp_ns=timestamp_ns, sequence=sequence,
                  source=source, pose=pose)

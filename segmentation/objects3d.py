@@ -405,13 +405,12 @@ def _tie_bases(fp: _Footprints, hanging: NDArray[np.bool_], own_level: NDArray[n
     low = np.full(n, np.inf)
     np.minimum.at(low, c, np.nan_to_num(fp.height, nan=np.inf))
     ca, cb, _ = fp.centroids(np.ones(len(c), bool))
-    r = roots(group.copy())
-    alone = np.bincount(r, minlength=n) == 1
-    bases = np.flatnonzero((own_level == fp.lowest) & alone & (cnt > 0)
-                           & (top - np.nan_to_num(own_level, nan=0.0) < s.base_max_height_m))
-    tops = np.flatnonzero(hanging & (cnt > 0))
+    alone = np.bincount(roots(group.copy()), minlength=n) == 1
+    floor = own_level == fp.lowest
+    bases = np.flatnonzero(floor & alone & (cnt > 0) & (top - fp.lowest < s.base_max_height_m))
+    tops = np.flatnonzero(hanging & floor & (cnt > 0))
     for b in bases.tolist():
-        cand = tops[(own_level[tops] == own_level[b]) & (low[tops] > top[b]) & (cnt[tops] > cnt[b])]
+        cand = tops[(low[tops] > top[b]) & (cnt[tops] > cnt[b])]
         if len(cand) == 0:
             continue
         d = np.hypot(ca[cand] - ca[b], cb[cand] - cb[b])

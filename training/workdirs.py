@@ -9,14 +9,11 @@ next run in the same place removes the folders of processes that are gone.
 from __future__ import annotations
 
 import os
-import re
 import shutil
 import tempfile
 from pathlib import Path
 
 __all__ = ["remove_leftovers", "work_dir"]
-
-_PID_RE = re.compile(r"-(\d+)-[^-]*$")  # ...-<pid>-<mkdtemp suffix>
 
 
 def _name_prefix(stem: str, kind: str) -> str:
@@ -49,8 +46,8 @@ def remove_leftovers(parent: Path, stem: str, kind: str) -> list[Path]:
     for d in sorted(parent.iterdir()):
         if not (d.name.startswith(prefix) and d.is_dir()):
             continue
-        m = _PID_RE.search(d.name[len(prefix) - 1:])
-        if m is None or _alive(int(m.group(1))) or int(m.group(1)) == os.getpid():
+        pid, _, _ = d.name[len(prefix):].partition("-")  # PID-<mkdtemp suffix>
+        if not pid.isdigit() or int(pid) == os.getpid() or _alive(int(pid)):
             continue
         shutil.rmtree(d, ignore_errors=True)
         if not d.exists():

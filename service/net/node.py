@@ -24,7 +24,7 @@ from service.detections import Detections
 from service.memory_guard import MemoryGuard
 from service.net.client import list_services
 from service.net.config import ServiceSettings, open_zenoh_session
-from service.net.intake_budget import ByteBudget, joining_refusal
+from service.net.intake_budget import ByteBudget
 from service.net.messages import WIRE_KIND, detections_to_json, error_of, refusal_json, with_frame_id
 from service.net.queries import FORGOTTEN, JOINING, NO_SOURCE, REFUSED, Query, QueryHandlers
 from service.net.wire import WireLimits, check_message
@@ -197,8 +197,12 @@ class DetectionService(QueryHandlers):
         except WireError as err:
             self._reject(source, err, counted_as=JOINING if joining else source)
             return
-        if joining and self._joining_budget is not None and not self._joining_budget.take(size):
-            self._refuse_unread(source, size)
+        if joining and (refused := self._over_joining_budget(source, size)):
+            n, body = refused
+            self.session.put(f"{self.prefix}/{source}/errors", body)
+            if _worth_logging(n, first=_LOG_FIRST_REJECTS):
+                log.warning("refused frame %d of new sources unread: beyond service.joining_mb_s = "
+                            "%d MB/s", n, self.settings.joining_mb_s)
             return
         payload = sample.payload.to_bytes()
         try:  # what the header decides, here: junk never waits for a worker (or holds one up)
@@ -348,16 +352,6 @@ class DetectionService(QueryHandlers):
                 if _worth_logging(n, first=1):
                     log.error("log %s failed %d time(s), frames are not logged: %s", name, n, err,
                               exc_info=n == 1)
-
-    def _refuse_unread(self, source: str, size: int) -> None:
-        """A frame of a source not admitted yet, beyond ``service.joining_mb_s``: counted and
-        answered with a ``limit`` error, its bytes never copied."""
-        message = joining_refusal(size, self.settings.joining_mb_s)
-        n = self.stats.rejected(JOINING, message)
-        self.session.put(f"{self.prefix}/{source}/errors",
-                         refusal_json(source, "limit", message, field="joining"))
-        if _worth_logging(n, first=_LOG_FIRST_REJECTS):
-            log.warning("refused frame %d of new sources unread: %s", n, message)
 
     def _reject(self, source: str, err: Exception, *, kind: str = "", counted_as: str = "") -> None:
         n = self.stats.rejected(counted_as or source, str(err))

@@ -84,11 +84,8 @@ class QueryHandlers:
         except WireError as err:
             self._refuse_query(query, error_of(err, source=source))
             return
-        budget = self._joining_budget
-        if source not in self.sources and budget is not None and not budget.take(size):
-            message = joining_refusal(size, self.settings.joining_mb_s)  # refused unread
-            self.stats.rejected(JOINING, message)
-            self._refuse_query(query, refusal_json(source, "limit", message, field="joining"))
+        if source not in self.sources and (refused := self._over_joining_budget(source, size)):
+            self._refuse_query(query, refused[1])
             return
         payload = query.payload.to_bytes() if query.payload is not None else b""
         with self._cond:
@@ -100,6 +97,16 @@ class QueryHandlers:
             self._refuse_query(query, refusal_json(
                 source, "busy", f"queries: got one more while {n} wait; accepted: at most {n} "
                 "waiting (service.max_queries); retry, or publish frames instead (newest wins)"))
+
+    def _over_joining_budget(self, source: str, size: int) -> tuple[int, bytes] | None:
+        """For a frame or query of a source not admitted yet: None while ``size`` bytes fit in
+        ``service.joining_mb_s``; beyond it, counted as rejected (its count among new sources'
+        rejections, and the ``limit`` error body to answer with), its bytes never copied."""
+        if self._joining_budget is None or self._joining_budget.take(size):
+            return None
+        message = joining_refusal(size, self.settings.joining_mb_s)
+        n = self.stats.rejected(JOINING, message)
+        return n, refusal_json(source, "limit", message, field="joining")
 
     def _refuse_query(self, query: zenoh.Query, body: bytes) -> None:
         """Answer ``query`` at once with the error ``body`` (counted) and release it."""
