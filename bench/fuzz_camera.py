@@ -13,6 +13,7 @@ and hands the figures back when told to stop.
 from __future__ import annotations
 
 import multiprocessing as mp
+import queue
 import threading
 import time
 from dataclasses import dataclass, field
@@ -109,8 +110,19 @@ class Camera:
         self.phase.value = phase
 
     def finish(self, *, timeout: float = 60.0) -> CameraResult:
+        """Stop the camera and take its figures; a camera that died (killed, crashed) is
+        reported as such, with its exit code."""
         self.stop.set()
-        result = self.out.get(timeout=timeout)
+        deadline = time.monotonic() + timeout
+        while True:
+            try:
+                result = self.out.get(timeout=0.5)
+                break
+            except queue.Empty:
+                if not self.process.is_alive() or time.monotonic() > deadline:
+                    self.process.kill()
+                    raise RuntimeError(f"the good camera process ended without its figures "
+                                       f"(exit code {self.process.exitcode})") from None
         self.process.join(timeout=timeout)
         return result
 

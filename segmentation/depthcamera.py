@@ -16,6 +16,7 @@ occlusion shadows left without depth).
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -25,10 +26,22 @@ from numpy.typing import NDArray
 from segmentation.calibration.camera_io import read_extrinsic
 from segmentation.core.errors import ValidationError
 from segmentation.frame import DepthUnit, Frame, Intrinsics
-from segmentation.loaders import DepthFileEncoding, PathLike, read_color, read_depth, read_intrinsics
+from segmentation.loaders import (
+    DepthFileEncoding,
+    PathLike,
+    check_intrinsics_size,
+    read_color,
+    read_depth,
+    read_intrinsics,
+)
 from segmentation.registration import register_depth, validate_transform
 
 __all__ = ["DepthCamera", "load_unregistered_frame", "read_depth_camera"]
+
+logger = logging.getLogger(__name__)
+#: registered depth covering less than this share of the raw depth's valid pixels is warned of
+#: as a likely wrong transform (NYU, registered right: 79 % against 93 % valid raw, 0.85)
+MIN_COVERAGE = 0.5
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -72,15 +85,19 @@ def load_unregistered_frame(
     """
     depth = read_depth(depth_path, unit)  # checks the unit first
     color = read_color(color_path)
-    h, w = color.shape[:2]
-    if (intrinsics.width, intrinsics.height) != (w, h):
-        raise ValidationError("intrinsics", f"size {intrinsics.width}x{intrinsics.height}",
-                              f"the size of {Path(color_path)}: {w}x{h}")
+    check_intrinsics_size(intrinsics, color, color_path)
     di = depth_camera.intrinsics
     if depth.shape != (di.height, di.width):
         raise ValidationError(f"depth file {Path(depth_path)}", f"size {depth.shape[1]}x{depth.shape[0]}",
                               f"the depth camera's size {di.width}x{di.height} (its intrinsics)")
     registered = register_depth(depth, depth_intrinsics=di, color_intrinsics=intrinsics,
                                 depth_to_color=depth_camera.depth_to_color)
+    raw_valid = float(np.mean(np.isfinite(depth) & (depth > 0)))
+    covered = float(np.mean(np.isfinite(registered)))
+    if covered < MIN_COVERAGE * raw_valid:
+        logger.warning("%s: the registered depth covers %.0f%% of the color image, the raw depth "
+                       "had %.0f%% valid: check the depth camera's transform (metres, and "
+                       "depth_to_color rather than its inverse)", Path(depth_path), 100 * covered,
+                       100 * raw_valid)
     return Frame(color, registered, intrinsics, timestamp_ns=timestamp_ns, sequence=sequence,
                  source=source, pose=pose)

@@ -11,6 +11,8 @@ if TYPE_CHECKING:
 
 __all__ = ["add_pair_flags", "load_pair"]
 
+_INTRINSICS_FILES = {".json", ".yaml", ".yml"}  # what read_intrinsics reads
+
 
 def add_pair_flags(p: argparse.ArgumentParser) -> None:
     """``--depth-intrinsics`` and ``--depth-to-color``: register a depth image taken by a
@@ -43,6 +45,10 @@ def load_pair(args: argparse.Namespace, color: Path, depth: Path) -> Frame:
                           "the depth into the color image) or neither (depth already registered)")
     if not given:
         return load_frame(color, depth, unit=args.depth_unit, intrinsics=intr)
+    if Path(args.depth_intrinsics).suffix.lower() not in _INTRINSICS_FILES:
+        raise ConfigError(f"--depth-intrinsics: got {args.depth_intrinsics!r}; accepted: a JSON or "
+                          "camera_info / OpenCV YAML file (the depth camera's intrinsics, at the "
+                          "depth image's size)")
     camera = read_depth_camera(args.depth_intrinsics, args.depth_to_color)
     return load_unregistered_frame(color, depth, unit=args.depth_unit, intrinsics=intr,
                                    depth_camera=camera)

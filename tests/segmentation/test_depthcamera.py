@@ -88,3 +88,18 @@ def test_a_bad_transform_is_refused() -> None:
         DepthCamera(intrinsics=k, depth_to_color=np.eye(3))
     with pytest.raises(ValidationError, match="depth_camera.intrinsics: got dict"):
         DepthCamera(intrinsics=json.loads("{}"), depth_to_color=np.eye(4))
+
+
+def test_a_transform_in_millimetres_is_warned_of(caplog: pytest.LogCaptureFixture) -> None:
+    color_k = read_intrinsics(O3D / "nyu_color_intrinsics.json")
+    right = nyu_camera()
+    mm = right.depth_to_color.copy()
+    mm[:3, 3] *= 1000  # millimetres where metres belong: the depth lands beside the image
+    with caplog.at_level("WARNING", logger="segmentation.depthcamera"):
+        load_unregistered_frame(*NYU_PAIR, unit="nyu", intrinsics=color_k, depth_camera=right)
+        assert not caplog.records
+        load_unregistered_frame(*NYU_PAIR, unit="nyu", intrinsics=color_k,
+                                depth_camera=DepthCamera(intrinsics=right.intrinsics, depth_to_color=mm))
+    (rec,) = caplog.records
+    message = rec.getMessage()
+    assert "the registered depth covers 0% of the color image, the raw depth had 93% valid" in message

@@ -152,3 +152,9 @@ def test_unregistered_depth_is_registered_before_segmenting(capsys: pytest.Captu
 def test_half_a_depth_camera_is_a_clear_error(half: list[str], capsys: pytest.CaptureFixture[str]) -> None:
     assert main([*NYU_ARGS, *half]) == 1
     assert "was given without --depth-" in capsys.readouterr().err
+
+
+def test_depth_intrinsics_must_be_a_file(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main([*NYU_ARGS, "--depth-intrinsics", "500,500,320,240", *NYU_CAMERA[2:]]) == 1
+    assert ("--depth-intrinsics: got '500,500,320,240'; accepted: a JSON or camera_info / OpenCV "
+            "YAML file") in capsys.readouterr().err
