@@ -12,7 +12,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from segmentation.regions import label_lut
+from segmentation.regions import label_lut, relabel
 
 __all__ = ["block_colors", "color_markers", "color_outliers"]
 
@@ -57,7 +57,7 @@ def color_markers(bgr: NDArray[np.uint8], step: int, support: NDArray[np.bool_],
         ring = (cv2.dilate(blob, _K3, iterations=_RING) > 0) & (blob == 0) & ~cue[y0:y1, x0:x1]
         if ring.sum() == 0 or on_support[y0:y1, x0:x1][ring].mean() < ring_support:
             big[i] = False
-    return np.take(label_lut(nc, big), np.asarray(cmarks, np.int32)), int(big.sum()), cue
+    return relabel(label_lut(nc, big), np.asarray(cmarks, np.int32)), int(big.sum()), cue
 
 
 def _off_border(mask: NDArray[np.uint8]) -> NDArray[np.bool_]:

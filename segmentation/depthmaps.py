@@ -12,7 +12,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from segmentation.regions import label_lut
+from segmentation.regions import label_lut, relabel
 from segmentation.rgbdsettings import RgbdSettings
 
 __all__ = ["creases", "depth_edges", "distance_markers", "enclosed", "fallback_foreground",
@@ -142,7 +142,7 @@ def distance_markers(
     np.minimum.at(around, cm[con], local[con])
     strong = core_peak >= np.float32(s.strong_core_fraction) * around
     strong[0] = False
-    return label_lut(k, strong)[cm], int(strong.sum())
+    return relabel(label_lut(k, strong), cm), int(strong.sum())
 
 
 def fallback_foreground(valid: NDArray[np.bool_], edges: NDArray[np.bool_],

@@ -14,7 +14,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import ndimage
 
-from segmentation.regions import label_counts, label_lut
+from segmentation.regions import label_counts, label_lut, relabel
 
 __all__ = ["merge_fragments"]
 
@@ -87,7 +87,7 @@ def merge_fragments(labels: NDArray[np.int32], watershed: NDArray[np.int32], bgr
     alive = np.ones(n + 1, bool)
     alive[0] = False
     alive[merged] = False
-    return np.take(label_lut(n + 1, alive), out)
+    return relabel(label_lut(n + 1, alive), out)
 
 
 def _lab_distance(bgr: NDArray[np.uint8], a: NDArray[np.bool_], b: NDArray[np.bool_]) -> float:

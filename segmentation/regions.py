@@ -16,7 +16,7 @@ from scipy import ndimage
 from segmentation.core.arrays import read_only_view
 from segmentation.core.errors import ValidationError, describe
 
-__all__ = ["Regions", "crop_square", "label_counts", "label_lut", "square_from_box"]
+__all__ = ["Regions", "crop_square", "label_counts", "label_lut", "relabel", "square_from_box"]
 
 IntArray = NDArray[np.int32]
 
@@ -157,7 +157,7 @@ class Regions:
         if keep.shape != (len(self),):
             raise ValidationError("keep", describe(keep), f"a boolean array of shape ({len(self)},)")
         lut = label_lut(len(self) + 1, np.concatenate([[False], keep]))
-        return Regions(lut[self.labels], self.boxes[keep].copy(), self.squares[keep].copy(),
+        return Regions(relabel(lut, self.labels), self.boxes[keep].copy(), self.squares[keep].copy(),
                        self.areas[keep].copy(), self.valid_depth[keep].copy(), self.preset)
 
     def crops(self, image: NDArray[np.uint8], *, size: int | None = None) -> list[NDArray[np.uint8]]:
@@ -173,6 +173,18 @@ def label_lut(n: int, keep: NDArray[np.bool_]) -> NDArray[np.int32]:
     lut = np.zeros(n, np.int32)
     lut[keep] = np.arange(1, int(keep.sum()) + 1, dtype=np.int32)
     return lut
+
+
+def relabel(lut: NDArray[np.int32], labels: NDArray[np.integer[Any]]) -> NDArray[np.int32]:
+    """``np.take(lut, labels)`` for labels in -1..len(lut)-1 (-1 reads the last entry), as an
+    (H, W) int32 image; up to ``_U8_LABELS + 1`` entries, as OpenCV's 8-bit table lookup,
+    several times faster."""
+    if len(lut) > _U8_LABELS + 1 or labels.ndim != 2:
+        return np.asarray(np.take(lut, labels), np.int32)
+    table = np.zeros(_U8_LABELS + 1, np.int32)
+    table[: len(lut)] = lut
+    table[_U8_LABELS] = lut[-1]  # -1 wraps to 255 as an 8-bit number
+    return np.asarray(cv2.LUT(labels.astype(np.uint8), table), np.int32)
 
 
 def label_counts(labels: NDArray[np.integer[Any]], n: int,

@@ -34,7 +34,7 @@ from segmentation.fragments import merge_fragments
 from segmentation.frame import Frame, Intrinsics
 from segmentation.pieces import merge_by_color, merge_pieces
 from segmentation.plane import Plane, find_plane
-from segmentation.regions import Regions, label_counts, label_lut
+from segmentation.regions import Regions, label_counts, label_lut, relabel
 from segmentation.rgbdforeground import Backdrop, Foreground, depth_foreground
 from segmentation.rgbdsettings import RgbdSettings
 
@@ -193,7 +193,7 @@ def _objects(shed: _Watershed, k: int, fgd: Foreground, z: NDArray[np.float32], 
     # (index -1 reads a table's last entry, a 0)
     ws_lut = np.zeros(k + 3, np.int32)
     ws_lut[2:k + 2] = np.arange(1, k + 1, dtype=np.int32)
-    grid = np.take(ws_lut, ws[:: s.depth_step, :: s.depth_step])
+    grid = relabel(ws_lut, ws[:: s.depth_step, :: s.depth_step])
     gh, gw = grid.shape
     cut = (slice(ys.start, ys.start + gh), slice(xs.start, xs.start + gw))  # the window's grid
     hwin = None if fgd.height is None else fgd.height[cut]
@@ -209,11 +209,11 @@ def _objects(shed: _Watershed, k: int, fgd: Foreground, z: NDArray[np.float32], 
                                      max_width_m=s.max_object_width_m,
                                      max_color_lab=s.split_min_color_lab, max_depth_m=s.max_depth_m)
         ws_lut = np.take(obj_lut, ws_lut)
-        grid = np.take(obj_lut, grid)
+        grid = relabel(obj_lut, grid)
     n_obj = int(ws_lut.max(initial=0))
     vetted = None if gwin is None else label_counts(grid, n_obj + 1, gwin > 0) > 0
     ws_lut = np.take(_supported(grid, n_obj, hwin, s, vetted), ws_lut)
-    return np.take(ws_lut, ws)
+    return relabel(ws_lut, ws)
 
 
 def _regions(frame: Frame, shed: _Watershed, pieces: NDArray[np.int32], s: RgbdSettings,
@@ -248,7 +248,7 @@ def _unmerge_oversized(grid: NDArray[np.int32], obj_lut: NDArray[np.int32], z: N
     box width at its median depth) split back into its pieces: a body that wide is a room's
     wall with what touches it (a wardrobe, bins), not one object, and its pieces are better
     guesses than nothing."""
-    objects = np.take(obj_lut, grid)
+    objects = relabel(obj_lut, grid)
     n_obj = int(obj_lut.max(initial=0))
     if n_obj == 0:
         return obj_lut
@@ -268,7 +268,7 @@ def _unmerge_oversized(grid: NDArray[np.int32], obj_lut: NDArray[np.int32], z: N
     # alone: the wall's pieces one region, the wardrobe's another
     sub = np.zeros(len(obj_lut), np.int32)
     sub[split] = np.arange(1, len(split) + 1, dtype=np.int32)
-    by_color = merge_by_color(np.take(sub, grid), len(split), bgr, max_color_lab=max_color_lab)
+    by_color = merge_by_color(relabel(sub, grid), len(split), bgr, max_color_lab=max_color_lab)
     out[split] = n_obj + by_color[1:]
     _, dense = np.unique(out[1:], return_inverse=True)
     out[1:] = (dense + 1).astype(np.int32)
