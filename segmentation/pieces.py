@@ -17,13 +17,14 @@ import math
 import cv2
 import numpy as np
 from numpy.typing import NDArray
-from scipy import ndimage
 
 from segmentation.unionfind import find, roots
 
 __all__ = ["merge_by_color", "merge_pieces"]
 
 _COLOR_SCALE_LAB = 10.0  # a color difference this large (Lab) halves a boundary's pull
+_PAIR_TABLE = 1 << 16  # label pairs are counted in a table of (n + 1)² codes up to this size
+# (a few hundred kB, faster than sorting the codes); more labels sort them (np.unique)
 
 
 def _pairs(lab: NDArray[np.int32], ev: NDArray[np.bool_]) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
@@ -36,17 +37,22 @@ def _pairs(lab: NDArray[np.int32], ev: NDArray[np.bool_]) -> tuple[NDArray[np.in
     for d in (1, 2):
         for a, b, ea, eb in ((lab[:, :-d], lab[:, d:], ev[:, :-d], ev[:, d:]),
                              (lab[:-d, :], lab[d:, :], ev[:-d, :], ev[d:, :])):
-            m = (a > 0) & (b > 0) & (a != b)
-            lo = np.minimum(a[m], b[m]).astype(np.int64)
-            hi = np.maximum(a[m], b[m]).astype(np.int64)
-            codes.append(lo * n1 + hi)
+            m = (a != b) & (np.minimum(a, b) > 0)
+            am, bm = a[m], b[m]
+            codes.append(np.minimum(am, bm).astype(np.int64) * n1 + np.maximum(am, bm))
             evid.append(ea[m] | eb[m])
     code = np.concatenate(codes)
     if len(code) == 0:
         return np.zeros((0, 2), np.int64), np.zeros((0, 2), np.int64)
-    uniq, inv = np.unique(code, return_inverse=True)
-    cnt = np.bincount(inv, minlength=len(uniq))
-    ecnt = np.bincount(inv, weights=np.concatenate(evid).astype(np.float64), minlength=len(uniq))
+    if n1 * n1 <= _PAIR_TABLE:  # one count per possible code, then the codes present
+        cnt = np.bincount(code, minlength=n1 * n1)
+        ecnt = np.bincount(code[np.concatenate(evid)], minlength=n1 * n1)
+        uniq = np.flatnonzero(cnt)
+        cnt, ecnt = cnt[uniq], ecnt[uniq]
+    else:
+        uniq, inv = np.unique(code, return_inverse=True)
+        cnt = np.bincount(inv, minlength=len(uniq))
+        ecnt = np.bincount(inv, weights=np.concatenate(evid).astype(np.float64), minlength=len(uniq))
     return (np.stack([uniq // n1, uniq % n1], axis=1),
             np.stack([cnt, ecnt.astype(np.int64)], axis=1))
 
@@ -73,8 +79,9 @@ def merge_pieces(labels: NDArray[np.int32], n: int, groups: NDArray[np.int32],
     if len(grp_c) == 0:
         return lut
     # each piece's group: the group holding most of its component pixels
-    best = _majority(labels[in_comp], groups[in_comp], n)
-    part = _majority(labels[in_comp], parts[in_comp], n)
+    lab_c = labels[in_comp]
+    best = _majority(lab_c, grp_c, n)
+    part = _majority(lab_c, parts[in_comp], n)
     g1 = int(grp_c.max()) + 1
     per_group = np.bincount(best[1:], minlength=g1)
     per_group[0] = 0
@@ -83,17 +90,16 @@ def merge_pieces(labels: NDArray[np.int32], n: int, groups: NDArray[np.int32],
     # only pieces of groups with two or more pieces can merge: work inside their box
     multi = per_group[best] >= 2
     multi[0] = False
-    x, y, w, h = cv2.boundingRect(multi[labels].view(np.uint8))
+    chosen = multi[labels]
+    x, y, w, h = cv2.boundingRect(chosen.view(np.uint8))
     crop = (slice(y, y + h), slice(x, x + w))
-    labels = np.where(multi[labels[crop]], labels[crop], 0).astype(np.int32)
+    labels = np.where(chosen[crop], labels[crop], 0).astype(np.int32)
     in_comp, own_height, evidence, bgr = in_comp[crop], own_height[crop], evidence[crop], bgr[crop]
     # a piece stands when it reaches down to its group's bottom (a ball touches the table
     # out of sight, so the bottom is where its group's depth ends, not the table itself)
     meas = in_comp & (labels > 0) & np.isfinite(own_height)
     bottom = np.full(n + 1, np.inf)
-    present = np.unique(labels[meas])
-    if len(present):
-        bottom[present] = ndimage.minimum(own_height[meas], labels[meas], present)
+    np.minimum.at(bottom, labels[meas], own_height[meas].astype(np.float64))
     g_bottom = np.full(g1, np.inf)
     order = np.argsort(bottom, kind="stable")[::-1]  # the lowest written last
     g_bottom[best[order]] = bottom[order]
@@ -200,11 +206,14 @@ def _majority(labels: NDArray[np.int32], values: NDArray[np.int32], n: int) -> N
 
 
 def _mean_lab(labels: NDArray[np.int32], bgr: NDArray[np.uint8], n: int) -> NDArray[np.float64]:
-    """Mean color of each label 0..n in Lab (L 0-100): the BGR means, converted."""
+    """Mean color of each label 1..n in Lab (L 0-100): the BGR means, converted (label 0,
+    nobody's, is not read: it gets black's)."""
     flat = labels.ravel()
-    size = np.maximum(np.bincount(flat, minlength=n + 1), 1)
-    chans = np.ascontiguousarray(bgr.reshape(-1, 3).T, dtype=np.float64)  # 3 contiguous rows
-    sums = np.stack([np.bincount(flat, weights=ch, minlength=n + 1) for ch in chans], axis=1)
+    idx = np.flatnonzero(flat)  # the labelled pixels only: the crops are mostly background
+    lab_of = flat[idx]
+    size = np.maximum(np.bincount(lab_of, minlength=n + 1), 1)
+    chans = np.ascontiguousarray(bgr.reshape(-1, 3)[idx].T, dtype=np.float64)  # 3 contiguous rows
+    sums = np.stack([np.bincount(lab_of, weights=ch, minlength=n + 1) for ch in chans], axis=1)
     means = (sums / size[:, None]).astype(np.float32) / np.float32(255.0)
     lab = cv2.cvtColor(means.reshape(1, -1, 3), cv2.COLOR_BGR2Lab).reshape(-1, 3)  # one row: fast
     return np.asarray(lab, np.float64)
