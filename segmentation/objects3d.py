@@ -354,13 +354,14 @@ def _tie_floating(fp: _Footprints, floating: NDArray[np.bool_], own_level: NDArr
     starts = np.flatnonzero(np.diff(np.concatenate([[-1], cell_of])) != 0)
     sizes = np.diff(np.append(starts, len(cells)))
     shared: dict[tuple[int, int], int] = {}
-    for st in starts[sizes > 1].tolist():  # cells holding two or more components
-        end = st + int(sizes[np.searchsorted(starts, st)])
+    hang, level = hanging.tolist(), own_level.tolist()  # Python lists: cheaper per item
+    multi = sizes > 1  # cells holding two or more components
+    for st, end in zip(starts[multi].tolist(), (starts + sizes)[multi].tolist(), strict=True):
         comps = member[st:end].tolist()
         for h in comps:
-            if hanging[h]:
+            if hang[h]:
                 for o in comps:
-                    if o != h and own_level[o] == own_level[h]:
+                    if o != h and level[o] == level[h]:
                         shared[(h, o)] = shared.get((h, o), 0) + 1
     size = np.bincount(obj_comp, minlength=n)
     best: dict[int, tuple[int, int]] = {}  # hanging -> (shared cells, larger hanging parent)
@@ -400,10 +401,11 @@ def _tie_bases(fp: _Footprints, hanging: NDArray[np.bool_], own_level: NDArray[n
     cnt = np.bincount(c, minlength=n)
     if not hanging.any() or cnt.max(initial=0) == 0:
         return
+    height = fp.height.astype(np.float64)  # the tables' own type: ufunc.at's fast path
     top = np.full(n, -np.inf)
-    np.maximum.at(top, c, np.nan_to_num(fp.height, nan=-np.inf))
+    np.maximum.at(top, c, np.nan_to_num(height, nan=-np.inf))
     low = np.full(n, np.inf)
-    np.minimum.at(low, c, np.nan_to_num(fp.height, nan=np.inf))
+    np.minimum.at(low, c, np.nan_to_num(height, nan=np.inf))
     ca, cb, _ = fp.centroids(np.ones(len(c), bool))
     alone = np.bincount(roots(group.copy()), minlength=n) == 1
     floor = own_level == fp.lowest
