@@ -12,7 +12,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from segmentation.regions import label_lut, relabel
+from segmentation.regions import label_counts, label_lut, relabel
 from segmentation.rgbdsettings import RgbdSettings
 
 __all__ = ["creases", "depth_edges", "distance_markers", "enclosed", "fallback_foreground",
@@ -121,15 +121,16 @@ def distance_markers(
     big one still gets its own core); cores whose peak is weak against their surroundings
     (dents of an irregular blob) are dropped and flooded from their neighbours.
     """
-    n, comp, stats, _ = cv2.connectedComponentsWithStats(fg, connectivity=4)
+    n, comp_any = cv2.connectedComponents(fg, connectivity=4)  # the areas alone: counted
     if n <= 1:
         return np.zeros(fg.shape, np.int32), 0
-    small = stats[:, cv2.CC_STAT_AREA] < min_area
+    comp = np.asarray(comp_any, np.int32)
+    small = label_counts(comp, n) < min_area
     small[0] = True
     dist = np.asarray(cv2.distanceTransform(fg, cv2.DIST_L2, 5), np.float32)
     window = np.ones((s.core_window_px, s.core_window_px), np.uint8)
     local = np.asarray(cv2.dilate(dist, window), np.float32)
-    in_small = np.take(small, np.asarray(comp, np.int32))
+    in_small = np.take(small, comp)
     core = (dist >= np.float32(s.core_fraction) * local) & (dist >= 1.0) & ~in_small
     k, markers = cv2.connectedComponents(core.astype(np.uint8), connectivity=8)
     if k <= 1:

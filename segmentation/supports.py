@@ -217,11 +217,11 @@ def find_supports(z: NDArray[np.float32], valid: NDArray[np.bool_], intr: Intrin
             continue
         with np.errstate(invalid="ignore"):
             at_level = vc & ~taken & (np.abs(hc - np.float32(level)) < tc)
-        n, comp, stats, _ = cv2.connectedComponentsWithStats(at_level.view(np.uint8), connectivity=8)
+        n, comp = cv2.connectedComponents(at_level.view(np.uint8), connectivity=8)
         if n <= 1:
             continue
         flat = comp.ravel()
-        total = stats[:, cv2.CC_STAT_AREA].astype(np.float64)
+        total = np.bincount(flat, minlength=n).astype(np.float64)  # the areas alone: counted
         seeds = np.bincount(flat, weights=horiz.ravel().astype(np.float64), minlength=n)
         area = np.bincount(flat, weights=area_px.ravel().astype(np.float64), minlength=n)
         keep = (seeds >= settings.min_seed_fraction * total) & (area >= settings.min_area_m2)
