@@ -63,11 +63,11 @@ def depth_edges(z: NDArray[np.float32], valid: NDArray[np.bool_], s: RgbdSetting
     compare the valid depths across a 5x5 window, so a 1-2 px band of holes along an
     occluding edge still separates the surfaces on either side (and is never bridged).
     """
-    zz = np.where(valid, z, np.float32(0)).astype(np.float32)
-    jump = (np.float32(s.edge_jump_m) + np.float32(s.plane.noise_k) * zz * zz).astype(np.float32)
+    zz = np.where(valid, z, np.float32(0)).astype(np.float32, copy=False)
+    jump = (np.float32(s.edge_jump_m) + np.float32(s.plane.noise_k) * zz * zz).astype(np.float32, copy=False)
     out = _axis_steps(zz, valid, jump, _SLOPE_RATIO, 1)
     out |= _axis_steps(zz, valid, jump, _SLOPE_RATIO, 0)
-    lo = np.where(valid, z, np.float32(np.inf)).astype(np.float32)
+    lo = np.where(valid, z, np.float32(np.inf)).astype(np.float32, copy=False)
     zmin = np.asarray(cv2.erode(lo, _K5), np.float32)
     zmax = np.asarray(cv2.dilate(zz, _K5), np.float32)
     holes = np.float32(s.edge_jump_m) + np.float32(s.plane.noise_k) * zmax * zmax
@@ -102,7 +102,7 @@ def creases(z: NDArray[np.float32], valid: NDArray[np.bool_], s: RgbdSettings) -
     if s.crease_m <= 0:
         return np.zeros(z.shape, bool)
     w = valid.astype(np.float32)
-    zz = np.where(valid, z, np.float32(0)).astype(np.float32)
+    zz = np.where(valid, z, np.float32(0)).astype(np.float32, copy=False)
     k = (s.crease_window_px, s.crease_window_px)
     num = np.asarray(cv2.boxFilter(zz, -1, k, normalize=False), np.float32)
     den = np.asarray(cv2.boxFilter(w, -1, k, normalize=False), np.float32)

@@ -153,9 +153,10 @@ def objects_on_supports(points: Callable[[], NDArray[np.float32]], up: NDArray[n
     structure = np.zeros(n, bool)
     k = 2 * s.contact_px + 1
     ring = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))
+    rise_of = {id(sup): sup.heights(height) for sup in supports}  # each support's, once
     for sup in sorted(supports, key=lambda x: x.level):  # higher supports win
         near = (cv2.dilate(sup.mask.view(np.uint8), ring).ravel()[idx] > 0)
-        rel = sup.heights(height).ravel()[idx]
+        rel = rise_of[id(sup)].ravel()[idx]
         below = rel < -np.float32(s.structure_tol_m)
         foot = near & ~below & (rel < np.float32(max_base_height_m))
         # it stands on this support when it touches it and does not reach below it
@@ -178,7 +179,7 @@ def objects_on_supports(points: Callable[[], NDArray[np.float32]], up: NDArray[n
     own = np.full(len(c), np.nan, np.float32)  # height above each component's own support
     for sup in supports:
         on = own_level[c] == sup.level
-        own[on] = sup.heights(height).ravel()[idx[on]]
+        own[on] = rise_of[id(sup)].ravel()[idx[on]]
     with np.errstate(invalid="ignore"):
         low_enough = own < np.float32(max_height_m)
         rise = (own > np.float32(min_height_m) + tc) & low_enough
@@ -191,7 +192,7 @@ def objects_on_supports(points: Callable[[], NDArray[np.float32]], up: NDArray[n
     own_height = np.full(height.shape, np.nan, np.float32)
     own_height.ravel()[idx[kc]] = own[kc]
     for sup in supports:  # support pixels: their height above their own surface (about 0)
-        own_height[sup.mask] = sup.heights(height)[sup.mask]
+        own_height[sup.mask] = rise_of[id(sup)][sup.mask]
     # kept components and their groups numbered densely 1..k (small tables downstream)
     dense_part = label_lut(n, keep)
     dense_group = np.zeros(n, np.int32)

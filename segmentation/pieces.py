@@ -93,7 +93,7 @@ def merge_pieces(labels: NDArray[np.int32], n: int, groups: NDArray[np.int32],
     chosen = multi[labels]
     x, y, w, h = cv2.boundingRect(chosen.view(np.uint8))
     crop = (slice(y, y + h), slice(x, x + w))
-    labels = np.where(chosen[crop], labels[crop], 0).astype(np.int32)
+    labels = np.where(chosen[crop], labels[crop], 0).astype(np.int32, copy=False)
     in_comp, own_height, evidence, bgr = in_comp[crop], own_height[crop], evidence[crop], bgr[crop]
     # a piece stands when it reaches down to its group's bottom (a ball touches the table
     # out of sight, so the bottom is where its group's depth ends, not the table itself)

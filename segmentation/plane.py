@@ -86,7 +86,7 @@ class Plane:
 def plane_tolerance(z: NDArray[np.floating[Any]], s: PlaneSettings) -> NDArray[np.float32]:
     """Inlier tolerance at depth ``z``: ``tolerance_m + noise_k * z²``."""
     zz = np.asarray(z, np.float32)
-    return (np.float32(s.tolerance_m) + np.float32(s.noise_k) * zz * zz).astype(np.float32)
+    return (np.float32(s.tolerance_m) + np.float32(s.noise_k) * zz * zz).astype(np.float32, copy=False)
 
 
 def _grid_points(depth: NDArray[np.float32], intr: Intrinsics, step: int,
@@ -238,4 +238,4 @@ def height_map(depth: NDArray[np.float32], intr: Intrinsics, plane: Plane) -> ND
     xn = ((np.arange(w, dtype=np.float32) - np.float32(intr.cx)) / np.float32(intr.fx))
     yn = ((np.arange(h, dtype=np.float32) - np.float32(intr.cy)) / np.float32(intr.fy))
     a = np.float32(nx) * xn[None, :] + (np.float32(ny) * yn[:, None] + np.float32(nz))
-    return (depth * a + np.float32(plane.offset)).astype(np.float32)
+    return (depth * a + np.float32(plane.offset)).astype(np.float32, copy=False)

@@ -169,7 +169,7 @@ def _watershed(bgr: NDArray[np.uint8], markers: NDArray[np.int32], fg: NDArray[n
     # missing-depth pixels of a non-support color a little farther out (dark sides of objects)
     wide = cv2.dilate(near_fg.astype(np.uint8), _K3, iterations=s.cue_band_px) > 0
     sure_bg = ~(near_fg | (cue & wide))
-    seeds = np.where(markers > 0, markers + 1, sure_bg.astype(np.int32)).astype(np.int32)
+    seeds = np.where(markers > 0, markers + 1, sure_bg.astype(np.int32)).astype(np.int32, copy=False)
     (ys, xs), (wys, wxs) = _watershed_window(seeds, s.depth_step, bgr.shape[:2])
     win = seeds[ys, xs]
     if s.depth_step > 1:  # each depth-analysis pixel seeds its step x step block

@@ -94,7 +94,7 @@ class Support:
         """Heights above this support, given the heights above the dominant plane."""
         if self.height is not None:
             return self.height
-        return (dominant_height - np.float32(self.level)).astype(np.float32)
+        return (dominant_height - np.float32(self.level)).astype(np.float32, copy=False)
 
 
 def up_from_pose(pose: NDArray[np.float64] | None) -> NDArray[np.float64] | None:
@@ -121,7 +121,7 @@ def _points(z: NDArray[np.float32], intr: Intrinsics) -> tuple[NDArray[np.float3
 def organized_points(z: NDArray[np.float32], intr: Intrinsics) -> NDArray[np.float32]:
     """The organized cloud (h, w, 3) of camera-frame points (NaN where ``z`` is NaN)."""
     x, y = _points(z, intr)
-    return np.stack([x, y, z], axis=-1).astype(np.float32)
+    return np.asarray(np.stack([x, y, z], axis=-1), np.float32)  # float32 already: no copy
 
 
 def horizontal_mask(z: NDArray[np.float32], valid: NDArray[np.bool_], intr: Intrinsics,
@@ -163,7 +163,7 @@ def horizontal_mask(z: NDArray[np.float32], valid: NDArray[np.bool_], intr: Intr
 
 def _pixel_area(z: NDArray[np.float32], intr: Intrinsics) -> NDArray[np.float32]:
     """Area (m²) a grid pixel covers on a surface facing the camera: z² / (fx fy) per pixel."""
-    return (z * z * np.float32(1.0 / (intr.fx * intr.fy))).astype(np.float32)
+    return (z * z * np.float32(1.0 / (intr.fx * intr.fy))).astype(np.float32, copy=False)
 
 
 def find_supports(z: NDArray[np.float32], valid: NDArray[np.bool_], intr: Intrinsics, plane: Plane,
@@ -241,7 +241,7 @@ def find_supports(z: NDArray[np.float32], valid: NDArray[np.bool_], intr: Intrin
         with np.errstate(invalid="ignore"):
             mask = full & valid & ~on_plane & (np.abs(height - np.float32(level)) < tol)
         own_plane = _own_plane(z, intr, mask, up)
-        own = (height - np.float32(level)).astype(np.float32) if own_plane is None \
+        own = (height - np.float32(level)).astype(np.float32, copy=False) if own_plane is None \
             else height_map(z, intr, own_plane)
         with np.errstate(invalid="ignore"):  # its own plane reaches where the dominant plane's
             grown = valid & ~on_plane & (np.abs(own) < tol)  # tilt has drifted (far floor)
