@@ -104,6 +104,11 @@ VALID_EVERY = 50  # one message in this many is a valid one (a whole pipeline ru
 #: matched by no wildcard, so the service never sees "@admin"; * $ ? # make no valid key)
 JUNK_SOURCES = ("two words", "x" * 201, "tab\tname", "cam\x7f", "a/ b")
 JUNK_EVERY = 97  # every this many messages, one goes to a junk source name
+# the tall frames (made once, bench/fuzz_kinds.py) go to Zenoh as one ZBytes each, made once:
+# copying 41 MB into a new ZBytes on every put cost the fuzzer ~35 ms of CPU a tall frame (half
+# a core at 15 a second), which on one machine the service would pay for; an attacker's own
+# machine would not
+REUSED_KINDS = frozenset({"tall frame"})
 
 
 @dataclass
@@ -140,6 +145,8 @@ def main() -> int:
     ap.add_argument("--only", action="append", default=None, metavar="KIND",
                     help=f"send only these kinds (repeatable): {', '.join(KINDS)}")
     ap.add_argument("--json", action="store_true", help="print one JSON object at the end")
+    ap.add_argument("--no-reuse", dest="reuse", action="store_false",
+                    help="copy every large message into Zenoh anew (the fuzzer's CPU doubles)")
     a = ap.parse_args()
     kinds_on = dict(KINDS) if not a.only else {k: KINDS[k] for k in a.only if k in KINDS}
     if a.only and len(kinds_on) != len(a.only):
@@ -181,6 +188,7 @@ def main() -> int:
             t.error_kinds.setdefault(name, Counter())[str(err.get("kind"))] += 1
 
     source_kind: dict[str, str] = {}
+    made_once: dict[int, tuple[bytes, zenoh.ZBytes]] = {}  # id -> the payload (kept) and ZBytes
     crashed = False
     try:
         with open_session(ZenohSettings(mode="peer", connect=(endpoint,), multicast=False)) as s:
@@ -219,8 +227,11 @@ def main() -> int:
                 else:
                     payload = make(rng, base)
                 source_kind[src] = name
+                out: bytes | zenoh.ZBytes = payload
+                if a.reuse and name in REUSED_KINDS:
+                    out = made_once.setdefault(id(payload), (payload, zenoh.ZBytes(payload)))[1]
                 try:
-                    s.put(f"{PREFIX}/{src}/frame", payload, congestion_control=BLOCK)
+                    s.put(f"{PREFIX}/{src}/frame", out, congestion_control=BLOCK)
                 except Exception as err:  # noqa: BLE001 - a key Zenoh itself refuses
                     t.sent["refused by zenoh: " + type(err).__name__] += 1
                     continue
