@@ -2,7 +2,9 @@
 
 ``Pipeline.prepare`` does the pixel work (segmentation, measurement, crops) and
 ``Pipeline.finish`` the model work (classification, tracking), so a runtime can overlap
-the two on different frames; ``Pipeline.__call__`` does both.  Stages never mutate their
+the two on different frames, and prepare several frames of one source at once (each starts
+from the newest segmentation prior kept when it starts, see :meth:`Pipeline.prepare`);
+``Pipeline.__call__`` does both.  Stages never mutate their
 inputs; every stage's time is reported in ``Detections.timings_ms``.
 """
 
@@ -21,7 +23,7 @@ from models.metadata import UNKNOWN
 from segmentation.frame import Frame
 from segmentation.measure import Measurements, MeasureSettings, measure
 from segmentation.regions import Regions
-from segmentation.segment import Segmenter, SegmentSettings
+from segmentation.segment import Segmenter, SegmentSettings, SourcePrior
 from service.crop_memory import CropMemory, CropMemorySettings
 from service.detections import Detections, MotionState
 from service.tracking import Tracker, TrackerSettings, make_tracker_factory
@@ -80,6 +82,9 @@ class Pipeline:
         self._trackers: dict[str, Tracker] = {}
         self._memory = CropMemory(self.settings.reuse)
         self._lock = threading.Lock()
+        self._local = threading.local()  # each thread's own Segmenter, for one frame at a time
+        self._jobs = 0  # prepares started; a source's prior is kept only over an earlier one's
+        self._kept: dict[str, int] = {}  # the job whose prior each source's next frame takes
 
     @property
     def model_card(self) -> dict[str, object]:
@@ -100,9 +105,15 @@ class Pipeline:
         return self._segmenter
 
     def prepare(self, frame: Frame) -> Prepared:
-        """Segmentation, measurement and crops of ``frame``."""
+        """Segmentation, measurement and crops of ``frame``.
+
+        Thread-safe, also for frames of one source at once: each frame starts from the newest
+        prior (support plane, wall decision) in :attr:`segmenter` when it starts (its
+        predecessor's unless that one is still being prepared, then the one before: each frame
+        checks the plane before reusing it) and leaves its own there unless a frame that
+        started later already did.  One at a time, as before: each frame its predecessor's."""
         t0 = time.perf_counter()
-        regions = self._segmenter(frame)
+        regions = self._segment(frame)
         t_seg = _ms(t0)
         t1 = time.perf_counter()
         m = measure(frame, regions, settings=self.settings.measure, with_extent=True)
@@ -112,6 +123,28 @@ class Pipeline:
                  else np.zeros((0, 0, 0, 3), np.uint8))
         return Prepared(frame, regions, m, crops,
                         {"segment": t_seg, "measure": t_meas, "crop": _ms(t2)})
+
+    def _segment(self, frame: Frame) -> Regions:
+        """``frame``'s regions by this thread's Segmenter, from and into :attr:`segmenter`'s
+        prior of the source (see :meth:`prepare`)."""
+        src = frame.source
+        with self._lock:
+            self._jobs += 1
+            job = self._jobs
+            prior: SourcePrior | None = self._segmenter.prior(src)
+        seg: Segmenter | None = getattr(self._local, "segmenter", None)
+        if seg is None:
+            seg = self._local.segmenter = Segmenter(self._segmenter.settings)
+        seg.restore(src, prior)
+        try:
+            regions = seg(frame)
+            with self._lock:
+                if job > self._kept.get(src, 0):
+                    self._kept[src] = job
+                    self._segmenter.restore(src, seg.prior(src))
+        finally:
+            seg.reset(src)  # the prior lives in self._segmenter between frames
+        return regions
 
     def finish(self, prepared: Prepared) -> Detections:
         """Classification (and tracking, when a tracker factory is set) of prepared work."""
@@ -175,6 +208,7 @@ class Pipeline:
         """Drop ``source``'s tracker (a later frame of it starts new tracks)."""
         with self._lock:
             self._trackers.pop(source, None)
+            self._kept.pop(source, None)
         self._memory.forget(source)
 
     def __call__(self, frame: Frame) -> Detections:

@@ -15,8 +15,9 @@ prepared while its predecessor is still finishing is parked and finished next by
 worker, so finishes stay in frame order.  Invariant: a parked source is also finishing, or
 waits for an earlier frame still being prepared.
 
-With ``prepares_per_source`` > 1 (the service's worker processes) that many frames of one
-source may be prepared at once, the next one starting before its predecessor's prepare ends;
+With ``prepares_per_source`` > 1 (the service: one per worker thread, or per worker process)
+that many frames of one source may be prepared at once, the next one starting before its
+predecessor's prepare ends;
 each job carries a ticket, and frames prepared out of order are parked until the earlier ones
 are finished (or failed), so finishes still go in frame order.
 

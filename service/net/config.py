@@ -88,7 +88,9 @@ class ServiceSettings:
     """Key expression of the sources this instance serves (``robot1/**``, ``*/head_cam``);
     instances under one prefix split the cameras between them with disjoint ones."""
     workers: int = 2
-    """Worker threads; 2 uses both cores of the reference machine (one per source at a time)."""
+    """Worker threads; 2 uses both cores of the reference machine, also for one source (as many
+    of its frames prepared at once, finished in order).  More threads than cores only add GIL
+    contention."""
     worker_processes: int = 0
     """Processes that decode and segment frames (segment, measure, crops), as many frames of
     one source at once, classify and track staying in the workers (then at least processes + 1

@@ -80,7 +80,7 @@ class DetectionService(QueryHandlers):
         self._cond = threading.Condition()
         self._scheduler: Scheduler[Query, _Ready] = Scheduler(
             budget_bytes=self.settings.max_pending_mb * 2**20, max_queries=self.settings.max_queries,
-            prepares_per_source=max(1, self.settings.worker_processes))
+            prepares_per_source=max(self.settings.workers, self.settings.worker_processes))
         self._last: dict[str, Detections] = {}
         self._stop = False
         self._workers: list[threading.Thread] = []

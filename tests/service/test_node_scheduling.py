@@ -105,20 +105,37 @@ def test_a_busy_source_overlaps_prepare_with_the_previous_finish_in_order(
         session: zenoh.Session, scene: Frame) -> None:
     # finish takes longer than the frame interval, prepare less: the next frame's prepare
     # must run on the other worker while this one finishes
-    pipeline = RecordingPipeline(prepare_s=0.03, finish_s=0.06)
-    frames = [_numbered(scene, k) for k in range(12)]
-    got, svc = _run(session, pipeline, frames, gap_s=0.035)
-    assert got == sorted(got) and len(set(got)) == len(got)  # in frame order, each once
-    rec = pipeline.rec
+    got, svc, rec = _run_in_order(session, RecordingPipeline(prepare_s=0.03, finish_s=0.06),
+                                  [_numbered(scene, k) for k in range(12)], gap_s=0.035)
     overlapped = [k for k in got if k - 1 in rec.finish and k in rec.prepare
                   and rec.prepare[k][1] < rec.finish[k - 1][2]]
     assert overlapped, "no frame was prepared while its predecessor finished"
-    for k in got[1:]:  # finishes in order: each starts after the previous answered one ended
+    totals = svc.stats.totals()
+    assert totals["frames_in"] == 12
+    assert totals["frames_out"] + totals["dropped"] == 12
+
+
+def _run_in_order(session: zenoh.Session, pipeline: RecordingPipeline, frames: list[Frame], *,
+                  gap_s: float) -> tuple[list[int], DetectionService, Recorded]:
+    """:func:`_run`, checked: answered in frame order, each once, each finish after the
+    previous answered one's."""
+    got, svc = _run(session, pipeline, frames, gap_s=gap_s)
+    rec = pipeline.rec
+    assert got == sorted(got) and len(set(got)) == len(got)
+    for k in got[1:]:
         prev = max(j for j in got if j < k)
         assert rec.finish[k][1] >= rec.finish[prev][2]
-    totals = svc.stats.totals()
-    assert totals["frames_in"] == len(frames)
-    assert totals["frames_out"] + totals["dropped"] == len(frames)
+    return got, svc, rec
+
+
+def test_two_worker_threads_prepare_two_frames_of_one_source_at_once_and_finish_in_order(
+        session: zenoh.Session, scene: Frame) -> None:
+    # prepare takes two frame intervals: one source's frames must be prepared two at a time
+    _, _, rec = _run_in_order(session, RecordingPipeline(prepare_s=0.08, finish_s=0.0),
+                              [_numbered(scene, k) for k in range(10)], gap_s=0.04)
+    both = [k for k in rec.prepare if k - 1 in rec.prepare
+            and rec.prepare[k][1] < rec.prepare[k - 1][2]]
+    assert both, "no frame was prepared while its predecessor was still being prepared"
 
 
 class GatedPipeline(Pipeline):

@@ -2,9 +2,14 @@
 
 from __future__ import annotations
 
+import threading
+
 import numpy as np
 import pytest
 
+from segmentation.frame import Frame
+from segmentation.regions import Regions
+from segmentation.segment import Segmenter
 from segmentation.synthetic import SceneConfig, generate_scene
 from service.detections import Detections, MotionState
 from service.pipeline import Pipeline, PipelineSettings
@@ -53,3 +58,47 @@ def test_without_classifier_and_with_a_tracker(pipeline: Pipeline) -> None:
     det = p(frame)
     assert det.class_names == ("unknown",) * len(det) and seen == [frame.sequence]
     assert det.track_ids.min() >= 100 and "track" in det.timings_ms
+
+
+def _frames_of(source: str, n: int) -> list[Frame]:
+    base = generate_scene(SceneConfig(n_objects=(3, 3)), seed=5)[0]
+    return [Frame(base.color, base.depth, base.intrinsics, base.channel_order, k, k, source)
+            for k in range(n)]
+
+
+def test_frames_prepared_one_at_a_time_carry_the_prior_as_one_segmenter_does() -> None:
+    pipeline, alone = Pipeline(PipelineSettings(classify=False)), Segmenter()
+    for f in _frames_of("cam", 3):
+        p = pipeline.prepare(f)
+        np.testing.assert_array_equal(p.regions.labels, alone(f).labels)
+        assert pipeline.segmenter.prior("cam") == alone.prior("cam")
+    prior = pipeline.segmenter.prior("cam")
+    assert prior is not None and prior.plane is not None and prior.plane.reused
+
+
+def test_frames_of_one_source_prepared_at_once_keep_the_later_started_ones_prior() -> None:
+    pipeline = Pipeline(PipelineSettings(classify=False))
+    first, second = _frames_of("cam", 2)
+    entered, release = threading.Event(), threading.Event()
+
+    class Held(Segmenter):  # the first frame ends only after the second one
+        def __call__(self, frame: Frame) -> Regions:
+            entered.set()
+            assert release.wait(30)
+            return super().__call__(frame)
+
+    def first_frame() -> None:
+        pipeline._local.segmenter = Held()  # this thread's segmenter
+        pipeline.prepare(first)
+
+    t = threading.Thread(target=first_frame)
+    t.start()
+    assert entered.wait(30)
+    pipeline.prepare(second)  # started later, ended first: its prior is the one kept
+    kept = pipeline.segmenter.prior("cam")
+    release.set()
+    t.join()
+    assert pipeline.segmenter.prior("cam") == kept  # not replaced by the earlier-started frame
+    ref = Segmenter()
+    ref(second)
+    assert kept == ref.prior("cam")  # the second started without the first's prior: afresh
