@@ -44,6 +44,7 @@ _RUST_LOCATION = re.compile(r"\s+at\s+/\S+?\.rs:\d+\.?")
 #: limit: more lets a max_bytes frame through under any key, less refuses one with a long key
 ZENOH_OVERHEAD_BYTES = 64 * 1024
 _RX_MAX_MESSAGE = "transport/link/rx/max_message_size"
+_MAX_NICE = 19  # the largest nice value Linux has
 _MAX_PROCESSES = 64  # service.worker_processes at most
 
 #: where a session listens (by mode) when neither ``listen`` nor the config file say: loopback
@@ -141,6 +142,11 @@ class ServiceSettings:
     GIL (~0.5 ms a MB), so junk under ever new names would otherwise slow the admitted
     cameras: higher admits a new camera sooner during such a flood, lower shields the
     admitted ones more; 0 = no budget.  Admitted sources are never limited by it."""
+    transport_nice: int = 10
+    """How much nicer (0-19) Zenoh's receiving threads run in ``serve`` (Linux): under a flood of
+    large messages the workers get the cores first and a flooding sender is slowed by Zenoh's
+    backpressure (service/net/threadnice.py).  Higher shields detection more, and delays the
+    intake of frames more while the cores are busy; 0 leaves them as they are."""
     log_path: str = ""
     """Experiment log (.xlsx, .csv or .jsonl) written by ``serve``; empty = none."""
     zenoh: ZenohSettings = field(default_factory=ZenohSettings)
@@ -182,6 +188,10 @@ class ServiceSettings:
                 or self.joining_mb_s < 0:
             raise ConfigError(f"service.joining_mb_s: got {self.joining_mb_s!r}; accepted: an "
                               "integer >= 0 (MB a second; 0 = no budget)")
+        if isinstance(self.transport_nice, bool) or not isinstance(self.transport_nice, int) \
+                or not 0 <= self.transport_nice <= _MAX_NICE:
+            raise ConfigError(f"service.transport_nice: got {self.transport_nice!r}; accepted: an "
+                              f"integer 0 to {_MAX_NICE} (0 = as they are)")
         if not self.source_idle_s >= 1.0:
             raise ConfigError(f"service.source_idle_s: got {self.source_idle_s}; accepted: "
                               "seconds >= 1")

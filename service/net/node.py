@@ -27,6 +27,7 @@ from service.net.config import ServiceSettings, open_zenoh_session
 from service.net.intake_budget import ByteBudget
 from service.net.messages import WIRE_KIND, detections_to_json, error_of, refusal_json, with_frame_id
 from service.net.queries import FORGOTTEN, JOINING, NO_SOURCE, REFUSED, Query, QueryHandlers
+from service.net.threadnice import TransportNice
 from service.net.wire import WireLimits, check_message
 from service.net.wireheader import WireError, check_size
 from service.pending import Pending
@@ -86,6 +87,7 @@ class DetectionService(QueryHandlers):
         self._workers: list[threading.Thread] = []
         self._pool: PreparePool | None = None
         self._declared: list[Any] = []
+        self._nice = TransportNice(self.settings.transport_nice if owns_process else 0)
 
     # ---------------------------------------------------------------- lifecycle
     @property
@@ -120,6 +122,7 @@ class DetectionService(QueryHandlers):
             t = threading.Thread(target=self._work, name=f"rgbd-worker-{i}", daemon=True)
             t.start()
             self._workers.append(t)
+        self._nice.start()
         log.info("service %s on %s/%s (%d worker threads, %d worker processes)", inst, p, src,
                  threads, self.settings.worker_processes)
         return self
@@ -142,6 +145,7 @@ class DetectionService(QueryHandlers):
         if self._pool is not None:
             self._pool.close()
             self._pool = None
+        self._nice.stop()
         for obj in reversed(self._declared):
             obj.undeclare()
         self._declared.clear()
