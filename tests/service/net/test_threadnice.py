@@ -13,9 +13,11 @@ from pathlib import Path
 import pytest
 
 from segmentation.core.errors import ConfigError
-from service.net.config import ServiceSettings
+from service.net.client import open_session
+from service.net.config import ServiceSettings, ZenohSettings
 from service.net.threadnice import TransportNice, renice_threads
 from tests.service.conftest import free_port
+from tests.service.net.serve_process import serving
 
 pytestmark = pytest.mark.skipif(not Path("/proc/self/task").is_dir(), reason="Linux /proc only")
 
@@ -115,3 +117,35 @@ def test_setting_is_checked() -> None:
         ServiceSettings(transport_nice=20)
     with pytest.raises(ConfigError, match=r"service.transport_nice: got True"):
         ServiceSettings(transport_nice=True)
+
+
+def _thread_nice(pid: int) -> dict[str, set[int]]:
+    """Nice values of ``pid``'s threads by the name's first part ('rx', 'tx', 'python', ...)."""
+    out: dict[str, set[int]] = {}
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        try:
+            name = (task / "comm").read_text().strip()
+            out.setdefault(name.split("-")[0], set()).add(os.getpriority(os.PRIO_PROCESS, int(task.name)))
+        except OSError:
+            continue  # the thread ended meanwhile
+    return out
+
+
+def test_serve_runs_zenoh_receiving_threads_nicer() -> None:
+    """``serve`` (which owns its process) applies ``service.transport_nice``: once a camera
+    has connected, Zenoh's rx threads in it run at nice 10, its Python threads at 0."""
+    import time
+
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    with serving(["--listen", endpoint, "--no-multicast"]) as proc, \
+            open_session(ZenohSettings(mode="peer", connect=(endpoint,), multicast=False)) as cam:
+        nice: dict[str, set[int]] = {}
+        deadline = time.monotonic() + 10.0
+        while time.monotonic() < deadline:  # the watcher looks every second
+            cam.put("rgbd/cam1/frame", b"junk")
+            nice = _thread_nice(proc.pid)
+            if nice.get("rx") == {10}:
+                break
+            time.sleep(0.2)
+        assert nice.get("rx") == {10}, nice
+        assert 0 in nice["python"], nice
