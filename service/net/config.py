@@ -22,6 +22,7 @@ from segmentation.core.errors import ConfigError, RgbdDetectError
 from segmentation.core.settings import from_mapping, load_toml
 from segmentation.settings_doc import commented_toml
 from service.allocator import MAX_KEEP_MB
+from service.net.threadnice import MAX_NICE
 from service.net.wireheader import MAX_MESSAGE_BYTES
 from service.pipeline import PipelineSettings
 from service.sinks import SinkSettings
@@ -44,7 +45,6 @@ _RUST_LOCATION = re.compile(r"\s+at\s+/\S+?\.rs:\d+\.?")
 #: limit: more lets a max_bytes frame through under any key, less refuses one with a long key
 ZENOH_OVERHEAD_BYTES = 64 * 1024
 _RX_MAX_MESSAGE = "transport/link/rx/max_message_size"
-_MAX_NICE = 19  # the largest nice value Linux has
 _MAX_PROCESSES = 64  # service.worker_processes at most
 
 #: where a session listens (by mode) when neither ``listen`` nor the config file say: loopback
@@ -189,9 +189,9 @@ class ServiceSettings:
             raise ConfigError(f"service.joining_mb_s: got {self.joining_mb_s!r}; accepted: an "
                               "integer >= 0 (MB a second; 0 = no budget)")
         if isinstance(self.transport_nice, bool) or not isinstance(self.transport_nice, int) \
-                or not 0 <= self.transport_nice <= _MAX_NICE:
+                or not 0 <= self.transport_nice <= MAX_NICE:
             raise ConfigError(f"service.transport_nice: got {self.transport_nice!r}; accepted: an "
-                              f"integer 0 to {_MAX_NICE} (0 = as they are)")
+                              f"integer 0 to {MAX_NICE} (0 = as they are)")
         if not self.source_idle_s >= 1.0:
             raise ConfigError(f"service.source_idle_s: got {self.source_idle_s}; accepted: "
                               "seconds >= 1")

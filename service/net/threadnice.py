@@ -24,7 +24,7 @@ import os
 import threading
 from pathlib import Path
 
-__all__ = ["SENDING_THREADS", "TRANSPORT_THREADS", "TransportNice", "renice_threads"]
+__all__ = ["MAX_NICE", "SENDING_THREADS", "TRANSPORT_THREADS", "TransportNice", "renice_threads"]
 
 log = logging.getLogger(__name__)
 
@@ -33,7 +33,8 @@ TRANSPORT_THREADS = ("rx-", "acc-", "net-", "app-")
 SENDING_THREADS = ("tx-",)
 """Name prefixes of Zenoh's threads kept at the process's own nice value."""
 _TASKS = Path("/proc/self/task")
-_MAX_NICE = 19  # the largest nice value Linux has
+MAX_NICE = 19
+"""The largest nice value Linux has."""
 _WATCH_S = 1.0  # how often new transport threads are looked for (a /proc listing: ~50 us)
 
 
@@ -71,7 +72,7 @@ class TransportNice:
     def __init__(self, nice: int, *, every_s: float = _WATCH_S) -> None:
         self.nice = nice
         self._own = os.getpriority(os.PRIO_PROCESS, 0) if hasattr(os, "getpriority") else 0
-        self._target = min(self._own + nice, _MAX_NICE)
+        self._target = min(self._own + nice, MAX_NICE)
         self._may_lower = True
         self._every_s = every_s
         self._stop = threading.Event()
