@@ -93,7 +93,15 @@ class TransportNice:
                 log.debug("reniced %s", ", ".join(changed))
 
     def _renice(self) -> list[str]:
-        changed = renice_threads(self._target)
+        if self._stop.is_set():
+            return []
+        try:
+            changed = renice_threads(self._target)
+        except PermissionError as err:  # a sandbox that forbids it: detection goes on as it is
+            self._stop.set()
+            log.warning("Zenoh's receiving threads left at their nice value (service.transport_nice "
+                        "= %d not applied: %s); under a flood they compete with detection", self.nice, err)
+            return []
         if self._may_lower:
             try:
                 changed += renice_threads(self._own, prefixes=SENDING_THREADS, lower=True)

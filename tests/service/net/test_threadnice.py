@@ -149,3 +149,17 @@ def test_serve_runs_zenoh_receiving_threads_nicer() -> None:
             time.sleep(0.2)
         assert nice.get("rx") == {10}, nice
         assert 0 in nice["python"], nice
+
+
+def test_forbidden_renice_leaves_serving_alone(threads: dict[str, int], monkeypatch: pytest.MonkeyPatch,
+                                               caplog: pytest.LogCaptureFixture) -> None:
+    """Where setpriority is refused (a sandbox), start neither raises nor keeps trying."""
+    def refuse(*_: object) -> None:
+        raise PermissionError(1, "Operation not permitted")
+
+    monkeypatch.setattr(os, "setpriority", refuse)
+    nice = TransportNice(5, every_s=0.05).start()
+    nice.stop()
+    assert "service.transport_nice = 5 not applied: [Errno 1] Operation not permitted" in caplog.text
+    assert caplog.text.count("not applied") == 1
+    assert os.getpriority(os.PRIO_PROCESS, threads["rx-test"]) == 0
