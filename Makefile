@@ -33,7 +33,7 @@ lint: $(VENV)/.dev
 	$(BIN)/mypy --strict segmentation models training service
 
 bench: $(VENV)/.dev
-	for b in bench/*.py; do $(BIN)/python $$b || exit 1; done
+	for b in $$(grep -l '^if __name__ == "__main__":' bench/*.py); do $(BIN)/python $$b || exit 1; done  # not the helper modules
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache .mypy_cache .ruff_cache

@@ -17,16 +17,8 @@ Recording folder (:func:`write_recording`, :class:`RecordingReader`)::
 Every file is written atomically and meta.json last, so a folder without meta.json is not
 (yet) a recording.  The reader accepts any ``depth_unit`` of :class:`DepthFileEncoding`.
 
-Single-frame folder (:func:`write_frame_dir`, :func:`load_frame_dir`)::
-
-    frame/
-      color.png (or color.jpg)   8-bit BGR
-      depth.png (or depth.npy)   uint16 millimetres (.npy: float32 metres)
-      intrinsics.json            rgbd-detect or Open3D camera JSON
-
-Depth quantisation: depth is stored as whole millimetres, so a value read back differs from
-the one written by at most 0.5 mm; NaN, 0, values below 0.5 mm and values beyond 65.535 m
-are stored as 0 and read back as NaN ("no reading").
+The single-frame folder (:func:`write_frame_dir`, :func:`load_frame_dir`) and the depth
+quantisation are in :mod:`segmentation.frame_dir` (re-exported here).
 """
 
 from __future__ import annotations
@@ -36,11 +28,9 @@ import json
 import math
 from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass
-from enum import StrEnum
 from pathlib import Path, PurePosixPath
 from typing import Any, TypeGuard
 
-import cv2
 import numpy as np
 from numpy.typing import NDArray
 from tqdm import tqdm
@@ -48,12 +38,16 @@ from tqdm import tqdm
 from segmentation.core.errors import ValidationError, describe
 from segmentation.core.settings import atomic_write_bytes, make_dirs
 from segmentation.frame import Frame, Intrinsics
-from segmentation.loaders import (
-    DepthFileEncoding,
-    PathLike,
-    format_error,
-    load_frame,
+from segmentation.frame_dir import (
+    ColorFormat,
+    depth_to_mm,
+    encode_image,
+    json_bytes,
+    load_frame_dir,
+    parse_color_format,
+    write_frame_dir,
 )
+from segmentation.loaders import DepthFileEncoding, PathLike, format_error, load_frame
 
 __all__ = [
     "RECORDING_FORMAT",
@@ -72,43 +66,7 @@ RECORDING_VERSION = 1  # meta.json "version" this module writes and reads
 META_NAME = "meta.json"  # the recording's index, written last
 COLOR_DIR, DEPTH_DIR, TRUTH_DIR = "color", "depth", "truth"  # per-frame sub-folders
 INDEX_DIGITS = 6  # zero-padded width of per-frame file names (000000.png)
-MM_PER_M = 1000.0  # stored depth unit: millimetres
-UINT16_MAX = 65535  # largest storable depth in mm (65.535 m)
-JPEG_QUALITY = 95  # cv2.IMWRITE_JPEG_QUALITY for color_format="jpg"
-FRAME_DIR_COLOR = ("color.png", "color.jpg")  # single-frame folder: color candidates, in order
-FRAME_DIR_DEPTH = (("depth.png", DepthFileEncoding.MM), ("depth.npy", DepthFileEncoding.M))
-FRAME_DIR_INTRINSICS = "intrinsics.json"  # single-frame folder: intrinsics file
 POSE_ACCEPTED = "a finite 4x4 list of numbers (camera-to-world)"
-
-
-class ColorFormat(StrEnum):
-    """Image format of stored color frames."""
-
-    PNG = "png"  # lossless
-    JPG = "jpg"  # lossy, much smaller
-
-
-def depth_to_mm(depth: NDArray[np.floating[Any]]) -> NDArray[np.uint16]:
-    """Metres to uint16 millimetres (rounded); NaN, <= 0 and > 65.535 m become 0."""
-    with np.errstate(invalid="ignore"):
-        mm = np.rint(np.asarray(depth, dtype=np.float64) * MM_PER_M)
-        ok = np.isfinite(mm) & (mm > 0) & (mm <= UINT16_MAX)
-    return np.where(ok, mm, 0).astype(np.uint16)
-
-
-def _encode(image: NDArray[Any], ext: str, what: str) -> bytes:
-    params = [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY] if ext == ".jpg" else []
-    ok, buf = cv2.imencode(ext, np.ascontiguousarray(image), params)
-    if not ok:
-        raise ValidationError(what, describe(image), f"an image OpenCV can encode as {ext}")
-    return bytes(buf.tobytes())
-
-
-def _json_bytes(data: Any, what: str) -> bytes:
-    try:
-        return json.dumps(data, indent=2, allow_nan=False).encode("utf-8")
-    except (TypeError, ValueError) as err:
-        raise ValidationError(what, describe(data), "JSON-serialisable data without NaN") from err
 
 
 def _is_positive_number(value: object) -> TypeGuard[float]:
@@ -127,44 +85,6 @@ def _read_json_object(path: Path, source: str) -> dict[str, Any]:
     if not isinstance(data, dict):
         raise format_error(source, f"a JSON {type(data).__name__}", "a JSON object")
     return data
-
-
-def _color_format(color_format: ColorFormat | str) -> ColorFormat:
-    try:
-        return ColorFormat(color_format)
-    except ValueError as err:
-        raise ValidationError("color_format", repr(color_format),
-                              " or ".join(repr(f.value) for f in ColorFormat)) from err
-
-
-def write_frame_dir(path: PathLike, frame: Frame, *,
-                    color_format: ColorFormat | str = ColorFormat.PNG) -> Path:
-    """Write ``frame`` as a single-frame folder (color, depth.png in mm, intrinsics.json)."""
-    fmt = _color_format(color_format)
-    root = Path(path)
-    atomic_write_bytes(root / f"color.{fmt.value}", _encode(frame.bgr(), f".{fmt.value}", "color"))
-    atomic_write_bytes(root / "depth.png", _encode(depth_to_mm(frame.depth), ".png", "depth"))
-    atomic_write_bytes(root / FRAME_DIR_INTRINSICS,
-                       _json_bytes(frame.intrinsics.to_dict(), "intrinsics"))
-    return root
-
-
-def load_frame_dir(path: PathLike, *, source: str = "default", timestamp_ns: int = 0,
-                   sequence: int = 0) -> Frame:
-    """Read a single-frame folder (see the module docstring) into a :class:`Frame`."""
-    root = Path(path)
-    if not root.is_dir():
-        raise format_error(f"frame folder {root}", "no such folder",
-                           "a folder with color.png, depth.png and intrinsics.json")
-    color = next((root / n for n in FRAME_DIR_COLOR if (root / n).is_file()), None)
-    depth = next(((root / n, u) for n, u in FRAME_DIR_DEPTH if (root / n).is_file()), None)
-    if color is None or depth is None:
-        names = sorted(p.name for p in root.iterdir())
-        raise format_error(f"frame folder {root}", f"files {names}",
-                           f"one of {FRAME_DIR_COLOR} and one of "
-                           f"{tuple(n for n, _ in FRAME_DIR_DEPTH)}, and {FRAME_DIR_INTRINSICS}")
-    return load_frame(color, depth[0], unit=depth[1], intrinsics=root / FRAME_DIR_INTRINSICS,
-                      timestamp_ns=timestamp_ns, sequence=sequence, source=source)
 
 
 def _prepare_folder(root: Path, overwrite: bool) -> None:
@@ -205,7 +125,7 @@ def write_recording(
     ``truth``, if given, yields one JSON-serialisable dict (or None) per frame.  Each file is
     written atomically and meta.json last.  Returns the number of frames written.
     """
-    fmt = _color_format(color_format)
+    fmt = parse_color_format(color_format)
     if not _is_positive_number(fps):
         raise ValidationError("fps", describe(fps), "a finite number > 0")
     root = Path(path)
@@ -223,9 +143,9 @@ def write_recording(
             "index": i, "timestamp_ns": frame.timestamp_ns, "sequence": frame.sequence,
             "color": f"{COLOR_DIR}/{stem}.{fmt.value}", "depth": f"{DEPTH_DIR}/{stem}.png"}
         atomic_write_bytes(root / entry["color"],
-                           _encode(frame.bgr(), f".{fmt.value}", f"frames[{i}].color"))
+                           encode_image(frame.bgr(), f".{fmt.value}", f"frames[{i}].color"))
         atomic_write_bytes(root / entry["depth"],
-                           _encode(depth_to_mm(frame.depth), ".png", f"frames[{i}].depth"))
+                           encode_image(depth_to_mm(frame.depth), ".png", f"frames[{i}].depth"))
         if truths is not None:
             t = next(truths, sentinel)
             if t is sentinel:
@@ -234,7 +154,7 @@ def write_recording(
                 if not isinstance(t, Mapping):
                     raise ValidationError(f"truth[{i}]", describe(t), "a dict or None")
                 entry["truth"] = f"{TRUTH_DIR}/{stem}.json"
-                atomic_write_bytes(root / entry["truth"], _json_bytes(dict(t), f"truth[{i}]"))
+                atomic_write_bytes(root / entry["truth"], json_bytes(dict(t), f"truth[{i}]"))
         if frame.pose is not None:
             entry["pose"] = np.asarray(frame.pose).tolist()
         entries.append(entry)
@@ -245,7 +165,7 @@ def write_recording(
     meta = {"format": RECORDING_FORMAT, "version": RECORDING_VERSION,
             "intrinsics": first.intrinsics.to_dict(), "depth_unit": DepthFileEncoding.MM.value,
             "fps": float(fps), "source": first.source, "frames": entries}
-    atomic_write_bytes(root / META_NAME, _json_bytes(meta, "meta"))
+    atomic_write_bytes(root / META_NAME, json_bytes(meta, "meta"))
     return len(entries)
 
 

@@ -13,62 +13,32 @@ import json
 import threading
 from collections.abc import Iterator
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
 import zenoh
-from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from zenoh.ext import Int64, z_deserialize, z_serialize
 
 from models.metadata import UNKNOWN
-from segmentation.core.errors import ConfigError, FormatError, ValidationError
-from segmentation.frame import ChannelOrder, Frame, Intrinsics, depth_to_metres
+from segmentation.frame import ChannelOrder, Frame, depth_to_metres
 from segmentation.synthetic import SceneConfig, generate_scene
 from service.net.ros2_bridge import Ros2Bridge
 from service.pipeline import Pipeline
-from service.ros2 import Attachment, KeyStyle, Ros2Settings, cdr, load_ros2_settings
-from service.ros2.keys import fully_qualified, liveliness_key, subscription_key, topic_key
-from service.ros2.sync import ApproximateSync, Stamped, Stream
+from service.ros2 import KeyStyle, Ros2Settings, cdr
 from tests.service.conftest import free_port
+from tests.service.ros2.published import (
+    BRIDGE_KEYS,
+    DET3D_HASH,
+    NS,
+    RMW_KEYS,
+    ROS,
+)
 
-IMAGE_HASH = "RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47"
-INFO_HASH = "RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275"
-DET3D_HASH = "RIHS01_793f5eab9595ac1c0da07873cc859db42eae51f0ee76056db8562515d830e018"
-DET2D_HASH = "RIHS01_214274120007f4a683866481336b70310268cfa107aebe9d594a6acf75bda968"
-RMW_KEYS = {
-    "color": f"0/camera/color/image_raw/sensor_msgs::msg::dds_::Image_/{IMAGE_HASH}",
-    "depth": f"0/camera/aligned_depth_to_color/image_raw/sensor_msgs::msg::dds_::Image_/{IMAGE_HASH}",
-    "info": f"0/camera/color/camera_info/sensor_msgs::msg::dds_::CameraInfo_/{INFO_HASH}",
-    "det3d": f"0/rgbd_detect/detections_3d/vision_msgs::msg::dds_::Detection3DArray_/{DET3D_HASH}",
-    "det2d": f"0/rgbd_detect/detections_2d/vision_msgs::msg::dds_::Detection2DArray_/{DET2D_HASH}",
-}
-BRIDGE_KEYS = {  # zenoh-bridge-ros2dds run with namespace "bot1"
-    "color": "bot1/camera/color/image_raw",
-    "depth": "bot1/camera/aligned_depth_to_color/image_raw",
-    "info": "bot1/camera/color/camera_info",
-    "det3d": "bot1/rgbd_detect/detections_3d",
-    "det2d": "bot1/rgbd_detect/detections_2d",
-}
 SCENE = SceneConfig(n_objects=(3, 4))
 SEEDS = (3, 11)
 WAIT_S = 20.0
 DISTANCE_TOL_M = 0.05
-NS = 1_000_000_000
-
-
-def _ros_typestore() -> Any:
-    """What a ROS 2 Jazzy machine with vision_msgs installed knows."""
-    ts = get_typestore(Stores.ROS2_JAZZY)
-    types: dict[str, Any] = {}
-    for path in sorted((cdr.MSG_DIR / "vision_msgs").glob("*.msg")):
-        types.update(get_types_from_msg(path.read_text(), f"vision_msgs/msg/{path.stem}"))
-    ts.register(types)
-    return ts
-
-
-ROS = _ros_typestore()
 
 
 def _session(*, listen: str = "", connect: str = "") -> zenoh.Session:
@@ -303,101 +273,3 @@ def test_bridge_style_camera_to_ros2_listener(sessions: tuple[zenoh.Session, zen
     status = _run(sessions, pipeline, settings, BRIDGE_KEYS, color_encoding="rgb8", depth_encoding="32FC1")
     assert status["published"] == 2 and status["rejected"] == 1 and "not a CDR" in status["last_error"]
     assert status["inputs"]["color"] == "bot1/camera/color/image_raw"
-
-
-# ---------------------------------------------------------------- units (no network)
-def test_keys_and_type_hashes_match_ros() -> None:
-    assert cdr.type_hash(cdr.IMAGE) == IMAGE_HASH and cdr.type_hash(cdr.CAMERA_INFO) == INFO_HASH
-    assert cdr.type_hash(cdr.DETECTION_3D_ARRAY) == DET3D_HASH
-    assert cdr.type_hash(cdr.DETECTION_2D_ARRAY) == DET2D_HASH
-    assert cdr.type_hash(cdr.DETECTION_3D_ARRAY, "humble") == "TypeHashNotSupported"
-    assert topic_key("/camera/color/image_raw", cdr.IMAGE, style="rmw_zenoh",
-                     type_hash=IMAGE_HASH) == RMW_KEYS["color"]
-    assert subscription_key("camera/color/camera_info/", cdr.CAMERA_INFO, style="rmw_zenoh", domain_id=5,
-                            namespace="/robot1") == \
-        "5/robot1/camera/color/camera_info/sensor_msgs::msg::dds_::CameraInfo_/*"
-    assert topic_key("/rgbd_detect/detections_3d", cdr.DETECTION_3D_ARRAY, style="bridge",
-                     namespace="bot1") == BRIDGE_KEYS["det3d"]
-    assert fully_qualified("a/b", "") == "/a/b"
-    for bad in ("/a//b", "/a/*", "", "/1a"):
-        with pytest.raises(ValidationError):
-            fully_qualified(bad)
-    assert liveliness_key(domain_id=0, zid="z", node_id=0, entity_id=0, kind="NN",
-                          node_name="n", namespace="/ns") == "@ros2_lv/0/z/0/0/NN/%/%ns/n"
-
-
-def test_attachment_formats() -> None:
-    gid = bytes(range(16))
-    a = Attachment(7, 1_700_000_000_123, gid)
-    assert a.encode() == z_serialize((Int64(7), Int64(1_700_000_000_123), gid)).to_bytes()
-    assert Attachment.decode(a.encode()) == a
-    keyed = z_serialize(("sequence_number", Int64(7), "source_timestamp", Int64(1_700_000_000_123),
-                         "source_gid", gid)).to_bytes()
-    assert Attachment.decode(keyed) == a
-    with pytest.raises(FormatError):
-        Attachment.decode(b"\x01\x02")
-
-
-def test_images_and_camera_info_decode() -> None:
-    rng = np.random.default_rng(0)
-    rgb = rng.integers(0, 256, (5, 7, 3), dtype=np.uint8)
-    msg = cdr.image_message(rgb, "rgb8", stamp_ns=3 * NS + 5, frame_id="f")
-    back = cdr.deserialize(cdr.serialize(msg, cdr.IMAGE), cdr.IMAGE)
-    color, order = cdr.color_from_image(back)
-    assert order is ChannelOrder.RGB and np.array_equal(color, rgb)
-    assert cdr.peek_stamp_ns(cdr.serialize(msg, cdr.IMAGE)) == 3 * NS + 5
-    padded = ROS.types[cdr.IMAGE](header=msg.header, height=2, width=3, encoding="16UC1", is_bigendian=1,
-                                  step=8, data=np.frombuffer(np.array([[1, 2, 3, 0], [4, 5, 0, 9]], ">u2")
-                                                             .tobytes(), np.uint8))
-    depth = cdr.depth_from_image(padded)
-    assert np.allclose(depth, [[0.001, 0.002, 0.003], [0.004, 0.005, np.nan]], equal_nan=True)
-    with pytest.raises(ValidationError, match="yuv422"):
-        cdr.color_from_image(ROS.types[cdr.IMAGE](header=msg.header, height=1, width=1, encoding="yuv422",
-                                                  is_bigendian=0, step=2, data=np.zeros(2, np.uint8)))
-    intr = Intrinsics(500.0, 510.0, 319.5, 239.5, 640, 480, (0.1, -0.2, 0.0, 0.0, 0.01))
-    info = cdr.deserialize(cdr.serialize(cdr.camera_info_message(intr, stamp_ns=0, frame_id="f"),
-                                         cdr.CAMERA_INFO), cdr.CAMERA_INFO)
-    assert cdr.intrinsics_from_camera_info(info, width=640, height=480) == intr
-    assert cdr.intrinsics_from_camera_info(info, width=320, height=240).fx == pytest.approx(250.0)
-    with pytest.raises(FormatError):
-        cdr.deserialize(b"\x00\x01\x00\x00\x01", cdr.IMAGE)
-
-
-def test_approximate_sync() -> None:
-    ms = 1_000_000
-    sync = ApproximateSync(slop_ns=10 * ms, queue_size=4)
-    item = {t: Stamped(t * ms, b"") for t in (0, 33, 40, 66, 100)}
-    sync.add(Stream.COLOR, item[0])
-    sync.add(Stream.COLOR, item[33])
-    sync.add(Stream.INFO, item[0])
-    sync.add(Stream.INFO, item[33])
-    assert sync.pop() is None  # no depth yet
-    sync.add(Stream.DEPTH, item[40])  # 7 ms after color 33: within the slop
-    m = sync.pop()
-    assert m is not None and (m.color, m.depth, m.info) == (item[33], item[40], item[33])
-    assert sync.dropped == 1 and sync.pending(Stream.COLOR) == 0  # color 0 was skipped
-    sync.add(Stream.COLOR, item[66])
-    sync.add(Stream.DEPTH, Stamped(80 * ms, b""))  # 14 ms off: too far
-    assert sync.pop() is None
-    latest = ApproximateSync(slop_ns=10 * ms, queue_size=4, info_latest=True)
-    latest.add(Stream.INFO, item[0])
-    latest.add(Stream.COLOR, item[100])
-    latest.add(Stream.DEPTH, item[100])
-    m = latest.pop()
-    assert m is not None and m.info == item[0]
-    latest.add(Stream.COLOR, item[33])  # time went backwards: start over
-    assert latest.resets == 1 and latest.pending(Stream.INFO) == 0
-
-
-def test_settings_from_toml(tmp_path: Path) -> None:
-    path = tmp_path / "ros2.toml"
-    path.write_text('[ros2]\nstyle = "bridge"\nnamespace = "bot1"\nslop_s = 0.01\n'
-                    'detections_2d_topic = ""\ninfo_sync = "latest"\n\n[service]\nworkers = 1\n')
-    s = load_ros2_settings(path)
-    assert s.style is KeyStyle.BRIDGE and s.slop_ns == 10_000_000 and s.info_sync == "latest"
-    assert s.source == "bot1/camera/color/image_raw" and not s.detections_2d_topic
-    assert load_ros2_settings(None, {"distro": "humble"}).distro is cdr.Distro.HUMBLE
-    for bad in ({"style": "dds"}, {"domain_id": 300}, {"color_topic": "/a/*"}, {"slop_s": -1.0},
-                {"detections_3d_topic": "", "detections_2d_topic": ""}, {"colour_topic": "/x"}):
-        with pytest.raises(ConfigError):
-            load_ros2_settings(None, bad)
