@@ -228,8 +228,10 @@ def main() -> int:
                     payload = make(rng, base)
                 source_kind[src] = name
                 out: bytes | zenoh.ZBytes = payload
-                if a.reuse and name in REUSED_KINDS:
-                    out = made_once.setdefault(id(payload), (payload, zenoh.ZBytes(payload)))[1]
+                if a.reuse and name in REUSED_KINDS:  # (not setdefault: it would copy every time)
+                    if (once := made_once.get(id(payload))) is None:
+                        once = made_once[id(payload)] = (payload, zenoh.ZBytes(payload))
+                    out = once[1]
                 try:
                     s.put(f"{PREFIX}/{src}/frame", out, congestion_control=BLOCK)
                 except Exception as err:  # noqa: BLE001 - a key Zenoh itself refuses
