@@ -60,9 +60,10 @@ def test_kept_blocks_spare_the_service_fresh_pages_every_frame() -> None:
     frames = [generate_scene(SceneConfig(n_objects=(4, 8)), seed=200 + i)[0] for i in range(4)]
     default = _service_faults_per_frame(0, frames)
     kept = _service_faults_per_frame(MAX_KEEP_MB, frames)
-    # measured on glibc 2.36: ~1,500 fresh pages (6 MB) a 640x480 frame with its defaults,
-    # ~1 kept; a C library that faults less by itself must still not beat the kept setting
-    assert kept < 30, f"{kept:.0f} fresh pages a frame kept (defaults: {default:.0f})"
+    # measured on glibc 2.36: ~1,200-1,500 fresh pages (5-6 MB) a 640x480 frame with its
+    # defaults, ~1 kept alone, 44 once in the full suite (other threads' allocations); a C
+    # library that faults less by itself must still not beat the kept setting
+    assert kept < 100, f"{kept:.0f} fresh pages a frame kept (defaults: {default:.0f})"
     assert kept <= default, (kept, default)
 
 
