@@ -16,7 +16,7 @@ hang over nothing while supports are in view (wall and door fragments) are dropp
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from enum import IntEnum
 
 import cv2
@@ -25,14 +25,13 @@ from numpy.typing import NDArray
 from scipy import ndimage
 
 from segmentation.core.errors import ValidationError
+from segmentation.footprints import Footprints, inside_hull
 from segmentation.regions import label_lut
+from segmentation.resting import RestingSettings, split_resting
 from segmentation.supports import Support
 from segmentation.unionfind import roots, union
 
 __all__ = ["ObjectsSettings", "SupportedObjects", "Verdict", "objects_on_supports"]
-
-_FOOT_STEP = 2  # footprints and centroids are taken on every second pixel in each direction
-
 
 class Verdict(IntEnum):
     """What became of a candidate component."""
@@ -82,6 +81,8 @@ class ObjectsSettings:
     min_rise_fraction: float = 0.1
     """Share of a component's pixels that must stand higher than ``min_height_m`` above its
     support; lower keeps flat patches of noise, higher loses low objects."""
+    resting: RestingSettings = field(default_factory=RestingSettings)
+    """When a horizontal face of an object (a cabinet's top, a lid) holds other objects."""
 
     def __post_init__(self) -> None:
         for name in ("contact_px", "min_contact_px"):
@@ -118,7 +119,9 @@ def objects_on_supports(points: Callable[[], NDArray[np.float32]], up: NDArray[n
                         edges: NDArray[np.bool_], background: NDArray[np.bool_],
                         supports: list[Support], tol: NDArray[np.float32], *,
                         settings: ObjectsSettings, min_height_m: float, max_height_m: float,
-                        max_base_height_m: float, min_component_px: int) -> SupportedObjects:
+                        max_base_height_m: float, min_component_px: int,
+                        horizontal: NDArray[np.bool_] | None = None,
+                        pixel_area: NDArray[np.float32] | None = None) -> SupportedObjects:
     """Components of ``valid`` grid pixels off the supports and ``background``, cut at
     ``edges``, kept when they stand on a support (see the module docstring): rising more
     than ``min_height_m`` above it (points higher than ``max_height_m`` are background),
@@ -166,20 +169,27 @@ def objects_on_supports(points: Callable[[], NDArray[np.float32]], up: NDArray[n
             touch = near & (np.abs(rel) < np.float32(s.structure_tol_m))
             rises = rel > np.float32(min_height_m) + tc
             structure |= (count(touch) >= s.min_contact_px) & (count(rises) < s.min_contact_px)
-    fp: _Footprints | None = None  # made when first needed
+    if horizontal is not None and pixel_area is not None:  # what rests on a cabinet, a lid
+        split = split_resting(comp, n, idx, c, own_level,
+                              _own_heights(c, idx, own_level, rise_of, supports), horizontal, pixel_area, tc,
+                              min_component_px, s.min_contact_px, s.resting)
+        if split is not None:
+            comp, n, idx, c, tc, own_level = (split.comp, split.n, split.idx, split.c, split.tol,
+                                              split.own_level)
+            structure = np.concatenate([structure, np.zeros(n - len(structure), bool)])
+            total = np.maximum(np.bincount(c, minlength=n), 1)
+            tiny = total < min_component_px
+    fp: Footprints | None = None  # made when first needed
     if len(supports) > 1:  # a table's legs and its other posts, under its top
-        fp = _Footprints(points(), height, comp, n, supports, up)
+        fp = Footprints(points(), height, comp, n, supports, up)
         structure |= _posts(fp, own_level, supports, s)
     floating = np.isnan(own_level) & ~structure & ~tiny
     floating[0] = False
     group = np.arange(n)
     if floating.any():  # above a support's extent (a prism), not touching it: a chair's seat
-        fp = fp or _Footprints(points(), height, comp, n, supports, up)
+        fp = fp or Footprints(points(), height, comp, n, supports, up)
         _tie_floating(fp, floating, own_level, group, supports, s)
-    own = np.full(len(c), np.nan, np.float32)  # height above each component's own support
-    for sup in supports:
-        on = own_level[c] == sup.level
-        own[on] = rise_of[id(sup)].ravel()[idx[on]]
+    own = _own_heights(c, idx, own_level, rise_of, supports)
     with np.errstate(invalid="ignore"):
         low_enough = own < np.float32(max_height_m)
         rise = (own > np.float32(min_height_m) + tc) & low_enough
@@ -210,86 +220,17 @@ def objects_on_supports(points: Callable[[], NDArray[np.float32]], up: NDArray[n
     return SupportedObjects(fg, own_height, groups, verdict, parts)
 
 
-def _plane_axes(up: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Two unit axes (2, 3) spanning the plane perpendicular to ``up``."""
-    a = np.array([1.0, 0.0, 0.0]) if abs(up[0]) < 0.9 else np.array([0.0, 0.0, 1.0])
-    e1 = np.cross(up, a)
-    e1 /= np.linalg.norm(e1)
-    return np.stack([e1, np.cross(up, e1)])
+def _own_heights(c: NDArray[np.int32], idx: NDArray[np.intp], own_level: NDArray[np.float64],
+                 rise_of: dict[int, NDArray[np.float32]], supports: list[Support]) -> NDArray[np.float32]:
+    """Each candidate pixel's height above its component's own support (NaN: none)."""
+    own = np.full(len(c), np.nan, np.float32)
+    for sup in supports:
+        on = own_level[c] == sup.level
+        own[on] = rise_of[id(sup)].ravel()[idx[on]]
+    return own
 
 
-class _Footprints:
-    """Component pixels on the plane perpendicular to 'up' (every ``_FOOT_STEP``-th pixel:
-    footprints are coarse), and each support's extent there, computed once."""
-
-    def __init__(self, points: NDArray[np.float32], height: NDArray[np.float32],
-                 comp: NDArray[np.int32], n: int, supports: list[Support],
-                 up: NDArray[np.float64]) -> None:
-        self.axes = _plane_axes(up).astype(np.float32)
-        self.points = points.reshape(-1, 3)
-        sub = np.zeros(comp.shape, bool)
-        sub[::_FOOT_STEP, ::_FOOT_STEP] = True
-        flat = comp.ravel()
-        idx = np.flatnonzero((flat > 0) & sub.ravel())
-        ab = self.points[idx] @ self.axes.T  # plane coordinates (m)
-        ok = np.isfinite(ab).all(axis=1)
-        self.ab, idx = ab[ok], idx[ok]
-        self.comp = flat[idx].astype(np.int64)
-        self.height = height.ravel()[idx]
-        self.n = n
-        self.lowest = min(sup.level for sup in supports)
-        self._hulls: dict[int, NDArray[np.float32] | None] = {}
-
-    def hull(self, sup: Support) -> NDArray[np.float32] | None:
-        """The support's extent: the convex hull of its points, with the camera's foot when it
-        is the lowest support (that runs on under the camera, which stands on it)."""
-        key = id(sup)
-        if key not in self._hulls:
-            # a plane's points map to it by a projective map, which keeps convex hulls: the
-            # hull of the support's image outline, its vertices taken to the plane, is its extent
-            contours, _ = cv2.findContours(sup.mask.view(np.uint8), cv2.RETR_EXTERNAL,
-                                           cv2.CHAIN_APPROX_SIMPLE)
-            pts = np.zeros((0, 3), np.float32)
-            if contours:
-                outline = np.asarray(cv2.convexHull(np.concatenate(contours)), np.int64).reshape(-1, 2)
-                width = sup.mask.shape[1]
-                pts = self.points[outline[:, 1] * width + outline[:, 0]]
-            pts = pts[np.isfinite(pts).all(axis=1)]
-            hull = None
-            if len(pts) >= 3:
-                foot = (pts @ self.axes.T).astype(np.float32)
-                if sup.level == self.lowest:
-                    foot = np.concatenate([foot, np.zeros((1, 2), np.float32)])
-                hull = np.asarray(cv2.convexHull(foot), np.float32)
-            self._hulls[key] = hull
-        return self._hulls[key]
-
-    def centroids(self, sel: NDArray[np.bool_]) -> tuple[NDArray[np.float64], NDArray[np.float64],
-                                                         NDArray[np.int64]]:
-        """Per component: the mean plane coordinates of its selected pixels, and their count."""
-        c = self.comp[sel]
-        cnt = np.bincount(c, minlength=self.n)
-        safe = np.maximum(cnt, 1)
-        return (np.bincount(c, weights=self.ab[sel, 0], minlength=self.n) / safe,
-                np.bincount(c, weights=self.ab[sel, 1], minlength=self.n) / safe, cnt)
-
-
-def _inside(hull: NDArray[np.float32] | None, ca: NDArray[np.float64], cb: NDArray[np.float64],
-            cand: NDArray[np.int64], margin: float = 0.0) -> NDArray[np.int64]:
-    """The candidates whose centroid lies in the convex ``hull``, or within ``margin`` of it
-    (on the inner side of every edge's line, less the margin; vectorised)."""
-    if hull is None or len(cand) == 0:
-        return np.zeros(0, np.int64)
-    v = hull.reshape(-1, 2).astype(np.float64)
-    e = np.roll(v, -1, axis=0) - v  # (m, 2) edges
-    length = np.maximum(np.hypot(e[:, 0], e[:, 1]), 1e-12)[:, None]
-    px, py = ca[cand][None, :] - v[:, :1], cb[cand][None, :] - v[:, 1:]  # (m, k)
-    side = (e[:, :1] * py - e[:, 1:] * px) / length  # signed distance to each edge's line
-    inside = (side >= -margin).all(axis=0) | (side <= margin).all(axis=0)
-    return cand[inside]
-
-
-def _posts(fp: _Footprints, own_level: NDArray[np.float64], supports: list[Support],
+def _posts(fp: Footprints, own_level: NDArray[np.float64], supports: list[Support],
            s: ObjectsSettings) -> NDArray[np.bool_]:
     """Components under an elevated support's extent (standing on a lower support, or on
     none: a leg whose foot is hidden), narrower than ``post_max_width_m`` and lower than its
@@ -310,11 +251,11 @@ def _posts(fp: _Footprints, own_level: NDArray[np.float64], supports: list[Suppo
     for sup in elevated:
         under = np.isnan(own_level[cand]) | (own_level[cand] < sup.level)
         ok = cand[under & (width <= s.post_max_width_m) & (top < sup.level + s.structure_tol_m)]
-        out[_inside(fp.hull(sup), ca, cb, ok, margin=s.post_max_width_m)] = True  # legs at its edge
+        out[inside_hull(fp.hull(sup), ca, cb, ok, margin=s.post_max_width_m)] = True  # legs at its edge
     return out
 
 
-def _tie_floating(fp: _Footprints, floating: NDArray[np.bool_], own_level: NDArray[np.float64],
+def _tie_floating(fp: Footprints, floating: NDArray[np.bool_], own_level: NDArray[np.float64],
                   group: NDArray[np.int64], supports: list[Support], s: ObjectsSettings) -> None:
     """Give floating components the support whose extent they hang over (in place), and
     group each with the standing components whose footprint overlaps its own.
@@ -333,7 +274,7 @@ def _tie_floating(fp: _Footprints, floating: NDArray[np.bool_], own_level: NDArr
         low = sel & (fp.height < np.float32(sup.level - s.structure_tol_m))
         below = np.bincount(obj_comp[low], minlength=n)
         over = np.flatnonzero(floating & (below <= s.max_below_fraction * np.maximum(cnt, 1)))
-        inside = _inside(fp.hull(sup), ca, cb, over)
+        inside = inside_hull(fp.hull(sup), ca, cb, over)
         own_level[inside] = sup.level
         floating[inside] = False
     # tie each formerly floating component, on the same support, to the standing components
@@ -381,7 +322,7 @@ def _tie_floating(fp: _Footprints, floating: NDArray[np.bool_], own_level: NDArr
         pts = fp.ab[order[starts[ok]:starts[ok + 1]]].astype(np.float32)
         hull = np.asarray(cv2.convexHull(pts), np.float32)
         hks = np.array([hk for hk, _ in hung], np.int64)
-        above_base = set(_inside(hull, ca, cb, hks).tolist())
+        above_base = set(inside_hull(hull, ca, cb, hks).tolist())
         for hk, n_shared in hung:  # over its posts or base: a chair's seat, legs, star base
             if hk in above_base or n_shared >= s.under_fraction * int(n_cells[ok]):
                 union(group, hk, ok)
@@ -391,7 +332,7 @@ def _tie_floating(fp: _Footprints, floating: NDArray[np.bool_], own_level: NDArr
     group[:] = roots(group)
 
 
-def _tie_bases(fp: _Footprints, hanging: NDArray[np.bool_], own_level: NDArray[np.float64],
+def _tie_bases(fp: Footprints, hanging: NDArray[np.bool_], own_level: NDArray[np.float64],
                group: NDArray[np.int64], s: ObjectsSettings) -> None:
     """A low piece on the floor (the lowest support) left alone (the visible arms of a
     chair's star base, whose column has no depth) joins the nearest hanging component above
@@ -420,3 +361,4 @@ def _tie_bases(fp: _Footprints, hanging: NDArray[np.bool_], own_level: NDArray[n
         j = int(np.argmin(d))
         if d[j] <= s.base_reach_m:
             union(group, int(cand[j]), b)
+

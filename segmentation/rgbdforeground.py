@@ -17,7 +17,14 @@ from segmentation.frame import Frame, Intrinsics
 from segmentation.objects3d import objects_on_supports
 from segmentation.plane import Plane, find_backdrop, height_map, plane_tolerance
 from segmentation.rgbdsettings import RgbdSettings
-from segmentation.supports import find_supports, organized_points, reuse_supports, up_from_pose
+from segmentation.supports import (
+    find_supports,
+    horizontal_mask,
+    organized_points,
+    pixel_area,
+    reuse_supports,
+    up_from_pose,
+)
 
 __all__ = ["Backdrop", "Foreground", "depth_foreground"]
 
@@ -73,16 +80,23 @@ def depth_foreground(frame: Frame, z: NDArray[np.float32], intr: Intrinsics,
     if walls.wall is not None:
         with np.errstate(invalid="ignore"):
             on_wall = valid & (np.abs(height_map(z, intr, walls.wall)) < tol)
+    jump = step_threshold(z, s)
     if walls.age > 0 and prior_backdrop is not None and prior_backdrop.supports is not None:
         supports = reuse_supports(z, valid, intr, plane, height, prior_backdrop.supports,
                                  settings=s.supports, plane_settings=s.plane)  # a still camera
     else:
         supports = find_supports(z, valid, intr, plane, height, settings=s.supports,
-                                plane_settings=s.plane, jump=step_threshold(z, s))
+                                plane_settings=s.plane, jump=jump)
     backdrop = Backdrop(walls.wall, walls.age,
                        tuple((x.level, x.plane) for x in supports[1:] if x.plane is not None))
+    horizontal = None  # the faces things rest on (a cabinet's top, a lid)
+    if s.objects.resting.min_level_m > 0:
+        horizontal = horizontal_mask(z, valid, intr, np.asarray(plane.normal, np.float64),
+                                     window=s.supports.normal_window_px,
+                                     max_deg=s.supports.horizontal_max_deg, jump=jump)
     objs = objects_on_supports(lambda: organized_points(z, intr), np.asarray(plane.normal), height, valid,
-                              edges, on_wall, supports, tol, settings=s.objects,
+                              edges, on_wall, supports, tol, settings=s.objects, horizontal=horizontal,
+                              pixel_area=pixel_area(z, intr),
                               min_height_m=s.min_height_m, max_height_m=s.max_height_m,
                               max_base_height_m=s.max_base_height_m,
                               min_component_px=max(1, min_area // _SPECK_DIVISOR))

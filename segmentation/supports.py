@@ -22,7 +22,7 @@ from segmentation.core.errors import ValidationError
 from segmentation.frame import Intrinsics
 from segmentation.plane import Plane, PlaneSettings, fit_plane_lsq, height_map, plane_tolerance
 
-__all__ = ["Support", "SupportSettings", "find_supports", "horizontal_mask", "organized_points",
+__all__ = ["Support", "SupportSettings", "find_supports", "horizontal_mask", "organized_points", "pixel_area",
            "reuse_supports", "up_from_pose"]
 
 _K3 = np.ones((3, 3), np.uint8)
@@ -161,7 +161,7 @@ def horizontal_mask(z: NDArray[np.float32], valid: NDArray[np.bool_], intr: Intr
     return out & valid
 
 
-def _pixel_area(z: NDArray[np.float32], intr: Intrinsics) -> NDArray[np.float32]:
+def pixel_area(z: NDArray[np.float32], intr: Intrinsics) -> NDArray[np.float32]:
     """Area (m²) a grid pixel covers on a surface facing the camera: z² / (fx fy) per pixel."""
     return (z * z * np.float32(1.0 / (intr.fx * intr.fy))).astype(np.float32, copy=False)
 
@@ -179,7 +179,7 @@ def find_supports(z: NDArray[np.float32], valid: NDArray[np.bool_], intr: Intrin
     tol = plane_tolerance(z, plane_settings)
     with np.errstate(invalid="ignore"):
         on_plane = valid & (np.abs(height) < tol)
-    dominant = Support(0.0, on_plane, float(_pixel_area(z, intr)[on_plane].sum()), dominant=True)
+    dominant = Support(0.0, on_plane, float(pixel_area(z, intr)[on_plane].sum()), dominant=True)
     if not settings.enabled:
         return [dominant]
     c = _COARSE
@@ -203,7 +203,7 @@ def find_supports(z: NDArray[np.float32], valid: NDArray[np.bool_], intr: Intrin
     peaks = (np.flatnonzero((inner >= min_count) & (inner >= hist[:-2]) & (inner > hist[2:])) + 1)
     # the area each grid pixel covers on a horizontal surface: z² / (fx fy), divided by the
     # cosine between its viewing ray and 'up' (a surface seen obliquely covers more)
-    area_px = _pixel_area(zc, ic) / np.maximum(_ray_cosine(ic, up), np.float32(_MIN_VIEW_COSINE))
+    area_px = pixel_area(zc, ic) / np.maximum(_ray_cosine(ic, up), np.float32(_MIN_VIEW_COSINE))
     out = [dominant]
     levels = [0.0]
     for i in sorted(peaks.tolist(), key=lambda k: -hist[k]):
@@ -259,7 +259,7 @@ def reuse_supports(z: NDArray[np.float32], valid: NDArray[np.bool_], intr: Intri
     tol = plane_tolerance(z, plane_settings)
     with np.errstate(invalid="ignore"):
         on_plane = valid & (np.abs(height) < tol)
-    area_px = _pixel_area(z, intr)
+    area_px = pixel_area(z, intr)
     out = [Support(0.0, on_plane, float(area_px[on_plane].sum()), dominant=True)]
     up = np.asarray(plane.normal, np.float64)
     oblique = area_px / np.maximum(_ray_cosine(intr, up), np.float32(_MIN_VIEW_COSINE))

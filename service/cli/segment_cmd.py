@@ -78,7 +78,8 @@ def load_settings(config: Path | None, preset: str | None) -> tuple[SegmentSetti
 def example_config() -> str:
     """Every setting of ``segment --config`` with its default and its docstring, as TOML
     (docs/segmentation.example.toml)."""
-    sub = ("rgbd", "rgbd.plane", "rgbd.supports", "rgbd.objects", "rgbd.color", "seed")
+    sub = ("rgbd", "rgbd.plane", "rgbd.supports", "rgbd.objects", "rgbd.objects.resting", "rgbd.color",
+           "seed")
     seg = commented_toml(SegmentSettings(),
                          tables={"": "segment", **{p: f"segment.{p}" for p in sub}})
     mea = commented_toml(MeasureSettings(), tables={"": "measure"})

@@ -25,13 +25,16 @@ IOU = 0.5  # a box matches a label at this IoU
 #: 80 % on every frame with 3 or more.  The tests below hold the figures reached so far
 #: (docs/segmentation.md), so that a change that loses objects fails; raise them as it gains.
 GOAL_TOTAL_RECALL, GOAL_FRAME_RECALL = 0.90, 0.80
-FLOOR_FOUND = {"uois_1": 10, "uois_2": 6, "desk_1": 13, "desk_2": 11, "tum_office": 11,
+FLOOR_FOUND = {"uois_1": 10, "uois_2": 6, "desk_1": 13, "desk_2": 12, "tum_office": 14,
                "nyu": 5, "rtabmap_17": 4, "rtabmap_154": 5, "realsense": 3, "motorcycle": 1}
-FLOOR_TOTAL = 69
-#: regions that match no labelled object, at most (today's counts; lower them as they fall)
-CEILING_UNMATCHED = {"uois_1": 1, "uois_2": 2, "desk_1": 13, "desk_2": 11, "tum_office": 6,
+FLOOR_TOTAL = 73
+#: regions that match no labelled object, at most (today's counts; lower them as they fall;
+#: desk_2 and tum_office rose by one each, motorcycle fell by one, with the resting rule
+#: (segmentation/resting.py), which found the office's globe and two bottles on its cabinet
+#: and desk_2's white box: 69 -> 73 found, 75 -> 76 matching nothing)
+CEILING_UNMATCHED = {"uois_1": 1, "uois_2": 2, "desk_1": 13, "desk_2": 12, "tum_office": 7,
                      "nyu": 13, "rtabmap_17": 8, "rtabmap_154": 5, "realsense": 8,
-                     "motorcycle": 8}
+                     "motorcycle": 7}
 DESK_FOUND = 9  # of the 10 desk objects (five on each TUM desk frame)
 DESK_DEPTH_M = 0.05  # depth of a found desk object within this of its labelled box's median
 TALL_DISTANCE = 0.05  # the motorcycle's distance within this fraction of the truth
